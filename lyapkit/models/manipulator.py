@@ -1,0 +1,219 @@
+"""The Euler-Lagrange manipulator model every robot source produces.
+
+    D(q) qdd + C(q, qd) qd + B qd + g(q) = u,    D = D1 + J
+
+A :class:`Manipulator` holds the exact polynomial forms of D, C, g, B and J
+(see :mod:`lyapkit.algebra`) and offers them as sympy matrices in two forms:
+a compact readable form (angle sums recombined, e.g. cos(q1 + q2), for
+robots with n <= 3) and an efficient form with common subexpressions.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from functools import cached_property
+
+import numpy as np
+import sympy as sp
+
+from ..errors import InputError
+
+__all__ = ["Manipulator"]
+
+# Entries with more operations than this are not recombined into angle sums.
+_COMPACT_OPS_LIMIT = 400
+
+
+def _recombine(expr):
+    """Angle-sum recombination (cos a cos b - sin a sin b -> cos(a+b)), bounded."""
+    from sympy.simplify.fu import TR10i
+
+    if sp.count_ops(expr) > _COMPACT_OPS_LIMIT:
+        return expr
+    return TR10i(expr)
+
+
+class Manipulator:
+    """A robot manipulator model with exact dynamics.
+
+    Built by :func:`lyapkit.derive_dynamics` (or :func:`lyapkit.load_robot`);
+    not meant to be constructed by hand.
+
+    Attributes
+    ----------
+    name : str
+        Robot name.
+    chain : Chain
+        The kinematic tree it was derived from.
+    ring : TrigRing
+        The polynomial ring holding the exact forms.
+    params : dict
+        Parameter symbol -> exact value (all parameters, kept or substituted).
+    symbolic : bool
+        Whether the parameters are kept as symbols in D, C, g.
+    q, qd, qdd : tuple of sympy.Symbol
+        Joint positions, velocities and accelerations.
+    """
+
+    def __init__(self, *, name, chain, ring, params, symbolic, D_poly, C_poly, g_poly, P_poly,
+                 J_poly, B_poly, dD_poly):
+        self.name = name
+        self.chain = chain
+        self.ring = ring
+        self.params = dict(params)
+        self.symbolic = symbolic
+        self.D_poly, self.C_poly, self.g_poly = D_poly, C_poly, g_poly
+        self.P_poly, self.J_poly, self.B_poly, self.dD_poly = P_poly, J_poly, B_poly, dD_poly
+        self.q, self.qd, self.qdd = ring.q, ring.qd, ring.qdd
+
+    def __repr__(self):
+        return f"Manipulator({self.name!r}, n={self.n}, symbolic={self.symbolic})"
+
+    # -- structure -----------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.ring.n
+
+    @property
+    def joints(self) -> list[dict]:
+        """Joint descriptions: name, kind and limits."""
+        return [{"name": b.joint, "kind": b.kind,
+                 "limits": None if b.limits is None else [str(v) for v in b.limits]}
+                for b in self.chain.bodies]
+
+    @property
+    def kinds(self) -> tuple:
+        """Joint kinds in order."""
+        return self.ring.kinds
+
+    @property
+    def param_symbols(self) -> tuple:
+        """The parameter symbols that appear in D, C, g (empty when numeric)."""
+        return self.ring.params
+
+    # -- sympy forms -----------------------------------------------------------
+    def _matrix(self, polys, compact=True):
+        rows = [[self.ring.to_expr(p) for p in row] for row in polys]
+        M = sp.Matrix(rows)
+        if compact and self.n <= 3:
+            M = M.applyfunc(_recombine)
+        return M
+
+    @cached_property
+    def D(self) -> sp.Matrix:
+        """Inertia matrix D(q) = D1(q) + J (symmetric positive definite)."""
+        return self._matrix(self.D_poly)
+
+    @cached_property
+    def C(self) -> sp.Matrix:
+        """Coriolis/centrifugal matrix C(q, qd) from Christoffel symbols."""
+        return self._matrix(self.C_poly)
+
+    @cached_property
+    def g(self) -> sp.Matrix:
+        """Gravity vector g(q) = dP/dq."""
+        return self._matrix([[p] for p in self.g_poly])
+
+    @cached_property
+    def B(self) -> sp.Matrix:
+        """Viscous friction matrix (diagonal)."""
+        return sp.diag(*[self.ring.to_expr(p) for p in self.B_poly])
+
+    @cached_property
+    def J(self) -> sp.Matrix:
+        """Reflected rotor inertia J = diag(Jm G^2), included in D."""
+        return sp.diag(*[self.ring.to_expr(p) for p in self.J_poly])
+
+    @cached_property
+    def Cqd_poly(self) -> list:
+        """The Coriolis/centrifugal vector C(q, qd) qd as polynomials."""
+        n, R = self.n, self.ring
+        return [R.reduce(sum((self.C_poly[k][j] * R.qd_(j) for j in range(n)), R.zero)) for k in range(n)]
+
+    @cached_property
+    def Cqd(self) -> sp.Matrix:
+        """The Coriolis/centrifugal vector C(q, qd) qd."""
+        return self._matrix([[p] for p in self.Cqd_poly])
+
+    @cached_property
+    def Ddot_poly(self) -> list:
+        """dD/dt = sum_i dD/dq_i qd_i as polynomials."""
+        n, R = self.n, self.ring
+        return [[R.reduce(sum((self.dD_poly[i][a][b] * R.qd_(i) for i in range(n)), R.zero))
+                 for b in range(n)] for a in range(n)]
+
+    @cached_property
+    def tau_poly(self) -> list:
+        """Inverse dynamics D qdd + C qd + B qd + g as polynomials in q, qd, qdd."""
+        n, R = self.n, self.ring
+        out = []
+        for k in range(n):
+            acc = self.Cqd_poly[k] + self.g_poly[k] + self.B_poly[k] * R.qd_(k)
+            for j in range(n):
+                acc += self.D_poly[k][j] * R.qdd_(j)
+            out.append(R.reduce(acc))
+        return out
+
+    def inverse_dynamics(self, qdd=None) -> sp.Matrix:
+        """tau = D(q) qdd + C(q, qd) qd + B qd + g(q) as a sympy vector."""
+        tau = self._matrix([[p] for p in self.tau_poly], compact=False)
+        if qdd is not None:
+            tau = tau.subs(dict(zip(self.qdd, qdd)))
+        return tau
+
+    def cse(self):
+        """Efficient form: common subexpressions of D, C qd, g.
+
+        Returns ``(replacements, [D, Cqd, g])`` as from :func:`sympy.cse`.
+        """
+        D = self._matrix(self.D_poly, compact=False)
+        Cqd = self._matrix([[p] for p in self.Cqd_poly], compact=False)
+        g = self._matrix([[p] for p in self.g_poly], compact=False)
+        return sp.cse([D, Cqd, g], optimizations="basic")
+
+    # -- numbers ----------------------------------------------------------------
+    def _point(self, q, qd=None, qdd=None, exact=False):
+        n = self.n
+        if len(q) != n or (qd is not None and len(qd) != n) or (qdd is not None and len(qdd) != n):
+            raise InputError(f"{self.name}: expected {n} values for q, qd and qdd")
+        pts = []
+        for k, v in zip(self.kinds, q):
+            if k == "revolute":
+                if exact:
+                    pts.append(v)  # already a (c, s) pair
+                else:
+                    pts.append((Fraction(float(np.cos(float(v)))), Fraction(float(np.sin(float(v))))))
+            else:
+                pts.append(v if exact else Fraction(float(v)))
+        conv = (lambda x: x) if exact else (lambda x: Fraction(float(x)))
+        qd_ = None if qd is None else [conv(v) for v in qd]
+        qdd_ = None if qdd is None else [conv(v) for v in qdd]
+        return pts, qd_, qdd_
+
+    def _eval(self, polys, pts, qd, qdd, as_float=True):
+        R = self.ring
+        vals = self.params
+        out = [[R.evaluate(p, pts, qd, qdd, vals) for p in row] for row in polys]
+        if as_float:
+            return np.array([[float(Fraction(int(x.p), int(x.q))) for x in row] for row in out])
+        return out
+
+    def evaluate(self, q, qd=None, qdd=None) -> dict:
+        """Float values of D, C, g, C qd (and tau if qdd is given) at a state.
+
+        Evaluation is exact in rationals at the float cos/sin of q, then
+        rounded once, so the values are correct to about 1e-16 relative.
+        """
+        if qd is None:
+            qd = [0] * self.n
+        pts, qd_, qdd_ = self._point(q, qd, qdd)
+        out = {
+            "D": self._eval(self.D_poly, pts, qd_, None),
+            "C": self._eval(self.C_poly, pts, qd_, None),
+            "g": self._eval([[p] for p in self.g_poly], pts, qd_, None)[:, 0],
+            "Cqd": self._eval([[p] for p in self.Cqd_poly], pts, qd_, None)[:, 0],
+        }
+        if qdd is not None:
+            out["tau"] = self._eval([[p] for p in self.tau_poly], pts, qd_, qdd_)[:, 0]
+        return out
