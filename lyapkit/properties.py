@@ -28,7 +28,6 @@ from fractions import Fraction
 import numpy as np
 import sympy as sp
 
-from .algebra import TrigRing
 from .certify.exact import ldl
 from .errors import InputError
 from .verdict import FAILS, HOLDS, CheckResult
@@ -41,7 +40,6 @@ __all__ = [
     "check_coriolis_consistency",
     "check_lagrangian",
     "check_regressor",
-    "lagrangian_regressor",
     "run_checks",
     "rational_configuration",
 ]
@@ -70,7 +68,7 @@ def rational_configuration(robot, rng):
     for b in robot.chain.bodies:
         if b.kind == "revolute":
             theta = rng.uniform(-math.pi, math.pi)
-            t = Fraction(math.tan(theta / 2)).limit_denominator(1000)
+            t = Fraction(math.tan(theta / 2)).limit_denominator(64)
             c, s = (1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)
             pts.append((c, s))
             angles.append(2 * math.atan(float(t)))
@@ -175,158 +173,89 @@ def check_energy_identity(robot, C=None) -> CheckResult:
                      "qd^T N qd")
 
 
-def lagrangian_regressor(robot):
-    """tau from an independent Lagrangian derivation, linear in inertial parameters.
+def _links_tau(robot, tau_links):
+    from .lagrange import lagrangian_tau
 
-    Kinetic and potential energy are written from the world forward
-    kinematics (velocities by differentiating positions and rotations, not
-    from the Jacobians used for D) in the standard inertial parameters of
-    each body, pi_i = (m, m c, I_o) about the body-frame origin. The
-    Euler-Lagrange equations then give tau = Y(q, qd, qdd) pi exactly.
-
-    Returns
-    -------
-    dict with ``Y`` (n x 10N polynomials in an extended ring), ``theta`` (the
-    polynomials pi(params) in the model's ring), ``tau`` (Y theta in the
-    model's ring, with rotor inertia and friction added), ``names``.
-    """
-    from .dynamics import _Frames
-
-    base = robot.ring
-    labels = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
-    syms, names = [], []
-    for i in range(robot.n):
-        for lab in labels:
-            syms.append(sp.Symbol(f"pi_{lab}_{i + 1}", real=True))
-            names.append(f"{lab}_{i + 1}")
-    ext = TrigRing(robot.kinds, base.params, extra=syms)
-    subs = None if robot.symbolic else robot.params
-    frames = _Frames(ext, robot.chain, subs)
-    n = robot.n
-
-    def tderiv(p):
-        return ext.reduce(sum((ext.diff(p, j) * ext.qd_(j) for j in range(n)), ext.zero))
-
-    gvec = [ext.from_expr(robot.chain.gravity[k].subs(subs) if subs else robot.chain.gravity[k]) for k in range(3)]
-    T, P = ext.zero, ext.zero
-    half = ext.const(sp.Rational(1, 2))
-    for i in range(n):
-        m, mx, my, mz, ixx, ixy, ixz, iyy, iyz, izz = (ext.gen(s) for s in syms[10 * i: 10 * i + 10])
-        Rw, pw = frames.world[i]
-        pdot = [tderiv(pw[k]) for k in range(3)]
-        Rdot = [[tderiv(Rw[a][b]) for b in range(3)] for a in range(3)]
-        # body-frame velocities: v = R^T pdot, [w]x = R^T Rdot
-        v = [ext.reduce(sum((Rw[k][a] * pdot[k] for k in range(3)), ext.zero)) for a in range(3)]
-
-        def rtr(a, b):
-            return ext.reduce(sum((Rw[k][a] * Rdot[k][b] for k in range(3)), ext.zero))
-
-        w = [rtr(2, 1), rtr(0, 2), rtr(1, 0)]
-        h = [mx, my, mz]
-        wxh = [w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0]]
-        Io = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
-        rot = sum((w[a] * Io[a][b] * w[b] for a in range(3) for b in range(3)), ext.zero)
-        T += half * m * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) + sum((v[a] * wxh[a] for a in range(3)), ext.zero) \
-            + half * rot
-        Rh = [sum((Rw[k][a] * h[a] for a in range(3)), ext.zero) for k in range(3)]
-        P -= sum((gvec[k] * (m * pw[k] + Rh[k]) for k in range(3)), ext.zero)
-    T, P = ext.reduce(T), ext.reduce(P)
-    tau = []
-    for k in range(n):
-        dT_dqd = T.derivative(f"qd{k + 1}")
-        tau.append(ext.reduce(ext.time_derivative(dT_dqd) - ext.diff(T, k) + ext.diff(P, k)))
-    Y = [[tau[k].derivative(str(ext.gen(s))) for s in syms] for k in range(n)]
-    # theta = pi(params): m, m c, I_c + m (|c|^2 1 - c c^T), in the model's ring
-    theta = []
-    for b in robot.chain.bodies:
-        def cv(x):
-            return base.from_expr(x.subs(subs) if subs else x)
-        m = cv(b.mass)
-        c = [cv(b.com[k]) for k in range(3)]
-        Ic = [[cv(b.inertia[a, bb]) for bb in range(3)] for a in range(3)]
-        cc = c[0] ** 2 + c[1] ** 2 + c[2] ** 2
-        Io = [[base.reduce(Ic[a][bb] + m * ((cc if a == bb else base.zero) - c[a] * c[bb])) for bb in range(3)]
-              for a in range(3)]
-        theta += [m, base.reduce(m * c[0]), base.reduce(m * c[1]), base.reduce(m * c[2]),
-                  Io[0][0], Io[0][1], Io[0][2], Io[1][1], Io[1][2], Io[2][2]]
-    # map the extended ring onto the model's ring with pi -> theta
-    images = list(base.ctx.gens()) + theta
-    tau_model_ring = []
-    for k in range(n):
-        tau_model_ring.append(base.reduce(tau[k].compose(*images, ctx=base.ctx)))
-    return {"Y": Y, "theta": theta, "names": names, "tau_links": tau_model_ring, "ring": ext,
-            "pi_symbols": syms}
+    return tau_links if tau_links is not None else lagrangian_tau(robot)
 
 
-def _lagrangian_tau(robot, data):
-    """Lagrangian tau plus the rotor term J qdd and viscous friction B qd."""
-    R = robot.ring
-    return [R.reduce(data["tau_links"][k] + robot.J_poly[k] * R.qdd_(k) + robot.B_poly[k] * R.qd_(k))
-            for k in range(robot.n)]
-
-
-def check_lagrangian(robot, data=None) -> CheckResult:
+def check_lagrangian(robot, tau_links=None) -> CheckResult:
     """tau of an independent Lagrangian derivation equals D qdd + C qd + B qd + g."""
-    data = data or lagrangian_regressor(robot)
-    tauL = _lagrangian_tau(robot, data)
-    diffs = [((k,), robot.ring.reduce(tauL[k] - robot.tau_poly[k])) for k in range(robot.n)]
+    R = robot.ring
+    tl = _links_tau(robot, tau_links)
+    diffs = [((k,), R.reduce(tl[k] + robot.J_poly[k] * R.qdd_(k) + robot.B_poly[k] * R.qd_(k)
+                             - robot.tau_poly[k])) for k in range(robot.n)]
     return _identity(robot, "tau (Lagrange) = D qdd + C qd + B qd + g", diffs,
-                     "Euler-Lagrange equations from T and P agree exactly with the model",
+                     "Euler-Lagrange equations from T and P (world kinematics) agree exactly with the model",
                      "tau difference", with_qdd=True)
 
 
-def check_coriolis_consistency(robot, C=None, data=None) -> CheckResult:
+def check_coriolis_consistency(robot, C=None, tau_links=None) -> CheckResult:
     """C qd equals the velocity-product terms of the Lagrangian equations."""
     Cp = _as_polys(robot, C, "C") or robot.C_poly
-    data = data or lagrangian_regressor(robot)
     R, n = robot.ring, robot.n
+    tl = _links_tau(robot, tau_links)
     zero_qdd = {f"qdd{k + 1}": 0 for k in range(n)}
     diffs = []
     for k in range(n):
-        lag = data["tau_links"][k].subs(zero_qdd) - robot.g_poly[k]
+        lag = tl[k].subs(zero_qdd) - robot.g_poly[k]
         cqd = sum((Cp[k][j] * R.qd_(j) for j in range(n)), R.zero)
         diffs.append(((k,), R.reduce(cqd - lag)))
     return _identity(robot, "C qd = Coriolis terms of Lagrange", diffs,
                      "C qd equals the velocity terms of d/dt dT/dqd - dT/dq exactly", "C qd difference")
 
 
-def check_regressor(robot, data=None) -> CheckResult:
-    """tau = Y(q, qd, qdd) theta with Y free of the inertial parameters."""
-    data = data or lagrangian_regressor(robot)
-    ext, R, n = data["ring"], robot.ring, robot.n
-    offenders = [s for s in data["pi_symbols"]
-                 if any(Yk[j].degrees()[ext.ctx.variable_to_index(str(ext.gen(s)))] > 0
-                        for Yk in data["Y"] for j in range(len(Yk)))]
-    if offenders:
-        return CheckResult("linear in parameters (tau = Y theta)", FAILS,
-                           f"Y depends on {offenders[0]}: tau is not linear in the inertial parameters", "exact identity")
-    images = list(R.ctx.gens()) + [R.zero] * len(data["pi_symbols"])
-    diffs = []
-    cols = 0
-    for j in range(len(data["pi_symbols"])):
-        if any(not data["Y"][k][j].is_zero() for k in range(n)):
-            cols += 1
-    for k in range(n):
-        yt = sum((data["Y"][k][j].compose(*images, ctx=R.ctx) * data["theta"][j]
-                  for j in range(len(data["theta"]))), R.zero)
-        yt = R.reduce(yt + robot.J_poly[k] * R.qdd_(k) + robot.B_poly[k] * R.qd_(k))
-        diffs.append(((k,), R.reduce(yt - robot.tau_poly[k])))
-    res = _identity(robot, "linear in parameters (tau = Y theta)", diffs,
-                    f"tau - Y theta reduces to zero; theta = 10 standard inertial parameters per link, "
-                    f"{cols} columns of Y non-zero", "Y tau")
-    return CheckResult(res.name, res.verdict, res.detail, "exact identity", res.counterexample,
-                       {"nonzero_columns": cols})
+def check_regressor(robot, tau_links=None) -> CheckResult:
+    """tau = Y(q, qd, qdd) theta, linear in the standard inertial parameters.
+
+    Two exact facts make the claim: the energy-route tau with the 10 n
+    standard parameters pi kept as symbols is homogeneous of degree 1 in pi
+    (so tau = Y pi with Y free of pi), and the same derivation with pi =
+    theta(model parameters) equals the model's D qdd + C qd + B qd + g
+    (:func:`check_lagrangian`).
+    """
+    from .lagrange import regressor
+
+    name = "linear in parameters (tau = Y theta)"
+    reg = regressor(robot)
+    ext, lam = reg["ring"], str(reg["ring"].gen(reg["marker"]))
+    lam_ix = ext.ctx.variable_to_index(lam)
+    for k, t in enumerate(reg["tau"]):
+        if t.is_zero():
+            continue
+        if t.degrees()[lam_ix] != 1 or not t.subs({lam: 0}).is_zero():
+            return CheckResult(name, FAILS, f"tau[{k + 1}] is not linear in the inertial parameters",
+                               "exact identity", counterexample={"entry": (k,)})
+    cols = sum(1 for s in reg["pi_symbols"]
+               if any(not t.derivative(str(ext.gen(s))).is_zero() for t in reg["tau"]))
+    lag = check_lagrangian(robot, tau_links)
+    if not lag.holds:
+        return CheckResult(name, lag.verdict, f"Y theta differs from the model: {lag.detail}", "exact identity",
+                           lag.counterexample)
+    return CheckResult(name, HOLDS,
+                       f"tau is exactly linear in the {len(reg['pi_symbols'])} standard inertial parameters "
+                       f"(m, m c, I_o per link; {cols} columns of Y non-zero) and Y theta equals the model's tau",
+                       "exact identity", data={"nonzero_columns": cols})
 
 
-def run_checks(robot, C=None, pd_samples=64) -> list[CheckResult]:
-    """All structural checks of the model (with an optional hand-written C)."""
-    data = lagrangian_regressor(robot)
-    return [
+def run_checks(robot, C=None, pd_samples=64, regressor=None) -> list[CheckResult]:
+    """All structural checks of the model (with an optional hand-written C).
+
+    The regressor check keeps 10 n parameters as symbols and costs seconds
+    for a 9-DOF arm; by default it runs for
+    n <= 9 (``regressor=True`` forces it).
+    """
+    from .lagrange import lagrangian_tau
+
+    tl = lagrangian_tau(robot)
+    out = [
         check_symmetric(robot),
         check_positive_definite(robot, samples=pd_samples),
         check_skew_symmetry(robot, C),
         check_energy_identity(robot, C),
-        check_coriolis_consistency(robot, C, data),
-        check_lagrangian(robot, data),
-        check_regressor(robot, data),
+        check_coriolis_consistency(robot, C, tl),
+        check_lagrangian(robot, tl),
     ]
+    if regressor or (regressor is None and robot.n <= 9):
+        out.append(check_regressor(robot, tl))
+    return out

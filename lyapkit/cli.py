@@ -1,0 +1,144 @@
+"""The ``lyapkit`` command: a thin layer over the library.
+
+Each command parses its options, calls library functions and renders the
+result through the document model (or as JSON). Exit codes are the same for
+every command: 0 success / holds, 1 a check fails, 2 bad input or usage,
+3 inconclusive. A :class:`~lyapkit.errors.LyapkitError` becomes one line on
+stderr and exit code 2; a traceback is a bug.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from .errors import InputError, LyapkitError
+
+FORMATS = ("text", "markdown", "latex", "json")
+
+
+class _Group(click.Group):
+    """Turns library errors into one-line messages with exit code 2."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except LyapkitError as exc:
+            msg = " ".join(str(exc).split())
+            click.echo(f"lyapkit: error: {msg}", err=True)
+            sys.exit(2)
+        except RecursionError:
+            click.echo("lyapkit: error: input too deeply nested", err=True)
+            sys.exit(2)
+
+
+def _format_option(f):
+    return click.option("--format", "fmt", type=click.Choice(FORMATS), default="text", show_default=True,
+                        help="Output format.")(f)
+
+
+def _param_option(f):
+    return click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+                        help="Override a robot parameter (exact: 0.1 is 1/10). Repeatable.")(f)
+
+
+def _parse_params(items):
+    from .parse import parse_assignment, parse_number
+
+    out = {}
+    for item in items:
+        name, value = parse_assignment(item, what="--param")
+        out[name] = parse_number(value, what=f"--param {name}")
+    return out
+
+
+def _emit(text):
+    click.echo(text.rstrip("\n"))
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="lyapkit")
+def main():
+    """Symbolic derivation and Lyapunov verification of robot controllers."""
+
+
+@main.command()
+@_format_option
+def robots(fmt):
+    """List the built-in robots."""
+    from .models.library import robots_table
+
+    rows = robots_table()
+    if fmt == "json":
+        _emit(json.dumps({"robots": rows}, indent=2))
+        return
+    from .report import Document, Table, render
+
+    doc = Document("Built-in robots", (Table(("name", "n", "joints", "description"),
+                                             tuple((r["name"], r["n"], r["joints"], r["description"]) for r in rows)),))
+    _emit(render(doc, fmt))
+
+
+@main.command()
+@click.argument("robot")
+@_param_option
+@click.option("--at", "at", multiple=True, metavar="q=...|qd=...",
+              help="Evaluate numerically at a state, e.g. --at q=0.3,0.7 --at qd=0.5,-0.4.")
+@click.option("--symbolic/--numeric", default=None,
+              help="Keep parameters as symbols (default for n <= 3) or substitute their values.")
+@click.option("--rotor-inertia/--no-rotor-inertia", default=True, show_default=True,
+              help="Include the reflected rotor inertia J = Jm G^2 in D.")
+@click.option("--checks/--no-checks", default=True, show_default=True, help="Run the structural checks.")
+@_format_option
+def dynamics(robot, params, at, symbolic, rotor_inertia, checks, fmt):
+    """Derive D(q), C(q, qd), g(q) of ROBOT and check their structure.
+
+    ROBOT is a built-in name (see `lyapkit robots`), a .toml robot file or a
+    .urdf file.
+    """
+    from .models import load_robot
+
+    model = load_robot(robot, _parse_params(params), symbolic=symbolic, rotor_inertia=rotor_inertia)
+    state = _parse_state(at, model.n)
+    values = model.evaluate(state["q"], state["qd"]) if state else None
+    results = []
+    if checks:
+        from .properties import run_checks
+
+        results = run_checks(model)
+    from .report.dynamics import dynamics_dict, dynamics_document
+    from .verdict import EXIT_CODES, worst
+
+    if fmt == "json":
+        _emit(json.dumps(dynamics_dict(model, results, values, state), indent=2))
+    else:
+        from .report import render
+
+        _emit(render(dynamics_document(model, results, values, state), fmt))
+    sys.exit(EXIT_CODES[worst(c.verdict for c in results)] if results else 0)
+
+
+def _parse_state(items, n):
+    """--at q=... / --at qd=... into float lists (qd defaults to zero)."""
+    from .parse import parse_assignment, parse_vector
+
+    if not items:
+        return None
+    state = {}
+    for item in items:
+        name, value = parse_assignment(item, what="--at")
+        if name not in ("q", "qd"):
+            raise InputError(f"--at {name}: expected q=... or qd=...")
+        if name in state:
+            raise InputError(f"--at {name}: given twice")
+        state[name] = [float(v) for v in parse_vector(value, n, what=f"--at {name}")]
+    if "q" not in state:
+        raise InputError("--at: q=... is required when evaluating at a state")
+    state.setdefault("qd", [0.0] * n)
+    return state
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

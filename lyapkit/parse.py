@@ -1,0 +1,549 @@
+"""Safe parsing of math text into sympy objects.
+
+Text from files and the command line never reaches ``eval``, ``exec`` or
+sympy's string parser. It is parsed with :func:`ast.parse` and built from a
+whitelisted tree: numbers (decimals converted exactly from their digits),
+declared names and ``pi``, ``+ - * / ** @``, unary signs, list literals for
+vectors and matrices, and calls of a fixed set of functions. Size limits on
+the text, the tree, numbers, exponents and matrix work keep every call
+prompt. Every refusal is a one-line :class:`~lyapkit.errors.InputError`.
+"""
+
+import ast
+import math
+import operator
+import re
+
+import sympy as sp
+from sympy.matrices import MatrixBase
+
+from .errors import InputError
+
+__all__ = ["parse_expr", "parse_number", "parse_vector", "parse_matrix", "parse_assignment"]
+
+MAX_TEXT, MAX_DEPTH, MAX_NODES, MAX_DIM = 10_000, 60, 5_000, 100
+MAX_DIGITS, MAX_EXP10, MAX_BITS, ROOT_BITS = 400, 400, 10_000, 1024
+MAX_WORK = 1_000_000  # scalar operations in matrix arithmetic, weighted
+_SCALAR_FUNCS = {"sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "exp": sp.exp,
+                 "log": sp.log, "sqrt": sp.sqrt, "abs": sp.Abs}
+_MATRIX_FUNCS = ("diag", "eye", "zeros", "ones", "transpose")
+_FUNCS = ", ".join(sorted([*_SCALAR_FUNCS, *_MATRIX_FUNCS]))
+_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**", ast.MatMult: "@",
+        ast.Mod: "%", ast.FloorDiv: "//", ast.LShift: "<<", ast.RShift: ">>", ast.BitOr: "|",
+        ast.BitAnd: "&", ast.BitXor: "^", ast.USub: "-", ast.UAdd: "+", ast.Not: "not",
+        ast.Invert: "~"}
+_ALLOWED_OPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.MatMult, ast.USub, ast.UAdd)
+_REFUSED = {ast.Attribute: "attribute access is", ast.Subscript: "indexing is",
+            ast.Lambda: "lambda is", ast.ListComp: "comprehensions are",
+            ast.SetComp: "comprehensions are", ast.DictComp: "comprehensions are",
+            ast.GeneratorExp: "comprehensions are", ast.Compare: "comparisons are",
+            ast.BoolOp: "boolean operators (and/or) are", ast.IfExp: "conditional expressions are",
+            ast.NamedExpr: "assignment expressions (:=) are", ast.Dict: "dict literals are",
+            ast.Set: "set literals are", ast.Tuple: "tuples are", ast.JoinedStr: "f-strings are",
+            ast.Starred: "starred arguments are", ast.Slice: "slices are", ast.Await: "await is",
+            ast.Yield: "yield is", ast.YieldFrom: "yield is"}
+_FLOAT = re.compile(r"(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?")
+
+
+def _fail(what, msg):
+    return InputError(" ".join(f"{what}: {msg}".split()))  # always one line
+
+
+def _show(text, limit=60):
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _is_mat(v):
+    return isinstance(v, MatrixBase)
+
+
+def _bits(v):
+    """Bit size of the largest number at the top of ``v`` (or its entries)."""
+    if _is_mat(v):
+        return max((_bits(e) for e in v), default=0)
+    best = 0
+    for a in (v, *v.args):
+        if (a.is_Mul or a.is_Pow) and a.args:
+            a = a.args[0]  # a coefficient or a numeric base
+        if a.is_Rational:
+            best = max(best, a.p.bit_length(), a.q.bit_length())
+    return best
+
+
+def _weight(v):
+    """Cost of one scalar operation on entries like those of ``v``."""
+    entries = list(v) if _is_mat(v) else [v]
+    if all(e.is_Rational for e in entries):
+        return 1 + _bits(v) // 128
+    return 100
+
+
+def _as_text(text, what):
+    if isinstance(text, bool) or not isinstance(text, (str, int, float)):
+        raise _fail(what, f"expected text, got {type(text).__name__}")
+    if isinstance(text, float) and not math.isfinite(text):
+        raise _fail(what, f"expected a finite number, got {text}")
+    return text.strip() if isinstance(text, str) else repr(text)  # float: shortest repr
+
+
+def _tree(text, what):
+    """Check the raw text and parse it into a small, shallow AST."""
+    if not text:
+        raise _fail(what, "empty expression")
+    if len(text) > MAX_TEXT:
+        raise _fail(what, f"text is too long ({len(text)} characters, at most {MAX_TEXT})")
+    depth = 0
+    for ch in text:
+        depth = depth + 1 if ch in "([{" else max(depth - 1, 0) if ch in ")]}" else depth
+        if depth > MAX_DEPTH:
+            raise _fail(what, f"brackets are nested deeper than {MAX_DEPTH}")
+    try:
+        return ast.parse(text, mode="eval")
+    except (SyntaxError, ValueError):
+        raise _fail(what, f"cannot parse '{_show(text)}': invalid syntax") from None
+    except (RecursionError, MemoryError):
+        raise _fail(what, "expression is too deeply nested to parse") from None
+
+
+class _Builder:
+    """Check a parsed tree against the whitelist, then build sympy objects."""
+
+    def __init__(self, text, what, names, matrices):
+        self.what, self.names, self.matrices = what, dict(names or {}), matrices
+        self.names.setdefault("pi", sp.pi)
+        self.lines = [ln.encode() for ln in re.split(r"\r\n|\r|\n", text)]
+        self.work = MAX_WORK
+
+    def fail(self, msg):
+        return _fail(self.what, msg)
+
+    def check(self, root):
+        """Refuse anything outside the grammar before building anything."""
+        stack, count = [(root, 1)], 0
+        while stack:
+            node, depth = stack.pop()
+            count += 1
+            if count > MAX_NODES:
+                raise self.fail(f"expression is too large (more than {MAX_NODES} nodes)")
+            if depth > MAX_DEPTH:
+                raise self.fail(f"expression is nested deeper than {MAX_DEPTH}")
+            kids = []
+            if isinstance(node, (ast.BinOp, ast.UnaryOp)) and not isinstance(node.op, _ALLOWED_OPS):
+                raise self.fail(f"operator '{_OPS.get(type(node.op), '?')}' is not allowed")
+            if isinstance(node, ast.BinOp):
+                stack.append((node.left, depth))  # left chains are built iteratively
+                kids = [node.right]
+            elif isinstance(node, ast.UnaryOp):
+                kids = [node.operand]
+            elif isinstance(node, ast.List):
+                kids = node.elts
+            elif isinstance(node, ast.Name):
+                self.lookup(node.id)
+            elif isinstance(node, ast.Constant):
+                v = node.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    kind = {str: "strings are", bytes: "bytes are", complex: "imaginary numbers are"}
+                    raise self.fail(f"{kind.get(type(v), repr(v) + ' is')} not allowed")
+            elif isinstance(node, ast.Call):
+                if node.keywords:
+                    raise self.fail("keyword arguments are not allowed")
+                f = node.func
+                if isinstance(f, ast.Name):
+                    if f.id not in _SCALAR_FUNCS and f.id not in _MATRIX_FUNCS:
+                        raise self.fail(f"unknown function '{_show(f.id, 40)}' (allowed: {_FUNCS})")
+                elif not type(f) in _REFUSED:
+                    raise self.fail("only the functions " + _FUNCS + " can be called")
+                kids = [f] if type(f) in _REFUSED else node.args
+            else:
+                phrase = _REFUSED.get(type(node), f"'{type(node).__name__}' is")
+                raise self.fail(f"{phrase} not allowed")
+            stack.extend((k, depth + 1) for k in reversed(kids))
+
+    def lookup(self, name):
+        if name.startswith("__"):
+            raise self.fail(f"name '{_show(name, 40)}' is not allowed")
+        if name not in self.names:
+            allowed = sorted(self.names)
+            shown = ", ".join(allowed[:10]) + (", ..." if len(allowed) > 10 else "")
+            raise self.fail(f"unknown name '{_show(name, 40)}' (allowed: {shown})")
+        v = self.names[name]
+        if _is_mat(v):
+            return self.matrix(sp.ImmutableMatrix(v))
+        if isinstance(v, int) and not isinstance(v, bool):
+            return sp.Integer(v)
+        if not isinstance(v, sp.Basic):
+            raise TypeError(f"names[{name!r}] must be a sympy object, not {type(v).__name__}")
+        return v
+
+    def matrix(self, m):
+        if not self.matrices:
+            raise self.fail("matrices are not allowed here")
+        if m.rows > MAX_DIM or m.cols > MAX_DIM:
+            raise self.fail(f"matrix is too large ({m.rows}x{m.cols}, at most {MAX_DIM}x{MAX_DIM})")
+        return m
+
+    def charge(self, units):
+        self.work -= units
+        if self.work < 0:
+            raise self.fail("matrix arithmetic is too large to evaluate")
+
+    def checked(self, v):
+        if _bits(v) > MAX_BITS:
+            raise self.fail(f"a number in the result is too large (more than {MAX_BITS} bits)")
+        return v
+
+    def build(self, node):
+        if isinstance(node, ast.Expression):
+            return self.build(node.body)
+        if isinstance(node, ast.Constant):
+            return self.number(node)
+        if isinstance(node, ast.Name):
+            return self.lookup(node.id)
+        if isinstance(node, ast.UnaryOp):
+            v = self.build(node.operand)
+            return -v if isinstance(node.op, ast.USub) else v
+        if isinstance(node, ast.BinOp):
+            return self.binop(node)
+        if isinstance(node, ast.Call):
+            return self.call(node.func.id, [self.build(a) for a in node.args])
+        return self.literal(node)
+
+    def number(self, node):
+        """Exact value of a number literal, read from its source digits."""
+        line = self.lines[node.lineno - 1]
+        src = line[node.col_offset:node.end_col_offset].decode().replace("_", "")
+        if isinstance(node.value, int):
+            if len(src) > MAX_DIGITS:
+                raise self.fail(f"number literal '{_show(src, 20)}' has more than {MAX_DIGITS} digits")
+            return sp.Integer(node.value)
+        m = _FLOAT.fullmatch(src)
+        whole, frac, exp = (m.groups() if m else (None, None, None))
+        if not m or not (whole or frac):
+            raise self.fail(f"cannot read number literal '{_show(src, 20)}'")
+        frac = frac or ""
+        if len(whole + frac) > MAX_DIGITS or (exp and len(exp.lstrip("+-")) > 4) \
+                or abs(int(exp or 0)) > MAX_EXP10:
+            raise self.fail(f"number literal '{_show(src, 20)}' is too large")
+        mant, shift = int(whole + frac or "0"), int(exp or 0) - len(frac)
+        if shift >= 0:
+            return sp.Integer(mant * 10**shift)  # safe: validated digits
+        return sp.Rational(mant, 10**-shift)  # safe: validated digits
+
+    def binop(self, node):
+        """Build a left-leaning chain, grouping scalar + - and * / runs."""
+        spine = []
+        while isinstance(node, ast.BinOp):
+            spine.append(node)
+            node = node.left
+        group, kind = [self.build(node)], None
+        for n in reversed(spine):
+            right = self.build(n.right)
+            k = {ast.Add: "+", ast.Sub: "+", ast.Mult: "*", ast.Div: "*"}.get(type(n.op))
+            if k and not _is_mat(right) and not _is_mat(group[0]):
+                if kind not in (None, k):
+                    group = [self.flush(kind, group)]
+                kind = k
+                group.append(self.term(n.op, right))
+            else:
+                group, kind = [self.apply(n.op, self.flush(kind, group), right)], None
+        return self.flush(kind, group)
+
+    def term(self, op, v):
+        if isinstance(op, ast.Div):
+            if v.is_zero:
+                raise self.fail("division by zero")
+            return sp.Pow(v, -1)
+        return -v if isinstance(op, ast.Sub) else v
+
+    def flush(self, kind, group):
+        if len(group) == 1:
+            return group[0]
+        if kind == "+":
+            return self.checked(sp.Add(*group))
+        if sum(_bits(g) for g in group) > MAX_BITS:  # bounds the product's numbers
+            raise self.fail(f"a number in the result is too large (more than {MAX_BITS} bits)")
+        return self.checked(sp.Mul(*group))
+
+    def apply(self, op, a, b):
+        sym, ma, mb = _OPS[type(op)], _is_mat(a), _is_mat(b)
+        if isinstance(op, ast.Pow):
+            return self.power(a, b)
+        if isinstance(op, ast.MatMult) or (isinstance(op, ast.Mult) and ma and mb):
+            if not (ma and mb):
+                raise self.fail("'@' needs a matrix on both sides")
+            return self.matmul(a, b)
+        if isinstance(op, (ast.Add, ast.Sub)):
+            if not (ma and mb):
+                raise self.fail(f"cannot apply '{sym}' to a matrix and a scalar")
+            if a.shape != b.shape:
+                raise self.fail(f"cannot apply '{sym}' to {a.rows}x{a.cols} and {b.rows}x{b.cols} matrices")
+        if isinstance(op, ast.Div) and (mb or b.is_zero):
+            raise self.fail("division by a matrix is not allowed" if mb else "division by zero")
+        m = a if ma else b
+        self.charge(m.rows * m.cols * max(_weight(a), _weight(b)))
+        fn = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}[sym]
+        return self.checked(fn(a, b))
+
+    def matmul(self, a, b):
+        if a.cols != b.rows:
+            raise self.fail(f"cannot multiply {a.rows}x{a.cols} and {b.rows}x{b.cols} matrices")
+        self.charge(a.rows * a.cols * b.cols * max(_weight(a), _weight(b)))
+        return self.checked(a * b)
+
+    def power(self, a, b):
+        if _is_mat(b) or not b.is_Rational:
+            raise self.fail(f"exponent must be a rational number, got '{_show(b, 30)}'")
+        p, q = b.p, b.q
+        if _is_mat(a):
+            if q != 1 or not 0 <= p <= 64:
+                raise self.fail(f"matrix power needs an integer exponent from 0 to 64, got {_show(b, 30)}")
+            if a.rows != a.cols:
+                raise self.fail(f"matrix power needs a square matrix, got {a.rows}x{a.cols}")
+            result = sp.ImmutableMatrix.eye(a.rows) if p == 0 else a
+            for bit in bin(p)[3:]:  # square and multiply, each product charged
+                result = self.matmul(result, result)
+                result = self.matmul(result, a) if bit == "1" else result
+            return result
+        limit = 64 if a.free_symbols else 1000
+        if abs(p) > limit or q > 64:
+            raise self.fail(f"exponent {_show(b, 30)} is too large (at most {limit})")
+        if _bits(a) * abs(p) > MAX_BITS or (q > 1 and _bits(a) > ROOT_BITS):
+            raise self.fail(f"the power {_show(a, 20)}**{_show(b, 20)} is too large to evaluate")
+        return self.checked(a**b)
+
+    def call(self, name, args):
+        k = len(args)
+        if name in _SCALAR_FUNCS:
+            if k != 1 or _is_mat(args[0]):
+                raise self.fail(f"{name}() takes one scalar argument")
+            if name == "sqrt" and _bits(args[0]) > ROOT_BITS:
+                raise self.fail(f"sqrt() of a number over {ROOT_BITS} bits is not allowed")
+            return self.checked(_SCALAR_FUNCS[name](args[0]))
+        if not self.matrices:
+            raise self.fail("matrices are not allowed here")
+        if name == "transpose":
+            if k != 1 or not _is_mat(args[0]):
+                raise self.fail("transpose() takes one matrix argument")
+            return args[0].T
+        if name == "diag":
+            if not 1 <= k <= MAX_DIM or any(_is_mat(a) for a in args):
+                raise self.fail(f"diag() takes 1 to {MAX_DIM} scalar arguments")
+            return self.matrix(sp.ImmutableMatrix(sp.diag(*args)))
+        if not (k == 1 or (k == 2 and name != "eye")):
+            raise self.fail(f"{name}() takes {'one size' if name == 'eye' else 'one or two sizes'}")
+        if any(_is_mat(a) or not a.is_Integer or not 1 <= a <= MAX_DIM for a in args):
+            raise self.fail(f"{name}(): sizes must be integers from 1 to {MAX_DIM}, "
+                            f"got {', '.join(_show(a, 20) for a in args)}")
+        n, m = int(args[0]), int(args[-1])
+        self.charge(n * m)
+        return getattr(sp.ImmutableMatrix, name)(n, m)
+
+    def literal(self, node):
+        rows = [isinstance(e, ast.List) for e in node.elts]
+        if not node.elts or (any(rows) and not all(rows)):
+            raise self.fail("a list must hold numbers, or rows that are lists of numbers")
+        if all(rows):
+            if any(not r.elts or any(isinstance(e, ast.List) for e in r.elts) for r in node.elts):
+                raise self.fail("a matrix row must be a non-empty list of numbers")
+            lengths = sorted({len(r.elts) for r in node.elts})
+            if len(lengths) > 1:
+                raise self.fail(f"matrix rows have different lengths {lengths}")
+        if not self.matrices:
+            raise self.fail("matrices are not allowed here")
+        cells = [r.elts for r in node.elts] if all(rows) else [[e] for e in node.elts]
+        if len(cells) > MAX_DIM or len(cells[0]) > MAX_DIM:
+            raise self.fail(f"matrix is too large (at most {MAX_DIM}x{MAX_DIM})")
+        values = [[self.build(e) for e in row] for row in cells]
+        if any(_is_mat(v) for row in values for v in row):
+            raise self.fail("matrix entries must be scalars")
+        return sp.ImmutableMatrix(values)
+
+
+def _parse(text, names, what, matrices, top=None):
+    text = _as_text(text, what)
+    tree = _tree(text, what)
+    if top:
+        top(tree.body)
+    builder = _Builder(text, what, names, matrices)
+    builder.check(tree.body)
+    try:
+        value = builder.build(tree)
+    except (RecursionError, MemoryError, OverflowError):
+        raise _fail(what, "expression is too large to evaluate") from None
+    except sp.ShapeError as exc:
+        raise _fail(what, f"shape mismatch: {exc}") from None
+    bad = (sp.zoo, sp.nan, sp.oo, -sp.oo)
+    if any(e.has(*bad) for e in (value if _is_mat(value) else [value])):
+        raise _fail(what, f"'{_show(text)}' is undefined or infinite")
+    return value
+
+
+def parse_expr(text, names=None, *, what="expression", matrices=True):
+    """Parse one math expression into a sympy object.
+
+    Parameters
+    ----------
+    text : str
+        The expression, e.g. ``"2*m1 + m2"`` or ``"diag(100, 50)"``. An int
+        or a float is read from its shortest text (``0.1`` is 1/10).
+    names : dict, optional
+        Identifiers that may appear, mapped to sympy objects (symbols,
+        expressions or matrices). ``pi`` is always available.
+    what : str
+        What is being parsed, used as the prefix of error messages
+        (e.g. ``"--gain Kd"``).
+    matrices : bool
+        Whether list literals, matrix names and matrix functions are allowed.
+
+    Returns
+    -------
+    sympy.Basic
+        A sympy expression, or an ``ImmutableMatrix`` for matrix values.
+
+    Raises
+    ------
+    InputError
+        Text outside the grammar or the size limits, unknown names, shape
+        mismatches, and results that are undefined (division by zero).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> m1, m2 = sp.symbols("m1 m2")
+    >>> parse_expr("2*m1 + m2/10", {"m1": m1, "m2": m2})
+    2*m1 + m2/10
+    >>> parse_expr("[[1, 0.5], [0.5, 1]] @ [2, 2]")
+    Matrix([
+    [3],
+    [3]])
+    >>> parse_expr("x.real", what="--gain Kd")
+    Traceback (most recent call last):
+    ...
+    lyapkit.errors.InputError: --gain Kd: attribute access is not allowed
+    """
+    return _parse(text, names, what, matrices)
+
+
+def parse_matrix(text, names=None, *, what="matrix"):
+    """Parse a matrix (or scalar) expression such as a gain.
+
+    Parameters
+    ----------
+    text : str
+        The expression, e.g. ``"[[20, 1], [1, 10]]"``, ``"5*eye(2)"``.
+    names : dict, optional
+        Identifiers that may appear, as for :func:`parse_expr`.
+    what : str
+        Prefix of error messages.
+
+    Returns
+    -------
+    sympy.ImmutableMatrix or sympy.Expr
+        A matrix, or a scalar when the text is one.
+
+    Examples
+    --------
+    >>> parse_matrix("diag(100, 50)")
+    Matrix([
+    [100,  0],
+    [  0, 50]])
+    >>> parse_matrix("0.1")
+    1/10
+    """
+    return _parse(text, names, what, True)
+
+
+def parse_number(text, *, what="number"):
+    """Parse a number with no free symbols, exactly.
+
+    Parameters
+    ----------
+    text : str
+        Numbers, ``pi``, arithmetic and scalar functions of numbers, e.g.
+        ``"0.1"``, ``"1/3"``, ``"2.5e-3"``, ``"pi/2"``, ``"sqrt(2)"``.
+    what : str
+        Prefix of error messages.
+
+    Returns
+    -------
+    sympy.Expr
+        An exact sympy number (``Rational``, never ``Float``).
+
+    Examples
+    --------
+    >>> parse_number("2.5e-3")
+    1/400
+    >>> parse_number("pi/2 - 1/3")
+    -1/3 + pi/2
+    """
+    return _parse(text, None, what, False)
+
+
+def parse_vector(text, n=None, *, what="vector"):
+    """Parse comma-separated numbers into a list of exact numbers.
+
+    Parameters
+    ----------
+    text : str or list
+        ``"0.3,0.7"`` or ``"[0.3, 0.7]"``; a list (e.g. from TOML) is read
+        item by item with :func:`parse_number`.
+    n : int, optional
+        The required number of values.
+    what : str
+        Prefix of error messages.
+
+    Returns
+    -------
+    list of sympy.Expr
+
+    Examples
+    --------
+    >>> parse_vector("0.3, 0.7", 2)
+    [3/10, 7/10]
+    >>> parse_vector("[1, 2, 3]", 2, what="--q0")
+    Traceback (most recent call last):
+    ...
+    lyapkit.errors.InputError: --q0: expected 2 values, got 3
+    """
+    if isinstance(text, (list, tuple)):
+        values = [parse_number(t, what=f"{what}[{i}]") for i, t in enumerate(text)]
+    else:
+        text = _as_text(text, what)
+        def flat(body):
+            if not isinstance(body, ast.List) or any(isinstance(e, ast.List) for e in body.elts):
+                raise _fail(what, f"expected comma-separated numbers, got '{_show(text)}'")
+        src = text if text.startswith("[") else f"[{text}]"
+        values = list(_parse(src, None, what, True, top=flat)) if src != "[]" else []
+    if n is None and not values:
+        raise _fail(what, "expected at least one value")
+    if n is not None and len(values) != n:
+        raise _fail(what, f"expected {n} values, got {len(values)}")
+    return values
+
+
+def parse_assignment(text, *, what="assignment"):
+    """Split ``NAME=VALUE`` text into its name and value text.
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"Kd=diag(10, 5)"``; NAME must be a Python identifier.
+    what : str
+        Prefix of error messages.
+
+    Returns
+    -------
+    tuple of str
+        ``(name, value)``, both stripped; the value is not parsed.
+
+    Examples
+    --------
+    >>> parse_assignment("Kd = diag(10, 5)")
+    ('Kd', 'diag(10, 5)')
+    """
+    name, sep, value = _as_text(text, what).partition("=")
+    name, value = name.strip(), value.strip()
+    if not sep or not name.isidentifier() or not value or value.startswith("="):
+        raise _fail(what, f"expected NAME=VALUE, got '{_show(text)}'")
+    return name, value

@@ -1,0 +1,83 @@
+"""Structural checks: each can hold and each can fail."""
+
+from __future__ import annotations
+
+import pytest
+import sympy as sp
+
+import lyapkit as lk
+from lyapkit import properties as P
+from lyapkit.models import BUILTIN_ROBOTS
+
+
+@pytest.fixture(scope="module")
+def planar2():
+    return lk.load_robot("planar2")
+
+
+def _non_christoffel_C(robot):
+    """C' = [[2h qd2, h qd2], [-h qd1, 0]]: C' qd = C qd but not Christoffel."""
+    S = {str(s): s for s in robot.params}
+    h = -S["m2"] * S["l1"] * S["lc2"] * sp.sin(robot.q[1])
+    qd1, qd2 = robot.qd
+    return sp.Matrix([[2 * h * qd2, h * qd2], [-h * qd1, 0]])
+
+
+@pytest.mark.parametrize("name", [b for b in BUILTIN_ROBOTS])
+def test_every_builtin_passes_all_checks(name):
+    robot = lk.load_robot(name)
+    results = P.run_checks(robot, pd_samples=16)
+    assert [r.verdict for r in results] == ["holds"] * len(results), [(r.name, r.detail) for r in results]
+
+
+def test_non_christoffel_C_fails_skew_but_keeps_energy_identity(planar2):
+    Cp = _non_christoffel_C(planar2)
+    # it is a valid factorisation of the Coriolis vector ...
+    assert sp.expand(Cp * sp.Matrix(planar2.qd) - planar2.Cqd) == sp.zeros(2, 1)
+    skew = P.check_skew_symmetry(planar2, Cp)
+    assert skew.verdict == "fails"
+    ce = skew.counterexample
+    assert ce["value"] != 0 and len(ce["q"]) == 2
+    # ... so the energy identity and the Lagrangian consistency still hold
+    assert P.check_energy_identity(planar2, Cp).verdict == "holds"
+    assert P.check_coriolis_consistency(planar2, Cp).verdict == "holds"
+
+
+def test_counterexample_is_a_real_violation(planar2):
+    Cp = _non_christoffel_C(planar2)
+    ce = P.check_skew_symmetry(planar2, Cp).counterexample
+    i, j = ce["entry"]
+    q = planar2.q
+    Ddot = sum((planar2.D.diff(qk) * qdk for qk, qdk in zip(q, planar2.qd)), sp.zeros(2, 2))
+    N = Ddot - 2 * Cp
+    S = N + N.T
+    # evaluate at the reported (float) state: same sign and magnitude
+    pt = {**planar2.params, **dict(zip(q, ce["q"])), **{a: sp.Rational(b) for a, b in zip(planar2.qd, ce["qd"])}}
+    val = float(S[i, j].subs(pt))
+    assert val == pytest.approx(ce["value"], rel=1e-5)
+
+
+def test_wrong_coriolis_fails_consistency_and_energy(planar2):
+    bad = planar2.C + sp.Matrix([[0, planar2.qd[0]], [0, 0]])
+    assert P.check_coriolis_consistency(planar2, bad).verdict == "fails"
+    assert P.check_energy_identity(planar2, bad).verdict == "fails"
+
+
+def test_asymmetric_D_fails(planar2):
+    D = planar2.D + sp.Matrix([[0, 1], [0, 0]])
+    res = P.check_symmetric(planar2, D)
+    assert res.verdict == "fails" and res.counterexample["entry"] == (0, 1)
+
+
+def test_indefinite_D_fails_with_exact_witness(planar2):
+    D = planar2.D - 5 * sp.eye(2)
+    res = P.check_positive_definite(planar2, samples=4, D=D)
+    assert res.verdict == "fails"
+    z = [sp.Rational(x) for x in res.counterexample["z"]]
+    assert res.counterexample["pivot"].startswith("-") or sp.Rational(res.counterexample["pivot"]) <= 0
+    assert len(z) == 2
+
+
+def test_shape_errors_are_input_errors(planar2):
+    with pytest.raises(lk.InputError, match="expected a 2x2 matrix"):
+        P.check_skew_symmetry(planar2, sp.eye(3))
