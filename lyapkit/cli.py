@@ -91,8 +91,11 @@ def robots(fmt):
 @click.option("--rotor-inertia/--no-rotor-inertia", default=True, show_default=True,
               help="Include the reflected rotor inertia J = Jm G^2 in D.")
 @click.option("--checks/--no-checks", default=True, show_default=True, help="Run the structural checks.")
+@click.option("--coriolis", "coriolis", metavar="MATRIX",
+              help="Audit a hand-derived C instead of the Christoffel one, e.g. "
+                   "\"[[2*h*qd2, h*qd2], [-h*qd1, 0]]\" in q1.., qd1.., the parameters, sin, cos.")
 @_format_option
-def dynamics(robot, params, at, symbolic, rotor_inertia, checks, fmt):
+def dynamics(robot, params, at, symbolic, rotor_inertia, checks, coriolis, fmt):
     """Derive D(q), C(q, qd), g(q) of ROBOT and check their structure.
 
     ROBOT is a built-in name (see `lyapkit robots`), a .toml robot file or a
@@ -103,11 +106,12 @@ def dynamics(robot, params, at, symbolic, rotor_inertia, checks, fmt):
     model = load_robot(robot, _parse_params(params), symbolic=symbolic, rotor_inertia=rotor_inertia)
     state = _parse_state(at, model.n)
     values = model.evaluate(state["q"], state["qd"]) if state else None
+    C_user = _parse_coriolis(coriolis, model) if coriolis else None
     results = []
-    if checks:
+    if checks or C_user is not None:
         from .properties import run_checks
 
-        results = run_checks(model)
+        results = run_checks(model, C=C_user)
     from .report.dynamics import dynamics_dict, dynamics_document
     from .verdict import EXIT_CODES, worst
 
@@ -118,6 +122,22 @@ def dynamics(robot, params, at, symbolic, rotor_inertia, checks, fmt):
 
         _emit(render(dynamics_document(model, results, values, state), fmt))
     sys.exit(EXIT_CODES[worst(c.verdict for c in results)] if results else 0)
+
+
+def _parse_coriolis(text, model):
+    """--coriolis: a matrix expression in the joint variables and parameters."""
+    import sympy as sp
+
+    from .parse import parse_expr
+
+    names = {str(s): s for s in (*model.q, *model.qd, *model.params)}
+    C = parse_expr(text, names, what="--coriolis")
+    if not isinstance(C, sp.MatrixBase) or C.shape != (model.n, model.n):
+        shape = "a scalar" if not isinstance(C, sp.MatrixBase) else f"{C.shape[0]}x{C.shape[1]}"
+        raise InputError(f"--coriolis: expected a {model.n}x{model.n} matrix for {model.name}, got {shape}")
+    if not model.symbolic:
+        C = C.subs(model.params)
+    return sp.Matrix(C)
 
 
 def _parse_state(items, n):

@@ -107,7 +107,9 @@ def _identity(robot, name, diffs, holds_detail, fail_what, method="exact identit
     if not nonzero:
         return CheckResult(name, HOLDS, holds_detail, method)
     ce = _find_nonzero(robot, nonzero, random.Random(1), with_qdd=with_qdd)
-    idx = nonzero[0][0] if ce is None else ce["entry"]
+    idx = tuple(i + 1 for i in (nonzero[0][0] if ce is None else ce["entry"]))
+    if ce is not None:
+        ce["entry"] = idx
     where = "" if ce is None else f" (= {ce['value']:.6g} at q = {ce['q']}, qd = {ce['qd']})"
     return CheckResult(name, FAILS, f"{fail_what} entry {idx} is not identically zero{where}", method,
                        counterexample=ce or {"entry": idx})
@@ -258,4 +260,9 @@ def run_checks(robot, C=None, pd_samples=64, regressor=None) -> list[CheckResult
     ]
     if regressor or (regressor is None and robot.n <= 9):
         out.append(check_regressor(robot, tl))
+    if C is not None:
+        out = [r if r.name in ("D symmetric", "D positive definite", "tau (Lagrange) = D qdd + C qd + B qd + g",
+                               "linear in parameters (tau = Y theta)")
+               else CheckResult(r.name + " [given C]", r.verdict, r.detail, r.method, r.counterexample, r.data)
+               for r in out]
     return out

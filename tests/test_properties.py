@@ -46,7 +46,7 @@ def test_non_christoffel_C_fails_skew_but_keeps_energy_identity(planar2):
 def test_counterexample_is_a_real_violation(planar2):
     Cp = _non_christoffel_C(planar2)
     ce = P.check_skew_symmetry(planar2, Cp).counterexample
-    i, j = ce["entry"]
+    i, j = (k - 1 for k in ce["entry"])  # 1-based in reports
     q = planar2.q
     Ddot = sum((planar2.D.diff(qk) * qdk for qk, qdk in zip(q, planar2.qd)), sp.zeros(2, 2))
     N = Ddot - 2 * Cp
@@ -66,7 +66,7 @@ def test_wrong_coriolis_fails_consistency_and_energy(planar2):
 def test_asymmetric_D_fails(planar2):
     D = planar2.D + sp.Matrix([[0, 1], [0, 0]])
     res = P.check_symmetric(planar2, D)
-    assert res.verdict == "fails" and res.counterexample["entry"] == (0, 1)
+    assert res.verdict == "fails" and res.counterexample["entry"] == (1, 2)
 
 
 def test_indefinite_D_fails_with_exact_witness(planar2):

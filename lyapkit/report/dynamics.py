@@ -19,7 +19,8 @@ def _num(x):
 
 
 def _matrix_nodes(name, M, n):
-    if M.shape[0] <= _WHOLE_MATRIX_MAX_N and (M.shape[1] <= _WHOLE_MATRIX_MAX_N):
+    widest = max((len(str(e)) for e in M), default=0)
+    if M.shape[0] <= _WHOLE_MATRIX_MAX_N and M.shape[1] <= _WHOLE_MATRIX_MAX_N and widest * M.shape[1] <= 80:
         return [Equation(name, M)]
     out = []
     for i in range(M.shape[0]):
@@ -49,8 +50,9 @@ def dynamics_document(robot, checks=(), values=None, state=None) -> Document:
     n = robot.n
     model = Section("Model", (
         Paragraph(f"{robot.name}: {n} joints ({', '.join(b.kind for b in robot.chain.bodies)}); "
-                  f"source {robot.chain.source or 'built-in'}. Equations of motion "
-                  "$D(q)\\ddot q + C(q,\\dot q)\\dot q + B\\dot q + g(q) = u$ with $D = D_1 + J$."),
+                  f"source {robot.chain.source or 'built-in'}. Equations of motion: "
+                  "D(q) qdd + C(q, qd) qd + B qd + g(q) = u, with the reflected rotor inertia J "
+                  "folded into D = D1 + J; C from the Christoffel symbols of D."),
         Table(("parameter", "value", "in D, C, g"),
               tuple((str(s), _num(v), "symbol" if robot.symbolic else "substituted")
                     for s, v in robot.params.items())) if robot.params else Paragraph("No parameters."),
