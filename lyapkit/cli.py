@@ -124,6 +124,56 @@ def dynamics(robot, params, at, symbolic, rotor_inertia, checks, coriolis, fmt):
     sys.exit(EXIT_CODES[worst(c.verdict for c in results)] if results else 0)
 
 
+@main.command()
+@click.argument("controller")
+@click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")
+@click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE",
+              help="A numeric gain: 20, diag(100, 50) or [[20, 1], [1, 10]]. Repeatable; others stay symbolic.")
+@click.option("--structure", "structures", multiple=True, metavar="NAME=STRUCTURE",
+              help="Structure of a symbolic gain: scalar, diagonal (default), symmetric or full.")
+@click.option("--trajectory", type=click.Choice(["setpoint", "tracking"]), default=None,
+              help="Constant q_d or q_d(t) (default: setpoint for pd, pd-gravity; tracking otherwise).")
+@click.option("--candidate", default=None, help="Lyapunov candidate (li-slotine: lecture or r-only).")
+@_param_option
+@click.option("--coriolis", "coriolis", metavar="MATRIX", help="Use a hand-derived C (see `dynamics --help`).")
+@_format_option
+def derive(controller, robot, gains, structures, trajectory, candidate, params, coriolis, fmt):
+    """The step-by-step closed-loop and Lyapunov derivation of CONTROLLER.
+
+    CONTROLLER is pd, pd-gravity, computed-torque or li-slotine.
+    """
+    from .control import close_loop, get_controller
+    from .lyapunov import analyze
+    from .models import load_robot
+    from .parse import parse_assignment
+    from .verdict import EXIT_CODES
+
+    ctrl = get_controller(controller)
+    model = load_robot(robot, _parse_params(params))
+    gain_values = {}
+    for item in gains:
+        name, value = parse_assignment(item, what="--gain")
+        if name in gain_values:
+            raise InputError(f"--gain {name}: given twice")
+        gain_values[name] = value
+    structs = {}
+    for item in structures:
+        name, value = parse_assignment(item, what="--structure")
+        structs[name] = value
+    C_user = _parse_coriolis(coriolis, model) if coriolis else None
+    loop = close_loop(model, ctrl, gain_values, structures=structs, trajectory=trajectory, C=C_user)
+    analysis = analyze(loop, candidate)
+    from .report.derive import derive_dict, derive_document
+
+    if fmt == "json":
+        _emit(json.dumps(derive_dict(analysis), indent=2, default=str))
+    else:
+        from .report import render
+
+        _emit(render(derive_document(analysis), fmt))
+    sys.exit(EXIT_CODES[analysis.verdict])
+
+
 def _parse_coriolis(text, model):
     """--coriolis: a matrix expression in the joint variables and parameters."""
     import sympy as sp

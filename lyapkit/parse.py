@@ -1,12 +1,13 @@
-"""Safe parsing of math text into sympy objects.
+"""Safe parsing of math text into sympy objects (DESIGN.md decision 5).
 
 Text from files and the command line never reaches ``eval``, ``exec`` or
-sympy's string parser. It is parsed with :func:`ast.parse` and built from a
-whitelisted tree: numbers (decimals converted exactly from their digits),
-declared names and ``pi``, ``+ - * / ** @``, unary signs, list literals for
-vectors and matrices, and calls of a fixed set of functions. Size limits on
-the text, the tree, numbers, exponents and matrix work keep every call
-prompt. Every refusal is a one-line :class:`~lyapkit.errors.InputError`.
+sympy's string parser: it is parsed with :func:`ast.parse` and built from a
+whitelisted tree. Allowed are numbers (decimals read exactly from their
+digits), declared names and ``pi``, ``+ - * / ** @``, unary signs, list
+literals for vectors and matrices, and calls of sin, cos, tan, exp, log, sqrt,
+abs, diag, eye, zeros, ones and transpose. Limits on the text, the tree,
+numbers, exponents, calls and matrix work keep every call prompt, and every
+refusal is a one-line :class:`~lyapkit.errors.InputError`.
 """
 
 import ast
@@ -21,27 +22,26 @@ from .errors import InputError
 
 __all__ = ["parse_expr", "parse_number", "parse_vector", "parse_matrix", "parse_assignment"]
 
-MAX_TEXT, MAX_DEPTH, MAX_NODES, MAX_DIM = 10_000, 60, 5_000, 100
-MAX_DIGITS, MAX_EXP10, MAX_BITS, ROOT_BITS = 400, 400, 10_000, 1024
-MAX_WORK = 1_000_000  # scalar operations in matrix arithmetic, weighted
+MAX_TEXT, MAX_DEPTH, MAX_NODES, MAX_DIM, MAX_CALLS = 10_000, 60, 5_000, 100, 200
+MAX_DIGITS, MAX_EXP10, MAX_BITS, ROOT_BITS = 400, 400, 10_000, 256
+MAX_WORK, ENTRY_COST = 1_000_000, 5  # weighted scalar operations in matrix arithmetic
 _SCALAR_FUNCS = {"sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "exp": sp.exp,
                  "log": sp.log, "sqrt": sp.sqrt, "abs": sp.Abs}
-_MATRIX_FUNCS = ("diag", "eye", "zeros", "ones", "transpose")
-_FUNCS = ", ".join(sorted([*_SCALAR_FUNCS, *_MATRIX_FUNCS]))
+_FUNC_NAMES = (*_SCALAR_FUNCS, "diag", "eye", "zeros", "ones", "transpose")
+_FUNCS = ", ".join(sorted(_FUNC_NAMES))
 _OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**", ast.MatMult: "@",
-        ast.Mod: "%", ast.FloorDiv: "//", ast.LShift: "<<", ast.RShift: ">>", ast.BitOr: "|",
-        ast.BitAnd: "&", ast.BitXor: "^", ast.USub: "-", ast.UAdd: "+", ast.Not: "not",
+        ast.USub: "-", ast.UAdd: "+", ast.Mod: "%", ast.FloorDiv: "//", ast.LShift: "<<",
+        ast.RShift: ">>", ast.BitOr: "|", ast.BitAnd: "&", ast.BitXor: "^", ast.Not: "not",
         ast.Invert: "~"}
 _ALLOWED_OPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.MatMult, ast.USub, ast.UAdd)
 _REFUSED = {ast.Attribute: "attribute access is", ast.Subscript: "indexing is",
-            ast.Lambda: "lambda is", ast.ListComp: "comprehensions are",
-            ast.SetComp: "comprehensions are", ast.DictComp: "comprehensions are",
-            ast.GeneratorExp: "comprehensions are", ast.Compare: "comparisons are",
+            ast.Lambda: "lambda is", ast.Compare: "comparisons are",
+            ast.ListComp: "comprehensions are", ast.SetComp: "comprehensions are",
+            ast.DictComp: "comprehensions are", ast.GeneratorExp: "comprehensions are",
             ast.BoolOp: "boolean operators (and/or) are", ast.IfExp: "conditional expressions are",
             ast.NamedExpr: "assignment expressions (:=) are", ast.Dict: "dict literals are",
             ast.Set: "set literals are", ast.Tuple: "tuples are", ast.JoinedStr: "f-strings are",
-            ast.Starred: "starred arguments are", ast.Slice: "slices are", ast.Await: "await is",
-            ast.Yield: "yield is", ast.YieldFrom: "yield is"}
+            ast.Starred: "starred arguments are", ast.Slice: "slices are"}
 _FLOAT = re.compile(r"(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?")
 
 
@@ -58,14 +58,18 @@ def _is_mat(v):
     return isinstance(v, MatrixBase)
 
 
+def _entries(v):
+    return v.flat() if _is_mat(v) else [v]  # flat() is fast; iterating a matrix is not
+
+
 def _bits(v):
-    """Bit size of the largest number at the top of ``v`` (or its entries)."""
+    """Bit size of the largest number at the top of ``v`` (or of its entries)."""
     if _is_mat(v):
-        return max((_bits(e) for e in v), default=0)
+        return max(map(_bits, set(v.flat())), default=0)
     best = 0
-    for a in (v, *v.args):
+    for a in (v, *(v.args if v.is_Add or v.is_Mul else ())):
         if (a.is_Mul or a.is_Pow) and a.args:
-            a = a.args[0]  # a coefficient or a numeric base
+            a = a.args[0]  # a coefficient, or a numeric base
         if a.is_Rational:
             best = max(best, a.p.bit_length(), a.q.bit_length())
     return best
@@ -73,10 +77,14 @@ def _bits(v):
 
 def _weight(v):
     """Cost of one scalar operation on entries like those of ``v``."""
-    entries = list(v) if _is_mat(v) else [v]
+    entries = _entries(v)
     if all(e.is_Rational for e in entries):
         return 1 + _bits(v) // 128
-    return 100
+    size, stack = 0, entries[:]  # symbolic entries cost by their (bounded) tree size,
+    while stack and size < MAX_WORK // 20:  # since matrix products share subtrees
+        size += 1
+        stack.extend(stack.pop().args)
+    return 50 + 20 * size // len(entries)
 
 
 def _as_text(text, what):
@@ -84,17 +92,17 @@ def _as_text(text, what):
         raise _fail(what, f"expected text, got {type(text).__name__}")
     if isinstance(text, float) and not math.isfinite(text):
         raise _fail(what, f"expected a finite number, got {text}")
-    return text.strip() if isinstance(text, str) else repr(text)  # float: shortest repr
+    return text.strip() if isinstance(text, str) else repr(text)  # float: its shortest text
 
 
 def _tree(text, what):
-    """Check the raw text and parse it into a small, shallow AST."""
+    """Parse text into an AST, refusing long or deeply bracketed text first."""
     if not text:
         raise _fail(what, "empty expression")
     if len(text) > MAX_TEXT:
         raise _fail(what, f"text is too long ({len(text)} characters, at most {MAX_TEXT})")
     depth = 0
-    for ch in text:
+    for ch in text:  # ast.parse itself can crash on deep nesting
         depth = depth + 1 if ch in "([{" else max(depth - 1, 0) if ch in ")]}" else depth
         if depth > MAX_DEPTH:
             raise _fail(what, f"brackets are nested deeper than {MAX_DEPTH}")
@@ -103,23 +111,22 @@ def _tree(text, what):
     except (SyntaxError, ValueError):
         raise _fail(what, f"cannot parse '{_show(text)}': invalid syntax") from None
     except (RecursionError, MemoryError):
-        raise _fail(what, "expression is too deeply nested to parse") from None
+        raise _fail(what, "expression is too long or too deeply nested to parse") from None
 
 
 class _Builder:
     """Check a parsed tree against the whitelist, then build sympy objects."""
 
     def __init__(self, text, what, names, matrices):
-        self.what, self.names, self.matrices = what, dict(names or {}), matrices
-        self.names.setdefault("pi", sp.pi)
+        self.what, self.names, self.matrices = what, {"pi": sp.pi, **(names or {})}, matrices
         self.lines = [ln.encode() for ln in re.split(r"\r\n|\r|\n", text)]
-        self.work = MAX_WORK
+        self.work, self.calls = MAX_WORK, MAX_CALLS
 
     def fail(self, msg):
         return _fail(self.what, msg)
 
     def check(self, root):
-        """Refuse anything outside the grammar before building anything."""
+        """Refuse anything outside the grammar, before building anything."""
         stack, count = [(root, 1)], 0
         while stack:
             node, depth = stack.pop()
@@ -132,12 +139,10 @@ class _Builder:
             if isinstance(node, (ast.BinOp, ast.UnaryOp)) and not isinstance(node.op, _ALLOWED_OPS):
                 raise self.fail(f"operator '{_OPS.get(type(node.op), '?')}' is not allowed")
             if isinstance(node, ast.BinOp):
-                stack.append((node.left, depth))  # left chains are built iteratively
+                stack.append((node.left, depth))  # left chains are built without recursion
                 kids = [node.right]
-            elif isinstance(node, ast.UnaryOp):
-                kids = [node.operand]
-            elif isinstance(node, ast.List):
-                kids = node.elts
+            elif isinstance(node, (ast.UnaryOp, ast.List)):
+                kids = node.elts if isinstance(node, ast.List) else [node.operand]
             elif isinstance(node, ast.Name):
                 self.lookup(node.id)
             elif isinstance(node, ast.Constant):
@@ -146,18 +151,16 @@ class _Builder:
                     kind = {str: "strings are", bytes: "bytes are", complex: "imaginary numbers are"}
                     raise self.fail(f"{kind.get(type(v), repr(v) + ' is')} not allowed")
             elif isinstance(node, ast.Call):
+                f = node.func
                 if node.keywords:
                     raise self.fail("keyword arguments are not allowed")
-                f = node.func
-                if isinstance(f, ast.Name):
-                    if f.id not in _SCALAR_FUNCS and f.id not in _MATRIX_FUNCS:
-                        raise self.fail(f"unknown function '{_show(f.id, 40)}' (allowed: {_FUNCS})")
-                elif not type(f) in _REFUSED:
-                    raise self.fail("only the functions " + _FUNCS + " can be called")
-                kids = [f] if type(f) in _REFUSED else node.args
+                if isinstance(f, ast.Name) and f.id not in _FUNC_NAMES:
+                    raise self.fail(f"unknown function '{_show(f.id, 40)}' (allowed: {_FUNCS})")
+                if not isinstance(f, ast.Name) and type(f) not in _REFUSED:
+                    raise self.fail(f"only the functions {_FUNCS} can be called")
+                kids = node.args if isinstance(f, ast.Name) else [f]
             else:
-                phrase = _REFUSED.get(type(node), f"'{type(node).__name__}' is")
-                raise self.fail(f"{phrase} not allowed")
+                raise self.fail(f"{_REFUSED.get(type(node), type(node).__name__ + ' is')} not allowed")
             stack.extend((k, depth + 1) for k in reversed(kids))
 
     def lookup(self, name):
@@ -168,25 +171,21 @@ class _Builder:
             shown = ", ".join(allowed[:10]) + (", ..." if len(allowed) > 10 else "")
             raise self.fail(f"unknown name '{_show(name, 40)}' (allowed: {shown})")
         v = self.names[name]
-        if _is_mat(v):
-            return self.matrix(sp.ImmutableMatrix(v))
-        if isinstance(v, int) and not isinstance(v, bool):
-            return sp.Integer(v)
-        if not isinstance(v, sp.Basic):
+        if not isinstance(v, (sp.Basic, MatrixBase)):
             raise TypeError(f"names[{name!r}] must be a sympy object, not {type(v).__name__}")
-        return v
-
-    def matrix(self, m):
-        if not self.matrices:
+        if _is_mat(v) and not self.matrices:
             raise self.fail("matrices are not allowed here")
-        if m.rows > MAX_DIM or m.cols > MAX_DIM:
-            raise self.fail(f"matrix is too large ({m.rows}x{m.cols}, at most {MAX_DIM}x{MAX_DIM})")
-        return m
+        return sp.ImmutableMatrix(v) if _is_mat(v) else v
 
     def charge(self, units):
         self.work -= units
         if self.work < 0:
             raise self.fail("matrix arithmetic is too large to evaluate")
+
+    def count_call(self):  # each function call or root costs sympy milliseconds
+        self.calls -= 1
+        if self.calls < 0:
+            raise self.fail(f"more than {MAX_CALLS} function calls and roots")
 
     def checked(self, v):
         if _bits(v) > MAX_BITS:
@@ -194,8 +193,6 @@ class _Builder:
         return v
 
     def build(self, node):
-        if isinstance(node, ast.Expression):
-            return self.build(node.body)
         if isinstance(node, ast.Constant):
             return self.number(node)
         if isinstance(node, ast.Name):
@@ -218,20 +215,18 @@ class _Builder:
                 raise self.fail(f"number literal '{_show(src, 20)}' has more than {MAX_DIGITS} digits")
             return sp.Integer(node.value)
         m = _FLOAT.fullmatch(src)
-        whole, frac, exp = (m.groups() if m else (None, None, None))
-        if not m or not (whole or frac):
+        if not m or not (m[1] or m[2]):
             raise self.fail(f"cannot read number literal '{_show(src, 20)}'")
-        frac = frac or ""
-        if len(whole + frac) > MAX_DIGITS or (exp and len(exp.lstrip("+-")) > 4) \
-                or abs(int(exp or 0)) > MAX_EXP10:
+        whole, frac, exp = m[1], m[2] or "", m[3] or "0"
+        if len(whole + frac) > MAX_DIGITS or len(exp.lstrip("+-")) > 4 or abs(int(exp)) > MAX_EXP10:
             raise self.fail(f"number literal '{_show(src, 20)}' is too large")
-        mant, shift = int(whole + frac or "0"), int(exp or 0) - len(frac)
+        mant, shift = int(whole + frac or "0"), int(exp) - len(frac)
         if shift >= 0:
             return sp.Integer(mant * 10**shift)  # safe: validated digits
         return sp.Rational(mant, 10**-shift)  # safe: validated digits
 
     def binop(self, node):
-        """Build a left-leaning chain, grouping scalar + - and * / runs."""
+        """Build a left-leaning chain, grouping runs of scalar + - and * /."""
         spine = []
         while isinstance(node, ast.BinOp):
             spine.append(node)
@@ -243,45 +238,40 @@ class _Builder:
             if k and not _is_mat(right) and not _is_mat(group[0]):
                 if kind not in (None, k):
                     group = [self.flush(kind, group)]
+                if isinstance(n.op, ast.Div):
+                    if right == 0:
+                        raise self.fail("division by zero")
+                    right = sp.Pow(right, -1)
                 kind = k
-                group.append(self.term(n.op, right))
+                group.append(-right if isinstance(n.op, ast.Sub) else right)
             else:
                 group, kind = [self.apply(n.op, self.flush(kind, group), right)], None
         return self.flush(kind, group)
 
-    def term(self, op, v):
-        if isinstance(op, ast.Div):
-            if v.is_zero:
-                raise self.fail("division by zero")
-            return sp.Pow(v, -1)
-        return -v if isinstance(op, ast.Sub) else v
-
     def flush(self, kind, group):
+        """One sympy Add or Mul for a run: sequential sums are quadratic."""
         if len(group) == 1:
             return group[0]
-        if kind == "+":
-            return self.checked(sp.Add(*group))
-        if sum(_bits(g) for g in group) > MAX_BITS:  # bounds the product's numbers
+        if kind == "*" and sum(map(_bits, group)) > MAX_BITS:  # bounds the product's numbers
             raise self.fail(f"a number in the result is too large (more than {MAX_BITS} bits)")
-        return self.checked(sp.Mul(*group))
+        return self.checked(sp.Add(*group) if kind == "+" else sp.Mul(*group))
 
     def apply(self, op, a, b):
         sym, ma, mb = _OPS[type(op)], _is_mat(a), _is_mat(b)
         if isinstance(op, ast.Pow):
             return self.power(a, b)
-        if isinstance(op, ast.MatMult) or (isinstance(op, ast.Mult) and ma and mb):
+        if isinstance(op, ast.MatMult) or (sym == "*" and ma and mb):
             if not (ma and mb):
                 raise self.fail("'@' needs a matrix on both sides")
             return self.matmul(a, b)
-        if isinstance(op, (ast.Add, ast.Sub)):
-            if not (ma and mb):
-                raise self.fail(f"cannot apply '{sym}' to a matrix and a scalar")
-            if a.shape != b.shape:
-                raise self.fail(f"cannot apply '{sym}' to {a.rows}x{a.cols} and {b.rows}x{b.cols} matrices")
-        if isinstance(op, ast.Div) and (mb or b.is_zero):
+        if sym in ("+", "-") and not (ma and mb and a.shape == b.shape):
+            shapes = "a matrix and a scalar" if not (ma and mb) else \
+                f"{a.rows}x{a.cols} and {b.rows}x{b.cols} matrices"
+            raise self.fail(f"cannot apply '{sym}' to {shapes}")
+        if sym == "/" and (mb or b == 0):
             raise self.fail("division by a matrix is not allowed" if mb else "division by zero")
         m = a if ma else b
-        self.charge(m.rows * m.cols * max(_weight(a), _weight(b)))
+        self.charge(ENTRY_COST * m.rows * m.cols * max(_weight(a), _weight(b)))
         fn = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}[sym]
         return self.checked(fn(a, b))
 
@@ -296,10 +286,9 @@ class _Builder:
             raise self.fail(f"exponent must be a rational number, got '{_show(b, 30)}'")
         p, q = b.p, b.q
         if _is_mat(a):
-            if q != 1 or not 0 <= p <= 64:
-                raise self.fail(f"matrix power needs an integer exponent from 0 to 64, got {_show(b, 30)}")
-            if a.rows != a.cols:
-                raise self.fail(f"matrix power needs a square matrix, got {a.rows}x{a.cols}")
+            if q != 1 or not 0 <= p <= 64 or a.rows != a.cols:
+                raise self.fail("matrix powers need a square matrix and an integer exponent "
+                                f"from 0 to 64, got {a.rows}x{a.cols} ** {_show(b, 30)}")
             result = sp.ImmutableMatrix.eye(a.rows) if p == 0 else a
             for bit in bin(p)[3:]:  # square and multiply, each product charged
                 result = self.matmul(result, result)
@@ -307,51 +296,54 @@ class _Builder:
             return result
         limit = 64 if a.free_symbols else 1000
         if abs(p) > limit or q > 64:
-            raise self.fail(f"exponent {_show(b, 30)} is too large (at most {limit})")
+            raise self.fail(f"exponent {_show(b, 30)} is too large (at most {limit}, "
+                            "with a denominator of at most 64)")
         if _bits(a) * abs(p) > MAX_BITS or (q > 1 and _bits(a) > ROOT_BITS):
-            raise self.fail(f"the power {_show(a, 20)}**{_show(b, 20)} is too large to evaluate")
+            raise self.fail(f"the power ({_show(a, 20)})**{_show(b, 20)} is too large to evaluate")
+        if q > 1:
+            self.count_call()
         return self.checked(a**b)
 
     def call(self, name, args):
-        k = len(args)
+        k, x = len(args), args[0] if args else None
+        self.count_call()
         if name in _SCALAR_FUNCS:
-            if k != 1 or _is_mat(args[0]):
+            if k != 1 or _is_mat(x):
                 raise self.fail(f"{name}() takes one scalar argument")
-            if name == "sqrt" and _bits(args[0]) > ROOT_BITS:
+            if name == "sqrt" and _bits(x) > ROOT_BITS:
                 raise self.fail(f"sqrt() of a number over {ROOT_BITS} bits is not allowed")
-            return self.checked(_SCALAR_FUNCS[name](args[0]))
+            evaluate = True
+            if name in ("sin", "cos", "tan") and not x.free_symbols:
+                c = x / sp.pi  # sympy rewrites trig of k*pi/q in radicals, slowly for large q
+                evaluate = not (c.is_Rational and c.q > 12)
+            return self.checked(_SCALAR_FUNCS[name](x, evaluate=evaluate))
         if not self.matrices:
             raise self.fail("matrices are not allowed here")
         if name == "transpose":
-            if k != 1 or not _is_mat(args[0]):
+            if k != 1 or not _is_mat(x):
                 raise self.fail("transpose() takes one matrix argument")
-            return args[0].T
+            return x.T
         if name == "diag":
-            if not 1 <= k <= MAX_DIM or any(_is_mat(a) for a in args):
+            if not 1 <= k <= MAX_DIM or any(map(_is_mat, args)):
                 raise self.fail(f"diag() takes 1 to {MAX_DIM} scalar arguments")
-            return self.matrix(sp.ImmutableMatrix(sp.diag(*args)))
+            return sp.ImmutableMatrix(sp.diag(*args))
         if not (k == 1 or (k == 2 and name != "eye")):
             raise self.fail(f"{name}() takes {'one size' if name == 'eye' else 'one or two sizes'}")
         if any(_is_mat(a) or not a.is_Integer or not 1 <= a <= MAX_DIM for a in args):
             raise self.fail(f"{name}(): sizes must be integers from 1 to {MAX_DIM}, "
                             f"got {', '.join(_show(a, 20) for a in args)}")
-        n, m = int(args[0]), int(args[-1])
-        self.charge(n * m)
-        return getattr(sp.ImmutableMatrix, name)(n, m)
+        self.charge(ENTRY_COST * int(args[0]) * int(args[-1]))
+        return getattr(sp.ImmutableMatrix, name)(int(args[0]), int(args[-1]))
 
     def literal(self, node):
         rows = [isinstance(e, ast.List) for e in node.elts]
-        if not node.elts or (any(rows) and not all(rows)):
+        cells = [r.elts for r in node.elts] if rows and all(rows) else [[e] for e in node.elts]
+        if not cells or any(not row or any(isinstance(e, ast.List) for e in row) for row in cells):
             raise self.fail("a list must hold numbers, or rows that are lists of numbers")
-        if all(rows):
-            if any(not r.elts or any(isinstance(e, ast.List) for e in r.elts) for r in node.elts):
-                raise self.fail("a matrix row must be a non-empty list of numbers")
-            lengths = sorted({len(r.elts) for r in node.elts})
-            if len(lengths) > 1:
-                raise self.fail(f"matrix rows have different lengths {lengths}")
+        if len({len(row) for row in cells}) > 1:
+            raise self.fail(f"matrix rows have different lengths {sorted({len(r) for r in cells})}")
         if not self.matrices:
             raise self.fail("matrices are not allowed here")
-        cells = [r.elts for r in node.elts] if all(rows) else [[e] for e in node.elts]
         if len(cells) > MAX_DIM or len(cells[0]) > MAX_DIM:
             raise self.fail(f"matrix is too large (at most {MAX_DIM}x{MAX_DIM})")
         values = [[self.build(e) for e in row] for row in cells]
@@ -360,21 +352,23 @@ class _Builder:
         return sp.ImmutableMatrix(values)
 
 
-def _parse(text, names, what, matrices, top=None):
+def _parse(text, names, what, matrices, vector=False):
     text = _as_text(text, what)
-    tree = _tree(text, what)
-    if top:
-        top(tree.body)
-    builder = _Builder(text, what, names, matrices)
-    builder.check(tree.body)
+    src = f"[{text}]" if vector and not text.startswith("[") else text
+    body = _tree(src, what).body
+    if vector and (not isinstance(body, ast.List) or not body.elts
+                   or any(isinstance(e, ast.List) for e in body.elts)):
+        raise _fail(what, f"expected comma-separated numbers, got '{_show(text)}'")
+    builder = _Builder(src, what, names, matrices)
+    builder.check(body)
     try:
-        value = builder.build(tree)
+        value = builder.build(body)
     except (RecursionError, MemoryError, OverflowError):
         raise _fail(what, "expression is too large to evaluate") from None
     except sp.ShapeError as exc:
         raise _fail(what, f"shape mismatch: {exc}") from None
     bad = (sp.zoo, sp.nan, sp.oo, -sp.oo)
-    if any(e.has(*bad) for e in (value if _is_mat(value) else [value])):
+    if any(e in bad or (not e.is_Number and e.has(*bad)) for e in set(_entries(value))):
         raise _fail(what, f"'{_show(text)}' is undefined or infinite")
     return value
 
@@ -385,27 +379,26 @@ def parse_expr(text, names=None, *, what="expression", matrices=True):
     Parameters
     ----------
     text : str
-        The expression, e.g. ``"2*m1 + m2"`` or ``"diag(100, 50)"``. An int
-        or a float is read from its shortest text (``0.1`` is 1/10).
+        The expression, e.g. ``"2*m1 + m2"`` or ``"diag(100, 50)"``; an int or
+        float is read from its shortest text (``0.1`` is 1/10).
     names : dict, optional
         Identifiers that may appear, mapped to sympy objects (symbols,
-        expressions or matrices). ``pi`` is always available.
+        expressions or matrices); ``pi`` is always available.
     what : str
-        What is being parsed, used as the prefix of error messages
-        (e.g. ``"--gain Kd"``).
+        What is parsed, the prefix of error messages (``"--gain Kd"``).
     matrices : bool
-        Whether list literals, matrix names and matrix functions are allowed.
+        Whether list literals, matrix names and matrix functions may appear.
 
     Returns
     -------
     sympy.Basic
-        A sympy expression, or an ``ImmutableMatrix`` for matrix values.
+        An exact expression, or an ``ImmutableMatrix``; never a ``Float``.
 
     Raises
     ------
     InputError
-        Text outside the grammar or the size limits, unknown names, shape
-        mismatches, and results that are undefined (division by zero).
+        Text outside the grammar or the limits, an unknown name, a shape
+        mismatch, or an undefined result (division by zero).
 
     Examples
     --------
@@ -413,10 +406,8 @@ def parse_expr(text, names=None, *, what="expression", matrices=True):
     >>> m1, m2 = sp.symbols("m1 m2")
     >>> parse_expr("2*m1 + m2/10", {"m1": m1, "m2": m2})
     2*m1 + m2/10
-    >>> parse_expr("[[1, 0.5], [0.5, 1]] @ [2, 2]")
-    Matrix([
-    [3],
-    [3]])
+    >>> parse_expr("[[1, 0.5], [0.5, 1]] @ [2, 2]").T
+    Matrix([[3, 3]])
     >>> parse_expr("x.real", what="--gain Kd")
     Traceback (most recent call last):
     ...
@@ -426,16 +417,16 @@ def parse_expr(text, names=None, *, what="expression", matrices=True):
 
 
 def parse_matrix(text, names=None, *, what="matrix"):
-    """Parse a matrix (or scalar) expression such as a gain.
+    """Parse a matrix or scalar expression, such as a gain.
 
     Parameters
     ----------
     text : str
-        The expression, e.g. ``"[[20, 1], [1, 10]]"``, ``"5*eye(2)"``.
+        E.g. ``"[[20, 1], [1, 10]]"``, ``"5*eye(2)"``, ``"diag(100, 50)"``.
     names : dict, optional
         Identifiers that may appear, as for :func:`parse_expr`.
     what : str
-        Prefix of error messages.
+        The prefix of error messages.
 
     Returns
     -------
@@ -444,18 +435,16 @@ def parse_matrix(text, names=None, *, what="matrix"):
 
     Examples
     --------
-    >>> parse_matrix("diag(100, 50)")
+    >>> parse_matrix("diag(100, 50) + [[0, 1], [1, 0]]")
     Matrix([
-    [100,  0],
-    [  0, 50]])
-    >>> parse_matrix("0.1")
-    1/10
+    [100,  1],
+    [  1, 50]])
     """
     return _parse(text, names, what, True)
 
 
 def parse_number(text, *, what="number"):
-    """Parse a number with no free symbols, exactly.
+    """Parse an exact number: no names and no matrices.
 
     Parameters
     ----------
@@ -463,19 +452,17 @@ def parse_number(text, *, what="number"):
         Numbers, ``pi``, arithmetic and scalar functions of numbers, e.g.
         ``"0.1"``, ``"1/3"``, ``"2.5e-3"``, ``"pi/2"``, ``"sqrt(2)"``.
     what : str
-        Prefix of error messages.
+        The prefix of error messages.
 
     Returns
     -------
     sympy.Expr
-        An exact sympy number (``Rational``, never ``Float``).
+        An exact number with no free symbols (``Rational``, never ``Float``).
 
     Examples
     --------
-    >>> parse_number("2.5e-3")
-    1/400
-    >>> parse_number("pi/2 - 1/3")
-    -1/3 + pi/2
+    >>> parse_number("2.5e-3"), parse_number("pi/2 - 1/3")
+    (1/400, -1/3 + pi/2)
     """
     return _parse(text, None, what, False)
 
@@ -491,7 +478,7 @@ def parse_vector(text, n=None, *, what="vector"):
     n : int, optional
         The required number of values.
     what : str
-        Prefix of error messages.
+        The prefix of error messages.
 
     Returns
     -------
@@ -509,28 +496,21 @@ def parse_vector(text, n=None, *, what="vector"):
     if isinstance(text, (list, tuple)):
         values = [parse_number(t, what=f"{what}[{i}]") for i, t in enumerate(text)]
     else:
-        text = _as_text(text, what)
-        def flat(body):
-            if not isinstance(body, ast.List) or any(isinstance(e, ast.List) for e in body.elts):
-                raise _fail(what, f"expected comma-separated numbers, got '{_show(text)}'")
-        src = text if text.startswith("[") else f"[{text}]"
-        values = list(_parse(src, None, what, True, top=flat)) if src != "[]" else []
-    if n is None and not values:
-        raise _fail(what, "expected at least one value")
+        values = _parse(text, None, what, True, vector=True).flat()
     if n is not None and len(values) != n:
         raise _fail(what, f"expected {n} values, got {len(values)}")
     return values
 
 
 def parse_assignment(text, *, what="assignment"):
-    """Split ``NAME=VALUE`` text into its name and value text.
+    """Split ``NAME=VALUE`` text into its name and its value text.
 
     Parameters
     ----------
     text : str
         E.g. ``"Kd=diag(10, 5)"``; NAME must be a Python identifier.
     what : str
-        Prefix of error messages.
+        The prefix of error messages.
 
     Returns
     -------

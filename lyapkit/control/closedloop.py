@@ -1,0 +1,158 @@
+"""A plant and a controller closed around it, with gains and a trajectory."""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..errors import InputError
+from .controllers import Controller, get_controller
+from .gains import Gain, commute, gain_symbol_name, numeric_gain, parse_gain, symbolic_gain
+
+__all__ = ["ClosedLoop", "close_loop"]
+
+
+class ClosedLoop:
+    """A robot model, a controller, its gains and the desired trajectory.
+
+    Parameters
+    ----------
+    robot : Manipulator
+        The plant.
+    controller : Controller
+        The law and its analysis.
+    gains : dict
+        Gain name -> :class:`Gain` (every gain of the controller).
+    setpoint : bool
+        Constant q_d (regulation) or a twice-differentiable q_d(t) (tracking).
+    C : sympy.Matrix, optional
+        A hand-derived Coriolis matrix to use instead of the Christoffel one.
+    """
+
+    def __init__(self, robot, controller: Controller, gains: dict, setpoint: bool, C=None):
+        self.robot = robot
+        self.controller = controller
+        self.gains = dict(gains)
+        self.setpoint = setpoint
+        self.C_user = C
+        self.C_poly = None
+        if C is not None:
+            from ..properties import _as_polys
+
+            self.C_poly = _as_polys(robot, C, "C")
+        self._backends = {}
+
+    @property
+    def n(self):
+        return self.robot.n
+
+    def __repr__(self):
+        return f"ClosedLoop({self.controller.name!r}, {self.robot.name!r}, setpoint={self.setpoint})"
+
+    def commute_symbols(self, a, b):
+        """Coefficients of B = sum_k a_k A^k used when A B = B A is assumed of symbolic gains."""
+        return [sp.Symbol(f"{gain_symbol_name(b).lower()}_c{k}", real=True) for k in range(self.n)]
+
+    def _commute_pairs(self):
+        pairs = []
+        for cand in self.controller.candidates.values():
+            for st in cand.steps:
+                for u in st.uses:
+                    if u.startswith("commute:"):
+                        pairs.append(tuple(u[8:].split(",")))
+        return pairs
+
+    def gain_symbols(self):
+        """Every symbol the gains (and commuting instantiations) may use."""
+        syms = set()
+        for G in self.gains.values():
+            syms |= G.symbols
+        for a, b in self._commute_pairs():
+            syms |= set(self.commute_symbols(a, b))
+        return syms
+
+    def gain_matrices(self, uses=()):
+        """Gain name -> matrix, honouring a cited commutation of symbolic gains."""
+        mats = {name: G.matrix for name, G in self.gains.items()}
+        for u in uses:
+            if not u.startswith("commute:"):
+                continue
+            a, b = u[8:].split(",")
+            Ga, Gb = self.gains.get(a), self.gains.get(b)
+            if Ga is None or Gb is None or commute(Ga, Gb) is not None:
+                continue  # decided by structure or numbers: use the gains as they are
+            A = Ga.matrix
+            coef = self.commute_symbols(a, b)
+            M, Pk = sp.zeros(self.n), sp.eye(self.n)
+            for k in range(self.n):
+                M += coef[k] * Pk
+                Pk = Pk * A
+            mats[b] = M
+        return mats
+
+    def backend(self, uses=()):
+        """The robot backend for the given cited assumptions (cached)."""
+        from ..derivation.backends import RobotBackend
+
+        key = tuple(sorted(u for u in uses if u.startswith("commute:")))
+        if key not in self._backends:
+            self._backends[key] = RobotBackend(self, uses)
+        return self._backends[key]
+
+    def structures(self):
+        return {name: G.structure for name, G in self.gains.items()}
+
+
+def close_loop(robot, controller, gains=None, *, structures=None, trajectory=None, C=None) -> ClosedLoop:
+    """Close a controller around a robot.
+
+    Parameters
+    ----------
+    robot : Manipulator
+    controller : str or Controller
+        ``"pd"``, ``"pd-gravity"``, ``"computed-torque"`` or ``"li-slotine"``.
+    gains : dict, optional
+        Gain values by name (``"Kd"`` or ``"K_d"``): text for the safe parser,
+        sympy numbers/matrices, or :class:`Gain`. Missing gains are symbolic.
+    structures : dict, optional
+        Structure of symbolic gains (scalar, diagonal, symmetric, full).
+    trajectory : {"setpoint", "tracking"}, optional
+        Default: setpoint for pd/pd-gravity, tracking otherwise.
+    C : sympy.Matrix, optional
+        A hand-derived Coriolis matrix to audit.
+
+    Examples
+    --------
+    >>> import lyapkit as lk
+    >>> loop = close_loop(lk.load_robot("planar2"), "li-slotine", {"Kd": "diag(100, 50)"})
+    >>> loop.gains["K_d"].structure, loop.gains["Lambda"].structure
+    ('diagonal', 'diagonal')
+    """
+    ctrl = controller if isinstance(controller, Controller) else get_controller(controller)
+    n = robot.n
+    by_short = {gain_symbol_name(g): g for g in ctrl.gains}
+    given = {}
+    for key, val in (gains or {}).items():
+        name = key if key in ctrl.gains else by_short.get(key)
+        if name is None:
+            raise InputError(f"--gain {key}: {ctrl.name} has no gain '{key}' "
+                             f"(its gains: {', '.join(gain_symbol_name(g) for g in ctrl.gains)})")
+        if isinstance(val, Gain):
+            given[name] = val
+        elif isinstance(val, str):
+            given[name] = parse_gain(name, val, n)
+        else:
+            given[name] = numeric_gain(name, sp.sympify(val), n)  # safe: val is a Python/sympy number
+    structs = dict(ctrl.default_structures)
+    for key, s in (structures or {}).items():
+        name = key if key in ctrl.gains else by_short.get(key)
+        if name is None:
+            raise InputError(f"--structure {key}: {ctrl.name} has no gain '{key}'")
+        structs[name] = s
+    all_gains = {g: given.get(g) or symbolic_gain(g, n, structs[g]) for g in ctrl.gains}
+    if trajectory is None:
+        setpoint = ctrl.setpoint_only
+    elif trajectory in ("setpoint", "tracking"):
+        setpoint = trajectory == "setpoint"
+    else:
+        raise InputError(f"--trajectory: expected setpoint or tracking, got '{trajectory}'")
+    return ClosedLoop(robot, ctrl, all_gains, setpoint, C=C)

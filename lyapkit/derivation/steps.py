@@ -1,0 +1,220 @@
+"""Derivations as data: a sequence of steps, each machine-checked.
+
+A :class:`Step` holds a matrix expression, its justification, the
+assumptions it uses and how it follows from the previous step:
+
+* ``given``: the start (a definition or the model);
+* ``equal``: the same value as the previous step;
+* ``dt``: the time derivative of the previous step;
+* ``closed_loop``: the previous step with qddot eliminated through the
+  plant D qddot = u - C qdot - B qdot - g and the control law. With a
+  ``multiplier`` y the step checks D y = a (a the coefficient vector of
+  qddot) and replaces a^T qddot by y^T (D qddot); with a ``solution`` v it
+  checks D v = u - C qdot - B qdot - g and sets qddot = v (D invertible).
+
+:func:`check_derivation` evaluates every step in every backend of
+:mod:`lyapkit.derivation.backends` and records holds / fails with the
+instance and value where it failed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import sympy as sp
+
+from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
+from .backends import ProbeBackend, RobotBackend, SymbolicBackend, evaluate
+from .symbols import B, C, D, g, qddot, qdot
+
+__all__ = ["Step", "Derivation", "check_derivation", "ASSUMPTIONS", "describe_assumption"]
+
+ASSUMPTIONS = {
+    "D_sym": "D(q) = D(q)^T",
+    "christoffel": "Ddot - 2C is skew-symmetric (C from the Christoffel symbols of D)",
+    "energy": "qdot^T (Ddot - 2C) qdot = 0",
+    "plant": "the plant D qddot + C qdot + B qdot + g = u",
+    "D_inv": "D(q) is nonsingular (positive definite)",
+    "const_gains": "the gains are constant",
+    "setpoint": "q_d is constant",
+    "gravity": "g = dP/dq (P the potential energy)",
+    "lyap": "P_L solves the Lyapunov equation A^T P_L + P_L A = -Q_L",
+    "sym:P_L": "P_L = P_L^T",
+}
+
+
+def describe_assumption(key):
+    """Readable text of an assumption key."""
+    if key in ASSUMPTIONS:
+        return ASSUMPTIONS[key]
+    from ..control.gains import gain_symbol_name
+
+    if key.startswith("sym:"):
+        k = gain_symbol_name(key[4:])
+        return f"{k} = {k}^T"
+    if key.startswith("commute:"):
+        a, b = (gain_symbol_name(x) for x in key[8:].split(","))
+        return f"{a} {b} = {b} {a}"
+    return key
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a derivation (see module docstring)."""
+
+    expr: object
+    justification: str
+    uses: tuple = ()
+    kind: str = "equal"
+    lhs: str = ""
+    multiplier: object = None
+    solution: object = None
+    robot: bool = True
+    verdict: str | None = None
+    detail: str = ""
+    counterexample: dict | None = None
+
+    def to_dict(self):
+        return {"lhs": self.lhs, "expr": str(self.expr), "latex": sp.latex(self.expr),
+                "justification": self.justification,
+                "assumptions": [describe_assumption(u) for u in self.uses],
+                "kind": self.kind, "verdict": self.verdict, "detail": self.detail,
+                "counterexample": self.counterexample}
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """A titled sequence of steps with the law they are derived under."""
+
+    title: str
+    steps: tuple
+    law: object = None
+    notes: tuple = field(default=())
+
+    @property
+    def verdict(self):
+        vs = [s.verdict for s in self.steps if s.kind != "given"]
+        if any(v is None for v in vs):
+            return INCONCLUSIVE
+        return worst(vs)
+
+    @property
+    def assumptions(self):
+        seen = []
+        for s in self.steps:
+            for u in s.uses:
+                if u not in seen:
+                    seen.append(u)
+        return seen
+
+    def replace_step(self, index, **changes):
+        """A copy with step ``index`` changed (for auditing a wrong step)."""
+        steps = list(self.steps)
+        steps[index] = replace(steps[index], verdict=None, detail="", counterexample=None, **changes)
+        return replace(self, steps=tuple(steps))
+
+
+def _scalar_list(m):
+    return [x for row in m for x in row]
+
+
+def _claim(step, prev, be, law):
+    """The list of scalars that must vanish for ``step`` to follow from ``prev``."""
+    cur = _scalar_list(evaluate(step.expr, be))
+    old = _scalar_list(evaluate(prev.expr, be))
+    if len(cur) != len(old):
+        return None, "shape differs from the previous step"
+    if step.kind == "equal":
+        return [a - b for a, b in zip(cur, old)], ""
+    if step.kind == "dt":
+        return [a - be.dt(b) for a, b in zip(cur, old)], ""
+    if step.kind == "closed_loop":
+        F = evaluate(law - C * qdot - B * qdot - g, be)  # D qddot = F
+        Dm = evaluate(D, be)
+        qdd = evaluate(qddot, be)
+        out = []
+        extra = []
+        for a, b in zip(cur, old):
+            coeff = be.qddot_coeffs(b)
+            lin = sum((coeff[i] * qdd[i][0] for i in range(be.n)), be.const(0))
+            if step.multiplier is not None:
+                y = evaluate(step.multiplier, be)
+                Dy = [sum((Dm[i][k] * y[k][0] for k in range(be.n)), be.const(0)) for i in range(be.n)]
+                extra += [Dy[i] - coeff[i] for i in range(be.n)]
+                sub = sum((y[i][0] * F[i][0] for i in range(be.n)), be.const(0))
+            else:
+                v = evaluate(step.solution, be)
+                Dv = [sum((Dm[i][k] * v[k][0] for k in range(be.n)), be.const(0)) for i in range(be.n)]
+                extra += [Dv[i] - F[i][0] for i in range(be.n)]
+                sub = sum((coeff[i] * v[i][0] for i in range(be.n)), be.const(0))
+            out.append(a - (b - lin + sub))
+        return out + extra, ""
+    raise ValueError(f"unknown step kind {step.kind!r}")
+
+
+_CACHE = {}
+
+
+def _generic(kind, n, uses, structures, setpoint):
+    """Generic backends depend only on their arguments: build each once per process."""
+    key = (kind, n, frozenset(uses), tuple(sorted(structures.items())), setpoint)
+    if key not in _CACHE:
+        if len(_CACHE) > 256:
+            _CACHE.clear()
+        _CACHE[key] = (SymbolicBackend(n, uses, structures, setpoint) if kind == "symbolic"
+                       else ProbeBackend(n, uses, structures, setpoint, seed=n))
+    return _CACHE[key]
+
+
+def _backends(uses, structures, setpoint, loop, include_robot, sizes=(1, 2, 3), probes=(4, 5)):
+    for n in sizes:
+        yield _generic("symbolic", n, uses, structures, setpoint)
+    for n in probes:
+        yield _generic("probe", n, uses, structures, setpoint)
+    if loop is not None and include_robot:
+        yield loop.backend(uses)
+
+
+def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5)):
+    """Check every step; returns a new :class:`Derivation` with verdicts.
+
+    Parameters
+    ----------
+    deriv : Derivation
+        The steps.
+    structures : dict
+        Gain name -> structure for the generic instances.
+    setpoint : bool
+        Whether q_d is constant.
+    loop : ClosedLoop, optional
+        The concrete closed loop (adds the robot instance).
+    """
+    steps = list(deriv.steps)
+    checked = []
+    for k, st in enumerate(steps):
+        if st.kind == "given" or k == 0:
+            checked.append(replace(st, verdict=None, detail="start"))
+            continue
+        prev = steps[k - 1]
+        verdict, detail, ce = HOLDS, [], None
+        for be in _backends(st.uses, structures, setpoint, loop, st.robot, sizes, probes):
+            try:
+                diffs, why = _claim(st, prev, be, deriv.law)
+            except TypeError as exc:
+                verdict, detail = INCONCLUSIVE, [f"cannot evaluate in {be.describe()}: {exc}"]
+                break
+            if diffs is None:
+                verdict, detail = FAILS, [why]
+                break
+            bad = next((x for x in diffs if not be.is_zero(x)), None)
+            if bad is not None:
+                verdict = FAILS
+                ce = be.witness(bad)
+                detail = [f"not an identity in the {be.describe()} instance"
+                          + (f" (residual {ce['value']} at a random exact point)" if "value" in ce else "")]
+                break
+            detail.append(be.describe())
+        if verdict == HOLDS:
+            detail = ["exact identity in: " + ", ".join(detail)]
+        checked.append(replace(st, verdict=verdict, detail="; ".join(detail), counterexample=ce))
+    return replace(deriv, steps=tuple(checked))

@@ -1,0 +1,286 @@
+"""Lyapunov analysis of a closed loop: derivations, Q, gain conditions, theorem.
+
+:func:`analyze` checks the closed-loop derivation and the Lyapunov
+derivation of the controller's candidate (every step, in the generic
+instances and on the concrete robot), evaluates the quadratic forms on the
+robot and its gains, derives the gain conditions (per joint when the gains
+are diagonal, exactly by LDL^T when they are numbers) and selects the
+theorem:
+
+* -Vdot positive definite in z = (e, edot): Lyapunov's direct method
+  (uniform asymptotic stability, valid for time-varying loops);
+* Vdot <= 0 only, constant q_d: LaSalle's invariance principle, with the
+  invariant set {qdot = 0} checked symbolically on the closed loop;
+* Vdot <= 0 only, q_d(t): LaSalle does not apply (the loop is time-varying,
+  the lecture's point); Barbalat's lemma is the route, its premises are
+  not machine-checked, so the verdict is inconclusive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from ..derivation.steps import check_derivation, describe_assumption
+from ..derivation.symbols import B, Kd, Kp, Kv, Lam
+from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult, worst
+
+__all__ = ["LyapunovAnalysis", "analyze", "lyapunov_matrix"]
+
+
+@dataclass(frozen=True)
+class LyapunovAnalysis:
+    """Everything :func:`analyze` found; see the module docstring."""
+
+    loop: object
+    candidate: object
+    closed_loop: object
+    lyapunov: object
+    Q: object
+    Q_robot: object
+    V_matrix: object
+    V_matrix_robot: object
+    P_L: object
+    conditions: tuple
+    assumptions: tuple
+    hypotheses: tuple
+    theorem: dict
+    verdict: str
+    notes: tuple = field(default=())
+
+    @property
+    def steps(self):
+        return self.closed_loop.steps + self.lyapunov.steps
+
+
+def _explicit(expr, loop, extra=None):
+    """A matrix expression with the robot's B and the loop's gains substituted."""
+    n = loop.n
+    subs = {B: loop.robot.B}
+    for name, G in loop.gains.items():
+        subs[sp.MatrixSymbol(name, sp.Symbol("n", integer=True, positive=True), sp.Symbol("n", integer=True, positive=True))] = G.matrix
+    subs.update(extra or {})
+    out = expr.xreplace(subs)
+    out = out.subs(sp.Symbol("n", integer=True, positive=True), n)
+    return sp.Matrix(sp.BlockMatrix(out.blocks.tolist()).as_explicit()) if isinstance(out, sp.BlockMatrix) \
+        else sp.Matrix(out.as_explicit())
+
+
+def _positivity(expr, robot):
+    """Decide expr > 0 from the symbols' signs (gains > 0, friction >= 0)."""
+    nonneg = {s: sp.Symbol(s.name, nonnegative=True) for s in expr.free_symbols if not s.is_positive}
+    fric = {s for b in robot.B.diagonal() for s in sp.sympify(b).free_symbols}  # safe: model expressions
+    e2 = expr.xreplace({s: t for s, t in nonneg.items() if s in fric})
+    return sp.factor(e2), e2.is_positive
+
+
+def _matrix_conditions(name, M, robot, diagonal):
+    """Conditions for M > 0: exact LDL^T (numbers) or per-joint minors (decoupled symbols)."""
+    from ..certify.exact import ldl
+
+    n2 = M.shape[0]
+    if not M.free_symbols:
+        res = ldl(M)
+        if res.positive_definite:
+            return [CheckResult(f"{name} > 0", HOLDS, f"exact LDL^T, pivots {[str(p) for p in res.pivots]}",
+                                "exact LDL^T")]
+        k = res.failing_index
+        return [CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0; "
+                            f"z = {[str(x) for x in res.witness]} gives z^T {name} z <= 0", "exact LDL^T",
+                            counterexample={"z": [str(x) for x in res.witness]})]
+    if not diagonal:
+        return [CheckResult(f"{name} > 0", INCONCLUSIVE,
+                            f"{name} couples the joints symbolically; give numeric gains to decide it exactly",
+                            "not decided")]
+    n = n2 // 2
+    out = []
+    for i in range(n):
+        blk = sp.Matrix([[M[i, i], M[i, n + i]], [M[n + i, i], M[n + i, n + i]]])
+        for label, minor in (("leading minor 1", blk[0, 0]), ("determinant", blk.det())):
+            f, pos = _positivity(sp.expand(minor), robot)
+            verdict = HOLDS if pos else INCONCLUSIVE
+            out.append(CheckResult(f"{name} joint {i + 1}: {label} {sp.sstr(f)} > 0", verdict,
+                                   "positive for positive gains and B >= 0" if pos else
+                                   "sign not implied by the gain signs alone", "Sylvester's criterion"))
+    return out
+
+
+def _gain_condition(name, M):
+    """M > 0 for a gain (product): exact LDL^T for numbers, entry signs for diagonal symbols."""
+    from ..certify.exact import ldl
+
+    if M != M.T:
+        return CheckResult(f"{name} > 0", FAILS, "not symmetric: the gains do not commute", "exact identity")
+    if not M.free_symbols:
+        res = ldl(M)
+        if res.positive_definite:
+            return CheckResult(f"{name} > 0", HOLDS, f"exact LDL^T, pivots {[str(p) for p in res.pivots]}",
+                               "exact LDL^T")
+        k = res.failing_index
+        return CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0", "exact LDL^T",
+                           counterexample={"z": [str(x) for x in res.witness]})
+    if M.is_diagonal():
+        if all(sp.sympify(x).is_positive for x in M.diagonal()):  # safe: sympy matrix entries
+            return CheckResult(f"{name} > 0", HOLDS, "diagonal with positive entries", "signs of the gains")
+    return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic coupled gains: assumed by their structure, "
+                       "give numbers to decide", "assumed")
+
+
+def lyapunov_matrix(loop, Q=None):
+    """P_L with A^T P_L + P_L A = -Q_L for the computed-torque error dynamics.
+
+    A = [[0, I], [-K_p, -K_v]] in z = (e, edot); Q_L = I by default. Solved
+    per joint when the gains are diagonal (symbolically), by an exact linear
+    solve when they are numbers; None for coupled symbolic gains.
+
+    Returns
+    -------
+    (P, A, Q) sympy matrices, or None.
+    """
+    n = loop.n
+    KpM, KvM = loop.gains["K_p"].matrix, loop.gains["K_v"].matrix
+    A = sp.BlockMatrix([[sp.zeros(n), sp.eye(n)], [-KpM, -KvM]]).as_explicit()
+    Q = sp.eye(2 * n) if Q is None else Q
+    diag = all(loop.gains[g].structure in ("scalar", "diagonal") for g in ("K_p", "K_v"))
+    if not diag and (KpM.free_symbols or KvM.free_symbols):
+        return None
+    Ps = sp.Matrix(2 * n, 2 * n, lambda i, j: sp.Symbol(f"_p{min(i, j)}_{max(i, j)}"))
+    if diag:
+        P = sp.zeros(2 * n)
+        for i in range(n):
+            idx = [i, n + i]
+            Ai = A.extract(idx, idx)
+            Qi = Q.extract(idx, idx)
+            Pi = Ps.extract(idx, idx)
+            sol = sp.solve(list(Ai.T * Pi + Pi * Ai + Qi), list(Pi.free_symbols), dict=True)[0]
+            Pi = Pi.xreplace(sol).applyfunc(sp.factor)
+            for a in range(2):
+                for b in range(2):
+                    P[idx[a], idx[b]] = Pi[a, b]
+    else:
+        eqs = list(A.T * Ps + Ps * A + Q)
+        sol = sp.solve(eqs, list(Ps.free_symbols), dict=True)[0]
+        P = Ps.xreplace(sol)
+    return P, A, Q
+
+
+def analyze(loop, candidate=None) -> LyapunovAnalysis:
+    """Check the derivations of a closed loop and conclude what they prove."""
+    ctrl = loop.controller
+    cand = ctrl.candidate(candidate)
+    structs = loop.structures()
+    cl = check_derivation(ctrl.closed_loop_derivation(), structures=structs, setpoint=loop.setpoint, loop=loop)
+    ly = check_derivation(ctrl.lyapunov_derivation(candidate), structures=structs, setpoint=loop.setpoint, loop=loop)
+    robot = loop.robot
+    diagonal = all(G.structure in ("scalar", "diagonal") for G in loop.gains.values())
+    conditions, notes, hypotheses = [], [], []
+    P_L = None
+    Q_robot = V_robot = None
+    if ctrl.name == "computed-torque":
+        res = lyapunov_matrix(loop)
+        if res is None:
+            conditions.append(CheckResult("P_L from the Lyapunov equation", INCONCLUSIVE,
+                                          "coupled symbolic gains: give numeric K_p, K_v", "not derived"))
+        else:
+            P_L, A, QL = res
+            resid = (A.T * P_L + P_L * A + QL).applyfunc(sp.cancel)
+            ok = resid == sp.zeros(*resid.shape)
+            conditions.append(CheckResult("A^T P_L + P_L A = -Q_L (Q_L = I)", HOLDS if ok else FAILS,
+                                          "exact identity" if ok else "residual not zero", "exact identity"))
+            conditions += _matrix_conditions("P_L", P_L, robot, diagonal)
+            Q_robot, V_robot = QL, P_L
+    elif cand.Q is not None:
+        Q_robot = _explicit(cand.Q, loop)
+        if cand.definite:
+            conditions += _matrix_conditions("Q", Q_robot, robot, diagonal)
+    if ctrl.name == "li-slotine":
+        # V = 1/2 w^T V_matrix w > 0 iff D > 0 and (Schur complement) 2 Lambda K_d > 0
+        conditions.append(_gain_condition("Lambda K_d (V positive definite, with D > 0)",
+                                          loop.gains["Lambda"].matrix * loop.gains["K_d"].matrix))
+    if ctrl.name == "pd-gravity":
+        conditions.append(_gain_condition("K_p (V positive definite, with D > 0)", loop.gains["K_p"].matrix))
+    if ctrl.name == "pd":
+        conditions.append(CheckResult("V positive definite about the equilibrium", INCONCLUSIVE,
+                                      "needs K_p > k_g, a bound of the gravity gradient over all q, which derive does not compute",
+                                      "not decided here"))
+    # hypotheses: cited commutations of symbolic gains that the structure does not imply
+    from ..control.gains import commute
+
+    for st in ly.steps:
+        for u in st.uses:
+            if u.startswith("commute:"):
+                a, b = u[8:].split(",")
+                c = commute(loop.gains[a], loop.gains[b])
+                text = describe_assumption(u)
+                if c is None and text not in hypotheses:
+                    hypotheses.append(f"{text} (assumed: the gains are symbolic and not known to commute)")
+                elif c is False:
+                    notes.append(f"{text} is false for these gains: the step that needs it fails")
+    theorem = _theorem(loop, cand, ly, conditions)
+    assumptions = []
+    for st in cl.steps + ly.steps:
+        for u in st.uses:
+            t = describe_assumption(u)
+            if t not in assumptions:
+                assumptions.append(t)
+    assumptions += ["B = diag(b_i) >= 0 (viscous friction)", "J = Jm G^2 constant (rotor inertia folded into D)"]
+    if not loop.setpoint:
+        assumptions.append("q_d(t) twice differentiable, with q_d, qdot_d, qddot_d bounded")
+        if theorem["name"].startswith("Lyapunov"):
+            assumptions.append("d_min I <= D(q) <= d_max I for all q (V decrescent; bounded inertia, not certified by derive)")
+    verdicts = [s.verdict for s in cl.steps[1:] + ly.steps[1:]] + [c.verdict for c in conditions] + [theorem["verdict"]]
+    return LyapunovAnalysis(loop, cand, cl, ly, cand.Q, Q_robot, cand.V_matrix, V_robot, P_L, tuple(conditions),
+                            tuple(assumptions), tuple(hypotheses), theorem, worst(verdicts), tuple(notes))
+
+
+def _theorem(loop, cand, ly, conditions):
+    steps_ok = all(s.verdict == HOLDS for s in ly.steps[1:])
+    if cand.definite:
+        conds = worst(c.verdict for c in conditions) if conditions else HOLDS
+        verdict = HOLDS if steps_ok and conds == HOLDS else (FAILS if not steps_ok or conds == FAILS else INCONCLUSIVE)
+        return {"name": "Lyapunov's direct method",
+                "statement": "V is positive definite and decrescent and -Vdot = z^T Q z is positive definite: "
+                             "z = (e, edot) = 0 is uniformly (exponentially) asymptotically stable; valid for "
+                             "time-varying loops, no LaSalle argument needed",
+                "verdict": verdict}
+    if loop.setpoint:
+        inv = _invariant_set(loop)
+        verdict = HOLDS if steps_ok and inv.verdict == HOLDS else (FAILS if not steps_ok or inv.verdict == FAILS
+                                                                    else INCONCLUSIVE)
+        return {"name": "LaSalle's invariance principle",
+                "statement": "autonomous loop (constant q_d), Vdot = -qdot^T (B + K_d) qdot <= 0; the largest "
+                             "invariant set in {Vdot = 0} is examined on the closed loop",
+                "invariant_set": inv.detail, "invariant_verdict": inv.verdict, "verdict": verdict}
+    return {"name": "not concluded (Barbalat's lemma is the route)",
+            "statement": "Vdot <= 0 only, and the loop is time-varying (q_d(t)): LaSalle's invariance principle "
+                         "does not apply. Barbalat's lemma (V bounded below, Vdot <= 0, Vddot bounded) gives "
+                         "Vdot -> 0, hence r -> 0 and e, edot -> 0; its premises (bounded q_d derivatives and "
+                         "D) are not machine-checked here",
+            "verdict": INCONCLUSIVE}
+
+
+def _invariant_set(loop):
+    """With qdot = 0 (so qddot = 0) the closed loop forces e = 0 exactly when its residual is K_p e."""
+    from ..derivation.backends import evaluate
+    from ..derivation.symbols import e as e_sym
+
+    ctrl = loop.controller
+    be = loop.backend(())
+    R = be.ring
+    res = evaluate(ctrl.closed_loop[-1].expr, be)
+    KpE = evaluate(Kp * e_sym, be)
+    zero = {f"qd{i + 1}": 0 for i in range(loop.n)} | {f"qdd{i + 1}": 0 for i in range(loop.n)}
+    diff = [R.reduce(res[i][0].subs(zero) - KpE[i][0]) for i in range(loop.n)]
+    if all(d.is_zero() for d in diff):
+        return CheckResult("invariant set", HOLDS,
+                           "qdot = 0 reduces the closed loop to K_p e = 0, so e = 0 (K_p nonsingular): "
+                           "the invariant set is {e = 0, qdot = 0}", "exact identity")
+    from ..models.manipulator import _recombine
+
+    extra = [_recombine(R.to_expr(d)) for d in diff]
+    return CheckResult("invariant set", FAILS,
+                       f"qdot = 0 reduces the closed loop to K_p e + {sp.sstr(sp.Matrix(extra).T)}^T = 0, which "
+                       "does not force e = 0: the loop converges to the equilibria of that equation "
+                       "(shifted by gravity), not to q_d", "exact identity",
+                       counterexample={"residual_at_e0": [str(x) for x in extra]})
