@@ -10,6 +10,7 @@ stderr and exit code 2; a traceback is a bug.
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 import click
@@ -20,7 +21,21 @@ FORMATS = ("text", "markdown", "latex", "json")
 
 
 class _Group(click.Group):
-    """Turns library errors into one-line messages with exit code 2."""
+    """Turns library and usage errors into one-line messages with exit code 2."""
+
+    def main(self, args=None, prog_name=None, **kwargs):
+        try:
+            return super().main(args=args, prog_name=prog_name, standalone_mode=False, **kwargs)
+        except click.exceptions.Exit as exc:
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            msg = " ".join(exc.format_message().split())
+            hint = f" (see {exc.ctx.command_path} --help)" if getattr(exc, "ctx", None) else ""
+            click.echo(f"lyapkit: error: {msg}{hint}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("lyapkit: aborted", err=True)
+            sys.exit(1)
 
     def invoke(self, ctx):
         try:
@@ -203,7 +218,13 @@ def _parse_state(items, n):
             raise InputError(f"--at {name}: expected q=... or qd=...")
         if name in state:
             raise InputError(f"--at {name}: given twice")
-        state[name] = [float(v) for v in parse_vector(value, n, what=f"--at {name}")]
+        vals = []
+        for v in parse_vector(value, n, what=f"--at {name}"):
+            x = complex(v.evalf()) if v.is_number else None
+            if x is None or x.imag != 0 or not math.isfinite(x.real):
+                raise InputError(f"--at {name}: {v} is not a finite real number")
+            vals.append(x.real)
+        state[name] = vals
     if "q" not in state:
         raise InputError("--at: q=... is required when evaluating at a state")
     state.setdefault("qd", [0.0] * n)

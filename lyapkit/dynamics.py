@@ -23,7 +23,7 @@ import sympy as sp
 
 from .algebra import TrigRing
 from .errors import InputError, ModelError
-from .models.chain import PRISMATIC, REVOLUTE, Chain
+from .models.chain import PRISMATIC, REVOLUTE, Chain, check_magnitude, validate_chain
 from .models.transforms import exact_cos_sin
 
 __all__ = ["derive_dynamics", "resolve_params", "world_kinematics"]
@@ -80,7 +80,10 @@ def resolve_params(chain: Chain, overrides=None) -> dict:
         val = sp.Rational(val) if isinstance(val, (int, str)) else val
         if not getattr(val, "is_Rational", False):
             raise InputError(f"--param {name}: expected an exact number, got {val}")
+        check_magnitude(val, f"--param {name}")
         values[by_name[name]] = val
+    if overrides:
+        validate_chain(chain, values, f"{chain.source or chain.name} with --param")
     return values
 
 

@@ -585,27 +585,26 @@ def test_bad_input(mode, key, bad_runs, inputs):
 
 @pytest.mark.parametrize("mode, key", _cases(USAGE, USAGE_INPROCESS))
 def test_usage_error(mode, key, bad_runs, inputs):
-    """click's usage errors (its own multi-line format): exit 2, the option named, nothing on stdout."""
+    """click's usage errors: exit 2, one line naming the option, nothing on stdout."""
     args, patterns = {**USAGE_INPROCESS, **USAGE}[key]
     run = _run(mode, args, bad_runs, inputs, key)
     assert "Traceback" not in run.stderr, run.stderr
     assert run.code == 2
     assert run.stdout == ""
-    assert "Error:" in run.stderr
+    assert run.stderr.startswith("lyapkit: error:") and run.stderr.count("\n") == 1, run.stderr
     for pattern in patterns:
         assert re.search(pattern, run.stderr), (pattern, run.stderr)
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.parametrize("key", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=v[2]))
-                                 for k, v in BUGS.items()])
-def test_bad_input_library_bugs(key, inputs):
+@pytest.mark.parametrize("key", list(BUGS))
+def test_bad_input_once_library_bugs(key, inputs):
+    """Cases that were tracebacks or wrong exit codes (the reason strings record what was wrong)."""
     args, patterns, _ = BUGS[key]
     assert_input_error(run_inprocess(expand(args, inputs)), patterns)
 
 
-@pytest.mark.parametrize("key", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=v[2]))
-                                 for k, v in HUGE.items()])
+@pytest.mark.parametrize("key", list(HUGE))
 def test_huge_exact_numbers_do_not_crash(key, inputs):
     args, names, _ = HUGE[key]
     run = run_inprocess(expand(args, inputs))

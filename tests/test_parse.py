@@ -39,6 +39,24 @@ def test_numbers_are_exact(text, expected):
     assert not _floats(value)
 
 
+def test_numbers_from_toml_are_read_from_their_shortest_text():
+    assert parse_number(0.1) == sp.Rational(1, 10)
+    assert parse_number(1e-5) == sp.Rational(1, 100000)
+    assert parse_number(20) == 20
+    with pytest.raises(InputError, match="--param m1: expected a finite number, got inf"):
+        parse_number(float("inf"), what="--param m1")
+    with pytest.raises(InputError, match="expected text, got NoneType"):
+        parse_number(None)
+
+
+def test_trig_of_awkward_angles_stays_unevaluated():
+    # sympy would spend ~0.5 s writing tan(pi/240) in radicals
+    start = time.perf_counter()
+    assert parse_number("tan(pi/240)") == sp.tan(sp.pi / 240, evaluate=False)
+    assert time.perf_counter() - start < 0.2
+    assert parse_number("cos(pi/2) + sin(pi/4)") == sp.sqrt(2) / 2
+
+
 def test_expressions_with_names():
     assert parse_expr("2*m1 + m2", NAMES) == 2 * m1 + m2
     assert parse_expr("m1*x**2/2 - 0.5", NAMES) == m1 * x**2 / 2 - sp.Rational(1, 2)

@@ -15,6 +15,8 @@ __all__ = ["Body", "Chain", "REVOLUTE", "PRISMATIC", "BUILTIN_ROBOTS", "load_cha
 def load_chain(source, *, rotor_inertia=True):
     """The :class:`Chain` of a built-in name, a ``.toml`` or a ``.urdf`` path."""
     src = str(source)
+    if not src.strip():
+        raise InputError("ROBOT: empty robot name (give a built-in name, a .toml or a .urdf file)")
     if src.endswith(".toml"):
         from .robotfile import load_robot_file
 

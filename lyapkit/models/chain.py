@@ -22,7 +22,10 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-__all__ = ["Body", "Chain", "REVOLUTE", "PRISMATIC"]
+__all__ = ["Body", "Chain", "REVOLUTE", "PRISMATIC", "validate_link", "validate_chain", "check_magnitude"]
+
+#: physical parameters beyond this magnitude are refused as input errors
+MAX_MAGNITUDE = 10**15
 
 REVOLUTE = "revolute"
 PRISMATIC = "prismatic"
@@ -115,3 +118,45 @@ class Chain:
     def n(self) -> int:
         """Number of joints (degrees of freedom)."""
         return len(self.bodies)
+
+
+def check_magnitude(value, where):
+    """Refuse parameter values that are not finite or absurdly large."""
+    from ..errors import InputError
+
+    if value.is_Rational and abs(value) > MAX_MAGNITUDE:
+        raise InputError(f"{where}: value {float(value):.3g} is out of range (|value| <= 1e15)")
+
+
+def validate_link(mass, inertia, params, where, problems):
+    """Physical checks of one link at given parameter values (exact); appends messages."""
+    m = mass.subs(params)
+    if m.is_number and m < 0:
+        problems.append(f"{where}: negative mass {m}")
+    I = inertia.subs(params)
+    if all(e.is_number for e in I):
+        minors = [I[0, 0], I[1, 1], I[2, 2],
+                  I[0, 0] * I[1, 1] - I[0, 1] ** 2, I[1, 1] * I[2, 2] - I[1, 2] ** 2,
+                  I[0, 0] * I[2, 2] - I[0, 2] ** 2, I.det()]
+        if any(v < 0 for v in minors):
+            import numpy as np
+
+            ev = min(np.linalg.eigvalsh(np.array(I.tolist(), dtype=float)))
+            problems.append(f"{where}: inertia matrix is not positive semidefinite (eigenvalue {ev:.3g})")
+
+
+def validate_chain(chain, values, where):
+    """Validate every link with the given parameter values; raise ModelError listing all failures."""
+    from ..errors import ModelError
+
+    problems = []
+    for i, b in enumerate(chain.bodies, start=1):
+        validate_link(b.mass, b.inertia, values, f"{where}: link {i} ({b.name})", problems)
+        J = b.reflected_inertia.subs(values)
+        if J.is_number and J < 0:
+            problems.append(f"{where}: link {i} ({b.name}): negative rotor inertia {J}")
+        f = sp.sympify(b.friction).subs(values)  # safe: model expression
+        if f.is_number and f < 0:
+            problems.append(f"{where}: link {i} ({b.name}): negative viscous friction {f}")
+    if problems:
+        raise ModelError("; ".join(problems))

@@ -39,7 +39,8 @@ import sympy as sp
 
 from ..errors import InputError, ModelError
 from ..parse import parse_expr
-from .chain import PRISMATIC, REVOLUTE
+from .chain import check_magnitude
+from .chain import PRISMATIC, REVOLUTE, validate_link
 from .dh import MODIFIED, STANDARD, DHRow, chain_from_dh
 
 __all__ = ["load_robot_file", "parse_robot_toml"]
@@ -49,8 +50,15 @@ _JOINT_KEYS = {"type", "name", "a", "alpha", "d", "theta", "mass", "com", "inert
                "gear_ratio", "friction", "motor_friction", "limits"}
 
 
+class _NonFinite(ValueError):
+    pass
+
+
 def _exact_float(text):
-    f = Fraction(text)
+    try:
+        f = Fraction(text)
+    except ValueError:
+        raise _NonFinite(text) from None
     return sp.Rational(f.numerator, f.denominator)
 
 
@@ -72,6 +80,8 @@ def parse_robot_toml(text, source="<string>"):
         data = tomllib.loads(text, parse_float=_exact_float)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: malformed TOML: {str(exc).splitlines()[0]}") from None
+    except _NonFinite as exc:
+        raise InputError(f"{source}: '{exc}' is not a finite number") from None
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
@@ -91,8 +101,9 @@ def parse_robot_toml(text, source="<string>"):
             raise InputError(f"{source}: params: '{pname}' is not a valid parameter name")
         sym = sp.Symbol(pname, real=True)
         val = _value(pval, {}, f"{source}: params.{pname}")
-        if val.free_symbols:
-            raise InputError(f"{source}: params.{pname}: the default value must be a number")
+        if val.free_symbols or not val.is_Rational:
+            raise InputError(f"{source}: params.{pname}: the default value must be an exact number")
+        check_magnitude(val, f"{source}: params.{pname}")
         params[sym] = val
         names[pname] = sym
 
@@ -140,7 +151,7 @@ def parse_robot_toml(text, source="<string>"):
         mass = row.get("mass", sp.Integer(0))
         gear = row.get("gear_ratio", sp.Integer(1))
         friction = row.get("friction", sp.Integer(0)) + row.get("motor_friction", sp.Integer(0)) * gear**2
-        _validate_link(mass, inertia, params, f"{source}: link {i}", problems)
+        validate_link(mass, inertia, params, f"{source}: link {i}", problems)
         rows.append(DHRow(kind=kind, a=row.get("a", 0), alpha=row.get("alpha", 0), d=row.get("d", 0),
                           theta=row.get("theta", 0), mass=mass, com=com, inertia=inertia,
                           motor_inertia=row.get("motor_inertia", sp.Integer(0)), gear_ratio=gear,
@@ -178,20 +189,3 @@ def _inertia(raw, conv, where):
         xx, yy, zz, xy, yz, xz = v
         return sp.Matrix([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
     raise InputError(f"{where}: expected [Ixx, Iyy, Izz], [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] or a 3x3 matrix")
-
-
-def _validate_link(mass, inertia, params, where, problems):
-    """Physical checks at the parameters' default values (exact)."""
-    m = mass.subs(params)
-    if m.is_number and m < 0:
-        problems.append(f"{where}: negative mass {m}")
-    I = inertia.subs(params)
-    if all(e.is_number for e in I):
-        minors = [I[0, 0], I[1, 1], I[2, 2],
-                  I[0, 0] * I[1, 1] - I[0, 1] ** 2, I[1, 1] * I[2, 2] - I[1, 2] ** 2,
-                  I[0, 0] * I[2, 2] - I[0, 2] ** 2, I.det()]
-        if any(v < 0 for v in minors):
-            import numpy as np
-
-            ev = min(np.linalg.eigvalsh(np.array(I.tolist(), dtype=float)))
-            problems.append(f"{where}: inertia matrix is not positive semidefinite (eigenvalue {ev:.3g})")

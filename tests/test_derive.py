@@ -1,0 +1,176 @@
+"""Controllers, closed loops and machine-checked Lyapunov derivations.
+
+The Li-Slotine analysis is the lecture's (shared/seeds/000_*.txt, slides at
+00:11-00:28): error dynamics D rdot + (C + B + K_d) r = 0 with
+r = edot + Lambda e, V = 1/2 r^T D r + e^T Lambda K_d e and
+Vdot = -z^T Q z, Q = [[Lambda (B + K_d) Lambda, Lambda B], [B Lambda, B + K_d]].
+"""
+
+from __future__ import annotations
+
+import pytest
+import sympy as sp
+
+import lyapkit as lk
+from lyapkit.control import close_loop, get_controller, numeric_gain
+from lyapkit.derivation import check_derivation
+from lyapkit.derivation.symbols import B, D, Ddot, Kd, Lam, e, edot, r, rdot
+from lyapkit.lyapunov import analyze, lyapunov_matrix
+
+
+@pytest.fixture(scope="module")
+def planar2():
+    return lk.load_robot("planar2")
+
+
+@pytest.fixture(scope="module")
+def li_slotine(planar2):
+    return analyze(close_loop(planar2, "li-slotine"))
+
+
+def _non_christoffel(robot):
+    S = {str(s): s for s in robot.params}
+    h = -S["m2"] * S["l1"] * S["lc2"] * sp.sin(robot.q[1])
+    qd1, qd2 = robot.qd
+    return sp.Matrix([[2 * h * qd2, h * qd2], [-h * qd1, 0]])
+
+
+def test_li_slotine_reproduces_the_lecture(li_slotine):
+    a = li_slotine
+    assert a.verdict == "holds"
+    assert all(s.verdict == "holds" for s in a.steps if s.kind != "given")
+    assert a.closed_loop.steps[-1].expr == D * rdot + (lk.control.controllers.C + B + Kd) * r
+    lecture_Q = sp.BlockMatrix([[Lam * (B + Kd) * Lam, Lam * B], [B * Lam, B + Kd]])
+    assert a.Q == lecture_Q
+    # every step was checked generically and on the robot
+    for s in a.lyapunov.steps[1:]:
+        assert "symbolic n = 3" in s.detail and "probe n = 5" in s.detail and "robot planar2" in s.detail
+    # the robot's Q with symbolic diagonal gains (planar2 has no friction)
+    kd1, kd2, l1, l2 = (sp.Symbol(s, positive=True) for s in ("kd1", "kd2", "lambda1", "lambda2"))
+    assert a.Q_robot == sp.diag(kd1 * l1**2, kd2 * l2**2, kd1, kd2)
+    assert a.theorem["name"] == "Lyapunov's direct method"
+
+
+def test_V_matrix_is_the_lecture_block_form(li_slotine):
+    half = sp.Rational(1, 2)
+    assert li_slotine.V_matrix == half * sp.BlockMatrix([[D, D * Lam], [Lam * D, Lam * D * Lam + 2 * Lam * Kd]])
+
+
+def test_generic_form_holds_without_a_robot():
+    for name in ("pd", "pd-gravity", "computed-torque", "li-slotine"):
+        c = get_controller(name)
+        for cand in c.candidates:
+            d = check_derivation(c.lyapunov_derivation(cand), structures=c.default_structures,
+                                 setpoint=c.setpoint_only)
+            assert d.verdict == "holds", (name, cand, [(s.justification, s.detail) for s in d.steps])
+
+
+def test_planted_transcript_error_r_equals_e_plus_lambda_edot_fails(planar2):
+    loop = close_loop(planar2, "li-slotine")
+    c = loop.controller
+    half = sp.Rational(1, 2)
+    # the transcript expands V with r = e + lambda edot
+    bad = c.lyapunov_derivation()
+    steps = list(bad.steps)
+    wrong = lk.derivation.Step(half * (e + Lam * edot).T * D * (e + Lam * edot) + e.T * Lam * Kd * e,
+                               "expand r (transcript: r = e + lambda edot)", ())
+    bad = lk.derivation.Derivation(bad.title, (steps[0], wrong), bad.law)
+    d = check_derivation(bad, structures=loop.structures(), setpoint=False, loop=loop)
+    assert d.steps[1].verdict == "fails"
+    assert d.steps[1].counterexample and "value" in d.steps[1].counterexample
+
+
+def test_planted_dropped_factor_two_fails(planar2):
+    loop = close_loop(planar2, "li-slotine")
+    d = loop.controller.lyapunov_derivation()
+    bad = d.replace_step(1, expr=r.T * D * rdot + sp.Rational(1, 2) * r.T * Ddot * r + e.T * Lam * Kd * edot)
+    out = check_derivation(bad, structures=loop.structures(), setpoint=False, loop=loop)
+    assert out.steps[1].verdict == "fails"
+    assert "not an identity" in out.steps[1].detail
+    # the next step, written with the factor 2, no longer follows from the wrong one; later ones do
+    assert out.steps[2].verdict == "fails"
+    assert [s.verdict for s in out.steps[3:]] == ["holds"] * (len(out.steps) - 3)
+
+
+def test_non_christoffel_C_breaks_li_slotine_but_not_pd_gravity(planar2):
+    Cp = _non_christoffel(planar2)
+    ls = analyze(close_loop(planar2, "li-slotine", C=Cp))
+    skew = [s for s in ls.lyapunov.steps if "skew" in s.justification][0]
+    assert skew.verdict == "fails" and "robot planar2" in skew.detail
+    assert ls.verdict == "fails"
+    pdg = analyze(close_loop(planar2, "pd-gravity", C=Cp))
+    assert pdg.verdict == "holds"
+    assert pdg.theorem["name"] == "LaSalle's invariance principle"
+
+
+def test_non_commuting_full_gains_do_not_claim_stability(planar2):
+    loop = close_loop(planar2, "li-slotine", {"Kd": "[[20, 1], [1, 10]]", "Lambda": "[[5, 2], [2, 3]]"})
+    assert loop.gains["K_d"].structure == "symmetric"
+    a = analyze(loop)
+    product_rule = a.lyapunov.steps[1]
+    assert product_rule.verdict == "fails"
+    assert a.verdict == "fails"
+    assert any("Lambda Kd = Kd Lambda is false" in n for n in a.notes)
+
+
+def test_symmetric_symbolic_gains_surface_the_commutation_hypothesis(planar2):
+    a = analyze(close_loop(planar2, "li-slotine", structures={"Kd": "symmetric", "Lambda": "symmetric"}))
+    assert a.lyapunov.steps[1].verdict == "holds"
+    assert any("Lambda Kd = Kd Lambda" in h for h in a.hypotheses)
+    diag = analyze(close_loop(planar2, "li-slotine"))
+    assert diag.hypotheses == ()
+
+
+def test_theorem_selection(planar2):
+    pdg = analyze(close_loop(planar2, "pd-gravity"))
+    assert pdg.theorem["name"] == "LaSalle's invariance principle" and pdg.verdict == "holds"
+    assert "{e = 0, qdot = 0}" in pdg.theorem["invariant_set"]
+    tracking_r = analyze(close_loop(planar2, "li-slotine"), "r-only")
+    assert "LaSalle" in tracking_r.theorem["statement"] and "does not apply" in tracking_r.theorem["statement"]
+    assert "Barbalat" in tracking_r.theorem["name"]
+    assert tracking_r.verdict == "inconclusive"
+    # without gravity compensation, qdot = 0 does not force e = 0
+    pd = analyze(close_loop(planar2, "pd"))
+    assert pd.theorem["invariant_verdict"] == "fails"
+    assert pd.verdict == "fails"
+
+
+def test_pd_without_gravity_is_fine_when_there_is_no_gravity():
+    robot = lk.load_robot("planar2", {"g": 0}, symbolic=False)
+    pd = analyze(close_loop(robot, "pd"))
+    assert pd.theorem["invariant_verdict"] == "holds"
+
+
+@pytest.mark.parametrize("gains", [{}, {"Kp": "diag(100, 50)", "Kv": "20"}, {"Kp": "[[40, 3], [3, 20]]", "Kv": "9"}])
+def test_computed_torque_lyapunov_equation_is_exact(planar2, gains):
+    loop = close_loop(planar2, "computed-torque", gains)
+    P, A, Q = lyapunov_matrix(loop)
+    assert (A.T * P + P * A + Q).applyfunc(sp.cancel) == sp.zeros(4)
+    assert P == P.T
+    a = analyze(loop)
+    assert a.verdict == "holds"
+
+
+def test_indefinite_numeric_gain_fails_the_conditions(planar2):
+    a = analyze(close_loop(planar2, "li-slotine", {"Kd": "diag(50, -1)", "Lambda": "5"}))
+    assert a.verdict == "fails"
+    failing = [c for c in a.conditions if c.verdict == "fails"]
+    assert failing and "z" in failing[0].counterexample
+
+
+def test_gain_structures_and_bad_gains(planar2):
+    assert numeric_gain("K_d", sp.Integer(20), 2).structure == "scalar"
+    assert numeric_gain("K_d", sp.diag(1, 2), 2).structure == "diagonal"
+    assert numeric_gain("K_d", sp.Matrix([[1, 2], [3, 4]]), 2).structure == "full"
+    with pytest.raises(lk.InputError, match="expected 2x2"):
+        close_loop(planar2, "li-slotine", {"Kd": "eye(3)"})
+    with pytest.raises(lk.InputError, match="has no gain 'Kp'"):
+        close_loop(planar2, "li-slotine", {"Kp": "1"})
+    with pytest.raises(lk.InputError, match="unknown controller"):
+        get_controller("lqr")
+
+
+def test_puma560_li_slotine_concrete():
+    a = analyze(close_loop(lk.load_robot("puma560"), "li-slotine", {"Kd": "50", "Lambda": "5"}))
+    assert a.verdict == "holds"
+    assert all("robot puma560" in s.detail for s in a.lyapunov.steps[1:])
