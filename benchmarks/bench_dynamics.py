@@ -547,6 +547,10 @@ def machine_info():
     try:
         commit = subprocess.run(["git", "-C", str(HERE.parent), "rev-parse", "--short", "HEAD"],
                                 capture_output=True, text=True, check=True).stdout.strip()
+        changed = subprocess.run(["git", "-C", str(HERE.parent), "diff", "--name-only", "HEAD", "--", "lyapkit"],
+                                 capture_output=True, text=True, check=True).stdout.split()
+        if changed:
+            commit += f" + uncommitted changes to {len(changed)} file(s) under lyapkit/"
     except (OSError, subprocess.CalledProcessError):
         commit = "unknown"
     print("Machine")

@@ -85,8 +85,9 @@ def derive_document(analysis) -> Document:
     if a.notes:
         res.append(List(tuple(a.notes)))
     th = a.theorem
+    status = "" if th["verdict"] == "holds" else f" Not established here ({th['verdict']}): see the failing checks above."
     res.append(Paragraph(f"Theorem: {th['name']}. {th['statement']}."
-                         + (f" Invariant set: {th['invariant_set']}" if th.get("invariant_set") else "")))
+                         + (f" Invariant set: {th['invariant_set']}" if th.get("invariant_set") else "") + status))
     res.append(Paragraph(f"Verdict: {_MARK[a.verdict]} {a.verdict}."))
     return Document(f"Derivation: {ctrl.name} on {robot.name}", (intro, closed, lyap, Section("Result", tuple(res))))
 
