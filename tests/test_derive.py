@@ -44,7 +44,7 @@ def test_li_slotine_reproduces_the_lecture(li_slotine):
     assert a.Q == lecture_Q
     # every step was checked generically and on the robot
     for s in a.lyapunov.steps[1:]:
-        assert "symbolic n = 3" in s.detail and "probe n = 5" in s.detail and "robot planar2" in s.detail
+        assert "symbolic n = 1, 2, 3" in s.detail and "probe n = 4, 5" in s.detail and "robot planar2" in s.detail
     # the robot's Q with symbolic diagonal gains (planar2 has no friction)
     kd1, kd2, l1, l2 = (sp.Symbol(s, positive=True) for s in ("kd1", "kd2", "lambda1", "lambda2"))
     assert a.Q_robot == sp.diag(kd1 * l1**2, kd2 * l2**2, kd1, kd2)

@@ -155,6 +155,17 @@ def _claim(step, prev, be, law):
 _CACHE = {}
 
 
+def _summary(instances):
+    """'symbolic n = 1, 2, 3; exact rational probe n = 4, 5; robot planar2'."""
+    groups = {}
+    for text in instances:
+        head, sep, tail = text.rpartition(" n = ")
+        key, val = (head, tail) if sep else (text, None)
+        groups.setdefault(key, []).append(val)
+    return "; ".join(k if vals == [None] else f"{k} n = {', '.join(v for v in vals if v)}"
+                     for k, vals in groups.items())
+
+
 def _generic(kind, n, uses, structures, setpoint):
     """Generic backends depend only on their arguments: build each once per process."""
     key = (kind, n, frozenset(uses), tuple(sorted(structures.items())), setpoint)
@@ -215,6 +226,6 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
                 break
             detail.append(be.describe())
         if verdict == HOLDS:
-            detail = ["exact identity in: " + ", ".join(detail)]
+            detail = ["exact identity: " + _summary(detail)]
         checked.append(replace(st, verdict=verdict, detail="; ".join(detail), counterexample=ce))
     return replace(deriv, steps=tuple(checked))

@@ -30,9 +30,11 @@ def builtin_path(name: str) -> Path:
 @lru_cache(maxsize=None)
 def builtin_chain(name: str):
     """The :class:`Chain` of a built-in robot (cached; chains are immutable)."""
+    from dataclasses import replace
+
     from .robotfile import load_robot_file
 
-    return load_robot_file(builtin_path(name))
+    return replace(load_robot_file(builtin_path(name)), source=f"built-in ({name}.toml)")
 
 
 def planar2_chain():

@@ -92,6 +92,13 @@ def derive_document(analysis) -> Document:
     return Document(f"Derivation: {ctrl.name} on {robot.name}", (intro, closed, lyap, Section("Result", tuple(res))))
 
 
+def _flat(M):
+    """One-line text of a (block) matrix expression."""
+    if isinstance(M, sp.BlockMatrix):
+        return str(M.blocks.tolist())
+    return str(M)
+
+
 def derive_dict(analysis) -> dict:
     """JSON form of a derivation (stable keys, see README)."""
     a = analysis
@@ -118,7 +125,7 @@ def derive_dict(analysis) -> dict:
         "steps": steps,
         "V": str(ly[0].expr),
         "Vdot": str(ly[-1].expr),
-        "Q": None if a.Q is None else str(a.Q),
+        "Q": None if a.Q is None else _flat(a.Q),
         "Q_robot": None if a.Q_robot is None else [[str(x) for x in row] for row in a.Q_robot.tolist()],
         "P_L": None if a.P_L is None else [[str(x) for x in row] for row in a.P_L.tolist()],
         "conditions": [c.to_dict() for c in a.conditions],
