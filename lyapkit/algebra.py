@@ -214,16 +214,34 @@ class TrigRing:
         raise ModelError(f"cannot treat {e} as a trigonometric polynomial in the joint variables")
 
     def to_expr(self, p):
-        """Convert back to a sympy expression in cos(q_i), sin(q_i), ..."""
+        """Convert back to a sympy expression in cos(q_i), sin(q_i), ...
+
+        The monomials of a reduced polynomial are distinct, so the sympy
+        sum and products are assembled directly in sympy's canonical order
+        (``_mulsort``/``_addsort``) instead of through ``Add``/``Mul``
+        flattening, which is quadratic in the number of terms.
+        """
+        from sympy.core.add import _addsort
+        from sympy.core.mul import _mulsort
+
         terms = []
         gens = self._gen_expr
         for monom, coeff in zip(p.monoms(), p.coeffs()):
-            factors = [sp.Rational(int(coeff.p), int(coeff.q))]
-            for g, e in zip(gens, monom):
-                if e:
-                    factors.append(g if e == 1 else g**e)
-            terms.append(sp.Mul(*factors))
-        return sp.Add(*terms)
+            factors = [g if e == 1 else sp.Pow(g, e) for g, e in zip(gens, monom) if e]
+            c = sp.Rational(int(coeff.p), int(coeff.q))
+            if not factors:
+                terms.append(c)
+                continue
+            _mulsort(factors)
+            if c != 1:
+                factors.insert(0, c)
+            terms.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
+        if not terms:
+            return sp.Integer(0)
+        if len(terms) == 1:
+            return terms[0]
+        _addsort(terms)
+        return sp.Add._from_args(terms)
 
     def evaluate(self, p, q=None, qd=None, qdd=None, params=None):
         """Exact value of p at a point; q given as exact (cos, sin) pairs or values.

@@ -174,6 +174,8 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
     structs = {}
     for item in structures:
         name, value = parse_assignment(item, what="--structure")
+        if name in structs:
+            raise InputError(f"--structure {name}: given twice")
         structs[name] = value
     C_user = _parse_coriolis(coriolis, model) if coriolis else None
     loop = close_loop(model, ctrl, gain_values, structures=structs, trajectory=trajectory, C=C_user)
@@ -200,8 +202,6 @@ def _parse_coriolis(text, model):
     if not isinstance(C, sp.MatrixBase) or C.shape != (model.n, model.n):
         shape = "a scalar" if not isinstance(C, sp.MatrixBase) else f"{C.shape[0]}x{C.shape[1]}"
         raise InputError(f"--coriolis: expected a {model.n}x{model.n} matrix for {model.name}, got {shape}")
-    if not model.symbolic:
-        C = C.subs(model.params)
     return sp.Matrix(C)
 
 

@@ -134,7 +134,6 @@ def world_kinematics(ring, chain, subs=None):
 
 def _jacobian_columns(ring, frames, i, com):
     """Body-frame linear and angular Jacobian columns of body i's centre of mass."""
-    z = ring.zero
     cols_v, cols_w = {}, {}
     for j, (Rr, pr) in frames.relative(i).items():
         zj = [Rr[2][0], Rr[2][1], Rr[2][2]]  # R^T e_z: joint axis in body-i coordinates
@@ -144,7 +143,6 @@ def _jacobian_columns(ring, frames, i, com):
         # joint origin in body-i coordinates is -R^T p; lever = com - origin
         lever = [ring.reduce(com[k] + Rr[0][k] * pr[0] + Rr[1][k] * pr[1] + Rr[2][k] * pr[2]) for k in range(3)]
         cols_v[j], cols_w[j] = _cross(ring, zj, lever), zj
-    del z
     return cols_v, cols_w
 
 
@@ -160,7 +158,9 @@ def derive_dynamics(chain: Chain, params=None, *, symbolic=None, name=None):
     symbolic : bool, optional
         Keep the parameters as symbols (default for n <= 3) or substitute
         their numeric values before deriving (default for larger robots; much
-        faster, the only practical choice for a 6-DOF arm).
+        faster, the only practical choice for a 6-DOF arm). Parameters given
+        in ``params`` are substituted either way: pinning a value is asking
+        for it.
     name : str, optional
         Name to give the model (defaults to the chain's).
 
@@ -184,9 +184,11 @@ def derive_dynamics(chain: Chain, params=None, *, symbolic=None, name=None):
     for b in chain.bodies:
         if b.kind not in (REVOLUTE, PRISMATIC):
             raise ModelError(f"{chain.source or chain.name}: joint '{b.joint}': unknown joint type '{b.kind}'")
+    # parameters pinned with --param are substituted even in a symbolic model
+    pinned = {sym for sym in values if str(sym) in {str(k) for k in (params or {})}}
     if symbolic:
-        kept = [s for s in values]
-        subs = None
+        kept = [s for s in values if s not in pinned]
+        subs = {s: values[s] for s in pinned} or None
     else:
         kept = []
         subs = values
@@ -257,6 +259,6 @@ def derive_dynamics(chain: Chain, params=None, *, symbolic=None, name=None):
     for a in range(n):
         D[a][a] = D[a][a] + Jrot[a]
     return Manipulator(
-        name=name or chain.name, chain=chain, ring=ring, params=values, symbolic=symbolic,
+        name=name or chain.name, chain=chain, ring=ring, params=values, symbolic=symbolic, substituted=subs or {},
         D_poly=D, C_poly=C, g_poly=g, P_poly=P, J_poly=Jrot, B_poly=Bfric, dD_poly=dD,
     )

@@ -27,7 +27,7 @@ PI_LABELS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
 
 
 def _subs(robot):
-    return None if robot.symbolic else robot.params
+    return robot.substituted or None
 
 
 def standard_parameters(robot, ring=None) -> list:

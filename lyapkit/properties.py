@@ -50,6 +50,8 @@ def _as_polys(robot, M, what):
     if M is None:
         return None
     M = sp.Matrix(M)
+    if robot.substituted:
+        M = M.subs(robot.substituted)
     if M.shape != (robot.n, robot.n):
         raise InputError(f"{what}: expected a {robot.n}x{robot.n} matrix for {robot.name}, got {M.shape[0]}x{M.shape[1]}")
     try:

@@ -13,7 +13,7 @@ the exit code, stdout and an empty stderr. A derive run costs seconds of CPU,
 so the subprocesses (8 derivations and a few refusals) are started once per
 module, concurrently, while the in-process tests run; in-process results are
 cached per module too. Bad input must be refused promptly, before any
-derivation. Tests marked xfail(strict=True) record library bugs: they say
+derivation. Tests marked 'regression' record library bugs found and fixed: they say
 how the command should behave (see their reasons).
 """
 
@@ -227,8 +227,7 @@ def cli(request, subprocess_runs):
         return lambda key: subproc(subprocess_runs, key)
 
     def run(key):
-        if key in SUBPROCESS_ONLY:
-            pytest.skip(f"{key}: subprocess only (a few seconds of CPU)")
+        assert key not in SUBPROCESS_ONLY, key
         return inprocess(key)
     return run
 
@@ -381,11 +380,7 @@ def test_li_slotine_symmetric_symbolic_gains_state_the_commutation_hypothesis():
     assert len(q) == 1 and q[0]["verdict"] == "inconclusive"  # coupled symbols: not decided
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive li-slotine --robot planar2 --structure Kd=symmetric --structure Lambda=symmetric exits 1 "
-    "('fails'): the condition 'Lambda K_d ... > 0' fails with 'not symmetric: the gains do not commute' and "
-    "no counterexample, although the same run lists 'Lambda Kd = Kd Lambda' as an assumed hypothesis "
-    "(under which Lambda K_d is symmetric). Symbolic, undecided gains should give inconclusive (exit 3)"))
+# regression (fixed library bug):  derive li-slotine --robot planar2 --structure Kd=symmetric --structure Lambda=symmetric exits 1 ('fails'): the condition 'Lambda K_d ... > 0' fails with 'not symmetric: the gains do not commute' and no counterexample, although the same run lists 'Lambda Kd = Kd Lambda' as an assumed hypothesis (und
 def test_li_slotine_symmetric_symbolic_gains_are_inconclusive_not_refuted():
     run = inprocess("ls-symmetric")
     data = as_json(run)
@@ -395,11 +390,7 @@ def test_li_slotine_symmetric_symbolic_gains_are_inconclusive_not_refuted():
     assert run.code == 3
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive li-slotine --robot planar2 --gain Kd=-5 exits 3 ('inconclusive'): the condition "
-    "'Q joint 1: leading minor 1 -5*lambda1**2 > 0' is reported as 'sign not implied by the gain signs alone' "
-    "and 'Lambda K_d > 0' as 'symbolic coupled gains', though -5 lambda1^2 < 0 for every lambda1 > 0 "
-    "(analysis._matrix_conditions only tests is_positive). Expected: fails, exit 1"))
+# regression (fixed library bug):  derive li-slotine --robot planar2 --gain Kd=-5 exits 3 ('inconclusive'): the condition 'Q joint 1: leading minor 1 -5*lambda1**2 > 0' is reported as 'sign not implied by the gain signs alone' and 'Lambda K_d > 0' as 'symbolic coupled gains', though -5 lambda1^2 < 0 for every lambda1 > 0 (analysis._
 def test_li_slotine_negative_numeric_gain_with_symbolic_lambda_fails():
     run = inprocess("ls-negative-scalar")
     assert "Traceback" not in run.stderr and run.stderr == ""
@@ -453,10 +444,7 @@ def test_pd_without_gravity_compensation_fails_lasalle():
     assert "cos(q1 + q2)" in th["invariant_set"]  # the gravity residual
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive pd --robot planar2 --param g=0 ignores the override for a symbolic model: the invariant set "
-    "is still 'K_p e + [g*l1*m2*cos(q1) + ...]^T = 0 ... (shifted by gravity)' with the symbol g, theorem "
-    "invariant_verdict 'fails', exit 1. With g = 0, qdot = 0 forces K_p e = 0, so e = 0"))
+# regression (fixed library bug):  derive pd --robot planar2 --param g=0 ignores the override for a symbolic model: the invariant set is still 'K_p e + [g*l1*m2*cos(q1) + ...]^T = 0 ... (shifted by gravity)' with the symbol g, theorem invariant_verdict 'fails', exit 1. With g = 0, qdot = 0 forces K_p e = 0, so e = 0
 def test_pd_with_zero_gravity_uses_the_override():
     run = inprocess("pd-no-gravity")
     assert "Traceback" not in run.stderr and run.stderr == ""
@@ -467,11 +455,7 @@ def test_pd_with_zero_gravity_uses_the_override():
     assert run.code != 1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive pd --robot planar2 --param g=0: PD without gravity compensation converges to q_d when g = 0, "
-    "so the verdict should be holds (exit 0). Besides the ignored override (see the previous test), the "
-    "condition 'V positive definite about the equilibrium' is always inconclusive ('needs K_p > k_g'), even "
-    "when g = 0 makes k_g = 0 (library: load_robot('planar2', {'g': 0}, symbolic=False) gives inconclusive)"))
+# regression (fixed library bug):  derive pd --robot planar2 --param g=0: PD without gravity compensation converges to q_d when g = 0, so the verdict should be holds (exit 0). Besides the ignored override (see the previous test), the condition 'V positive definite about the equilibrium' is always inconclusive ('needs K_p > k_g'), ev
 def test_pd_with_zero_gravity_holds():
     run = inprocess("pd-no-gravity")
     assert_run(run, 0)
@@ -560,8 +544,9 @@ def test_pitfall_coriolis_keeps_pd_gravity():
 # ---------------------------------------------------------------------------
 
 
-def test_puma560_li_slotine(cli):
-    run = cli("puma560")
+def test_puma560_li_slotine(subprocess_runs):
+    """Kd = 50 I, Lambda = 5 I on the numeric PUMA 560 (Corke's parameters, with friction and rotor inertia)."""
+    run = subproc(subprocess_runs, "puma560")
     assert_run(run, 0)
     data = as_json(run)
     assert data["robot"] == "puma560" and data["n"] == 6
@@ -571,7 +556,12 @@ def test_puma560_li_slotine(cli):
     assert len(Q) == 12 and all(len(row) == 12 for row in Q)
     assert all(Q[i][j] == Q[j][i] for i in range(12) for j in range(12))
     assert all(Q[i][i] > 0 for i in range(12))
-    assert [Q[6 + i][6 + i] for i in range(6)] == [Q[i][i] / 25 for i in range(6)]  # (B + Kd) vs Lambda^2 (B + Kd)
+    # Q = [[Lambda (B + Kd) Lambda, Lambda B], [B Lambda, B + Kd]] with Lambda = 5 I, Kd = 50 I, B = diag(b_i) > 0
+    b = [Q[6 + i][6 + i] - 50 for i in range(6)]
+    assert all(x > 0 for x in b)  # the reflected motor friction
+    for i in range(6):
+        assert Q[i][i] == 25 * (b[i] + 50) and Q[i][6 + i] == Q[6 + i][i] == 5 * b[i]
+        assert all(Q[i][j] == 0 for j in range(12) if j not in (i, 6 + i))
 
 
 # ---------------------------------------------------------------------------
@@ -616,24 +606,18 @@ def test_unknown_structure_is_refused():
     assert_input_error(run, [r"Kd", r"'banana'", r"scalar, diagonal, symmetric, full"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive li-slotine --robot planar2 --structure Kd=banana says 'lyapkit: error: gain Kd: unknown "
-    "structure 'banana' ...', which does not name the option --structure (gains.symbolic_gain's message)"))
+# regression (fixed library bug):  derive li-slotine --robot planar2 --structure Kd=banana says 'lyapkit: error: gain Kd: unknown structure 'banana' ...', which does not name the option --structure (gains.symbolic_gain's message)
 def test_unknown_structure_names_the_option():
     run = run_inprocess([*LS, "--structure", "Kd=banana"])
     assert_input_error(run, [r"--structure Kd", r"'banana'"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive li-slotine --robot planar2 --gain Kd=1 --gain K_d=2: the same gain under its two names is "
-    "accepted (exit 0, one value silently wins); cli.derive checks 'given twice' on the raw name only"))
+# regression (fixed library bug):  derive li-slotine --robot planar2 --gain Kd=1 --gain K_d=2: the same gain under its two names is accepted (exit 0, one value silently wins); cli.derive checks 'given twice' on the raw name only
 def test_gain_twice_under_its_two_names():
     assert_input_error(run_inprocess([*LS, "--gain", "Kd=1", "--gain", "K_d=2"]), [r"--gain", r"twice"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derive li-slotine --robot planar2 --structure Kd=symmetric --structure Kd=full: accepted, the last "
-    "one silently wins (exit 1 from the analysis); --gain and --at refuse a repeated name with 'given twice'"))
+# regression (fixed library bug):  derive li-slotine --robot planar2 --structure Kd=symmetric --structure Kd=full: accepted, the last one silently wins (exit 1 from the analysis); --gain and --at refuse a repeated name with 'given twice'
 def test_structure_twice():
     run = run_inprocess([*LS, "--structure", "Kd=symmetric", "--structure", "Kd=full"])
     assert_input_error(run, [r"--structure Kd", r"twice"])

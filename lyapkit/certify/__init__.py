@@ -1,5 +1,8 @@
-"""Certificates: exact positive-definiteness (and, later, SDP margins and bounds)."""
+"""Certificates: exact positive-definiteness, SDP margins and rates (bounds later)."""
 
+from .certificate import Certificate, Claim, PSDResult, is_psd_exact, ldl_psd, recheck
 from .exact import LDLResult, ldl
+from .sdp import certify_positive_definite, max_margin, max_rate
 
-__all__ = ["LDLResult", "ldl"]
+__all__ = ["LDLResult", "ldl", "Certificate", "Claim", "PSDResult", "is_psd_exact", "ldl_psd",
+           "recheck", "certify_positive_definite", "max_margin", "max_rate"]

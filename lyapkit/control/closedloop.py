@@ -6,7 +6,7 @@ import sympy as sp
 
 from ..errors import InputError
 from .controllers import Controller, get_controller
-from .gains import Gain, commute, gain_symbol_name, numeric_gain, parse_gain, symbolic_gain
+from .gains import STRUCTURES, Gain, commute, gain_symbol_name, numeric_gain, parse_gain, symbolic_gain
 
 __all__ = ["ClosedLoop", "close_loop"]
 
@@ -136,6 +136,8 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         if name is None:
             raise InputError(f"--gain {key}: {ctrl.name} has no gain '{key}' "
                              f"(its gains: {', '.join(gain_symbol_name(g) for g in ctrl.gains)})")
+        if name in given:
+            raise InputError(f"--gain {key}: given twice (as {gain_symbol_name(name)})")
         if isinstance(val, Gain):
             given[name] = val
         elif isinstance(val, str):
@@ -147,6 +149,11 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         name = key if key in ctrl.gains else by_short.get(key)
         if name is None:
             raise InputError(f"--structure {key}: {ctrl.name} has no gain '{key}'")
+        if s not in STRUCTURES:
+            raise InputError(f"--structure {key}: unknown structure '{s}' (use {', '.join(STRUCTURES)})")
+        if name in given:
+            raise InputError(f"--structure {key}: the gain is given numerically; its structure is read "
+                             "off the numbers")
         structs[name] = s
     all_gains = {g: given.get(g) or symbolic_gain(g, n, structs[g]) for g in ctrl.gains}
     if trajectory is None:

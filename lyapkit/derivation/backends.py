@@ -262,11 +262,14 @@ class SymbolicBackend:
 
         rng = random.Random(0)
         R = self.ring
+        names = R.ctx.names()
+        used = [nm for nm, d in zip(names, x.degrees()) if d]
         for _ in range(10):
-            vals = [to_fmpq(Fraction(rng.randint(-9, 9), rng.randint(1, 4))) for _ in R.ctx.names()]
+            vals = [to_fmpq(Fraction(rng.randint(-9, 9), rng.randint(1, 4))) for _ in names]
             v = x(*vals)
             if v != 0:
-                return {"instance": self.describe(), "value": str(v)}
+                point = {str((R.params + R.extra)[int(nm[2:])]): str(val) for nm, val in zip(names, vals) if nm in used}
+                return {"instance": self.describe(), "value": str(v), "point": point}
         return {"instance": self.describe()}
 
 
@@ -463,9 +466,21 @@ class RobotBackend:
             vals = dict(self.robot.params)
             for s in R.extra:
                 vals[s] = Fraction(rng.randint(1, 9), rng.randint(1, 3))
+            import math
+
+            for i, k in enumerate(self.robot.kinds):  # the angle itself, consistent with (cos, sin)
+                if k == "revolute":
+                    c, s_ = pts[i]
+                    vals[self.robot.q[i]] = Fraction(2 * math.atan2(float(s_), 1 + float(c)))
             qd = [Fraction(rng.randint(-9, 9), rng.randint(1, 5)) for _ in range(n)]
             qdd = [Fraction(rng.randint(-9, 9), rng.randint(1, 5)) for _ in range(n)]
             v = R.evaluate(x, pts, qd, qdd, vals)
             if v != 0:
-                return {"instance": self.describe(), "value": float(Fraction(int(v.p), int(v.q)))}
+                import math
+
+                q = [round(2 * math.atan2(float(p[1]), 1 + float(p[0])), 6) if isinstance(p, tuple) else str(p)
+                     for p in pts]
+                point = {"q": q, "qd": [str(a) for a in qd], "qdd": [str(a) for a in qdd],
+                         "other": {str(s): str(vals[s]) for s in R.extra if s not in self.robot.q}}
+                return {"instance": self.describe(), "value": float(Fraction(int(v.p), int(v.q))), "point": point}
         return {"instance": self.describe()}

@@ -68,11 +68,18 @@ def _explicit(expr, loop, extra=None):
 
 
 def _positivity(expr, robot):
-    """Decide expr > 0 from the symbols' signs (gains > 0, friction >= 0)."""
+    """Decide expr > 0 from the symbols' signs (gains > 0, friction >= 0): True, False or None."""
     nonneg = {s: sp.Symbol(s.name, nonnegative=True) for s in expr.free_symbols if not s.is_positive}
     fric = {s for b in robot.B.diagonal() for s in sp.sympify(b).free_symbols}  # safe: model expressions
     e2 = expr.xreplace({s: t for s, t in nonneg.items() if s in fric})
-    return sp.factor(e2), e2.is_positive
+    verdict = True if e2.is_positive else (False if e2.is_nonpositive else None)
+    return sp.factor(e2), verdict
+
+
+def _at_ones(expr):
+    """Counterexample values: every symbol set to 1 (gains 1, friction 1)."""
+    pt = {s: 1 for s in expr.free_symbols}
+    return {"at": {str(k): 1 for k in pt}, "value": str(expr.subs(pt))}
 
 
 def _matrix_conditions(name, M, robot, diagonal):
@@ -99,19 +106,28 @@ def _matrix_conditions(name, M, robot, diagonal):
         blk = sp.Matrix([[M[i, i], M[i, n + i]], [M[n + i, i], M[n + i, n + i]]])
         for label, minor in (("leading minor 1", blk[0, 0]), ("determinant", blk.det())):
             f, pos = _positivity(sp.expand(minor), robot)
-            verdict = HOLDS if pos else INCONCLUSIVE
-            out.append(CheckResult(f"{name} joint {i + 1}: {label} {sp.sstr(f)} > 0", verdict,
-                                   "positive for positive gains and B >= 0" if pos else
-                                   "sign not implied by the gain signs alone", "Sylvester's criterion"))
+            verdict = HOLDS if pos else (FAILS if pos is False else INCONCLUSIVE)
+            detail = {True: "positive for positive gains and B >= 0",
+                      False: "never positive for positive gains and B >= 0",
+                      None: "sign not implied by the gain signs alone"}[pos]
+            out.append(CheckResult(f"{name} joint {i + 1}: {label} {sp.sstr(f)} > 0", verdict, detail,
+                                   "Sylvester's criterion", counterexample=_at_ones(f) if pos is False else None))
     return out
 
 
-def _gain_condition(name, M):
+def _gain_condition(name, M, assumed_commuting=False):
     """M > 0 for a gain (product): exact LDL^T for numbers, entry signs for diagonal symbols."""
     from ..certify.exact import ldl
 
     if M != M.T:
-        return CheckResult(f"{name} > 0", FAILS, "not symmetric: the gains do not commute", "exact identity")
+        if assumed_commuting:
+            return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic gains assumed to commute (then the product "
+                               "is symmetric); its definiteness is not decided symbolically", "assumed")
+        i, j = next((i, j) for i in range(M.rows) for j in range(M.cols) if M[i, j] != M[j, i])
+        return CheckResult(f"{name} > 0", FAILS, f"not symmetric: the gains do not commute (entry ({i + 1}, {j + 1}) "
+                           f"is {M[i, j]}, entry ({j + 1}, {i + 1}) is {M[j, i]})", "exact identity",
+                           counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]),
+                                           "transposed": str(M[j, i])})
     if not M.free_symbols:
         res = ldl(M)
         if res.positive_definite:
@@ -121,8 +137,13 @@ def _gain_condition(name, M):
         return CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0", "exact LDL^T",
                            counterexample={"z": [str(x) for x in res.witness]})
     if M.is_diagonal():
-        if all(sp.sympify(x).is_positive for x in M.diagonal()):  # safe: sympy matrix entries
+        signs = [sp.sympify(x) for x in M.diagonal()]  # safe: sympy matrix entries
+        if all(x.is_positive for x in signs):
             return CheckResult(f"{name} > 0", HOLDS, "diagonal with positive entries", "signs of the gains")
+        bad = next((k for k, x in enumerate(signs) if x.is_nonpositive), None)
+        if bad is not None:
+            return CheckResult(f"{name} > 0", FAILS, f"diagonal entry {bad + 1} = {signs[bad]} is never positive",
+                               "signs of the gains", counterexample={"entry": bad + 1, **_at_ones(signs[bad])})
     return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic coupled gains: assumed by their structure, "
                        "give numbers to decide", "assumed")
 
@@ -196,11 +217,16 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
             conditions += _matrix_conditions("Q", Q_robot, robot, diagonal)
     if ctrl.name == "li-slotine":
         # V = 1/2 w^T V_matrix w > 0 iff D > 0 and (Schur complement) 2 Lambda K_d > 0
+        from ..control.gains import commute as _commute
+
         conditions.append(_gain_condition("Lambda K_d (V positive definite, with D > 0)",
-                                          loop.gains["Lambda"].matrix * loop.gains["K_d"].matrix))
+                                          loop.gains["Lambda"].matrix * loop.gains["K_d"].matrix,
+                                          assumed_commuting=_commute(loop.gains["Lambda"], loop.gains["K_d"]) is None))
     if ctrl.name == "pd-gravity":
         conditions.append(_gain_condition("K_p (V positive definite, with D > 0)", loop.gains["K_p"].matrix))
-    if ctrl.name == "pd":
+    if ctrl.name == "pd" and all(p.is_zero() for p in robot.g_poly):
+        conditions.append(_gain_condition("K_p (V positive definite; g = 0 in this model)", loop.gains["K_p"].matrix))
+    elif ctrl.name == "pd":
         conditions.append(CheckResult("V positive definite about the equilibrium", INCONCLUSIVE,
                                       "needs K_p > k_g, a bound of the gravity gradient over all q, which derive does not compute",
                                       "not decided here"))

@@ -51,13 +51,17 @@ class Manipulator:
         Parameter symbol -> exact value (all parameters, kept or substituted).
     symbolic : bool
         Whether the parameters are kept as symbols in D, C, g.
+    substituted : dict
+        The parameters replaced by their values before deriving (all of
+        them when not symbolic; the ``--param`` ones when symbolic).
     q, qd, qdd : tuple of sympy.Symbol
         Joint positions, velocities and accelerations.
     """
 
     def __init__(self, *, name, chain, ring, params, symbolic, D_poly, C_poly, g_poly, P_poly,
-                 J_poly, B_poly, dD_poly):
+                 J_poly, B_poly, dD_poly, substituted=None):
         self.name = name
+        self.substituted = dict(substituted or {})
         self.chain = chain
         self.ring = ring
         self.params = dict(params)

@@ -54,7 +54,7 @@ def dynamics_document(robot, checks=(), values=None, state=None) -> Document:
                   "D(q) qdd + C(q, qd) qd + B qd + g(q) = u, with the reflected rotor inertia J "
                   "folded into D = D1 + J; C from the Christoffel symbols of D."),
         Table(("parameter", "value", "in D, C, g"),
-              tuple((str(s), _num(v), "symbol" if robot.symbolic else "substituted")
+              tuple((str(s), _num(v), "substituted" if s in robot.substituted else "symbol")
                     for s, v in robot.params.items())) if robot.params else Paragraph("No parameters."),
         *([List(tuple(robot.chain.notes))] if robot.chain.notes else []),
     ))

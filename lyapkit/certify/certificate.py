@@ -1,0 +1,427 @@
+"""Certificates: claims with exact, re-checkable evidence.
+
+A :class:`Claim` states one fact about constant rational matrices together
+with the exact data that decides it (DESIGN.md decisions 1 and 2). A
+:class:`Certificate` bundles claims and serialises to JSON; :func:`recheck`
+re-decides every claim from that data alone, in exact rationals, with no
+solver. Claim kinds and the exact check that decides them:
+
+``positive_definite``  M > 0: exact LDL^T with every pivot > 0.
+``margin``             M - eps I >= 0, rational eps > 0 (the ``margin``).
+``rate``               Q - alpha P >= 0, rational alpha > 0, P > 0.
+
+Numbers are converted exactly: ints, Fractions, fmpq, sympy Rationals and
+rational strings as they are; floats and sympy Floats by their exact binary
+value (``Fraction(0.1) == 3602879701896397 / 2**55``, not 1/10).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+from numbers import Integral
+
+import flint
+import sympy as sp
+
+from ..errors import InputError
+from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
+from .exact import ldl
+
+__all__ = ["Claim", "Certificate", "PSDResult", "ldl_psd", "is_psd_exact", "recheck",
+           "rational_matrix", "decide"]
+
+SCHEMA = "lyapkit-certificate/1"
+#: claim kind -> (names of the stored matrices, name of the stored value)
+KINDS = {"positive_definite": (("matrix",), None), "margin": (("matrix",), "eps"),
+         "rate": (("Q", "P"), "alpha")}
+_0 = flint.fmpq(0)
+
+
+def to_rational(x) -> flint.fmpq:
+    """One number, converted exactly to ``fmpq``."""
+    if isinstance(x, flint.fmpq):
+        return x
+    if isinstance(x, bool):
+        raise InputError(f"expected a number, got {x!r}")
+    if isinstance(x, Integral):
+        return flint.fmpq(int(x))
+    if isinstance(x, float) or getattr(getattr(x, "dtype", None), "kind", "") == "f":
+        if not math.isfinite(float(x)):
+            raise InputError(f"entry {x} is not finite")
+        x = Fraction(float(x))
+    elif isinstance(x, str):
+        try:
+            x = Fraction(x)
+        except (ValueError, ZeroDivisionError):
+            raise InputError(f"{x!r} is not a rational number") from None
+    elif isinstance(x, sp.Basic):
+        x = sp.Rational(x) if isinstance(x, sp.Float) else x
+        if not x.is_Rational:
+            raise InputError(f"expected an exact rational number, got {x}")
+        return flint.fmpq(int(x.p), int(x.q))
+    if isinstance(x, Fraction):
+        return flint.fmpq(x.numerator, x.denominator)
+    raise InputError(f"expected a rational number, got {x!r}")
+
+
+def rational_matrix(M, what="matrix") -> list:
+    """Exact square symmetric matrix as rows of ``fmpq``.
+
+    Parameters
+    ----------
+    M : sympy Matrix, numpy array or sequence of rows
+        Entries as described in the module docstring.
+    what : str
+        Name used in error messages.
+
+    Examples
+    --------
+    >>> [[str(x) for x in r] for r in rational_matrix([[0.5, "1/3"], ["1/3", 2]])]
+    [['1/2', '1/3'], ['1/3', '2']]
+    """
+    rows = M.tolist() if hasattr(M, "tolist") else M
+    try:
+        A = [[to_rational(x) for x in row] for row in rows]
+    except TypeError:
+        raise InputError(f"{what}: expected a square matrix (rows of numbers)") from None
+    n = len(A)
+    if n == 0 or any(len(r) != n for r in A):
+        raise InputError(f"{what}: expected a non-empty square matrix")
+    for i in range(n):
+        for j in range(i):
+            if A[i][j] != A[j][i]:
+                raise InputError(f"{what}: not symmetric: entry ({i + 1},{j + 1}) is {A[i][j]},"
+                                 f" entry ({j + 1},{i + 1}) is {A[j][i]}")
+    return A
+
+
+def strings(A) -> list:
+    """Rows of ``fmpq`` as rows of exact rational strings."""
+    return [[str(x) for x in r] for r in A]
+
+
+def quad(A, z) -> flint.fmpq:
+    """Exact z^T A z."""
+    return sum((z[i] * A[i][j] * z[j] for i in range(len(A)) for j in range(len(A))), _0)
+
+
+def shifted(Q, t, P=None) -> list:
+    """Exact Q - t P (P = I when omitted)."""
+    n = len(Q)
+    return [[Q[i][j] - t * (P[i][j] if P is not None else int(i == j)) for j in range(n)]
+            for i in range(n)]
+
+
+@dataclass(frozen=True)
+class PSDResult:
+    """Outcome of :func:`ldl_psd`.
+
+    Attributes
+    ----------
+    psd : bool
+        Whether the matrix is positive semidefinite.
+    pivots : list of fmpq
+        Pivots computed (up to the failing one).
+    failing_index : int or None
+        Index at which semidefiniteness failed.
+    witness : list of fmpq or None
+        Exact z with z^T M z < 0.
+    """
+
+    psd: bool
+    pivots: list
+    failing_index: int | None = None
+    witness: list | None = None
+
+
+def ldl_psd(M) -> PSDResult:
+    """Decide M >= 0 exactly by LDL^T with zero-pivot handling.
+
+    Elimination without pivoting on the Schur complements S. A zero pivot
+    is allowed only if the rest of its column is zero (a PSD matrix with a
+    zero diagonal entry has a zero row there). A negative pivot, or a zero
+    pivot with S[i][k] = b != 0, gives an exact z with z^T M z < 0.
+
+    Parameters
+    ----------
+    M : matrix-like
+        Symmetric matrix with exact entries (see :func:`rational_matrix`).
+
+    Returns
+    -------
+    PSDResult
+
+    Examples
+    --------
+    >>> ldl_psd([[1, 1], [1, 1]]).psd
+    True
+    >>> r = ldl_psd([[0, 1], [1, 0]])
+    >>> r.psd, str(quad(rational_matrix([[0, 1], [1, 0]]), r.witness))
+    (False, '-1')
+    """
+    S = [row[:] for row in rational_matrix(M)]
+    n = len(S)
+    L = [[flint.fmpq(int(i == j)) for j in range(n)] for i in range(n)]
+    d = []
+    for k in range(n):
+        d.append(S[k][k])
+        y = {k: flint.fmpq(1)} if S[k][k] < 0 else None
+        if S[k][k] == 0:
+            i = next((i for i in range(k + 1, n) if S[i][k] != 0), None)
+            if i is not None:  # (t e_k + e_i)^T S (t e_k + e_i) = 2 b t + S_ii = -1
+                y = {k: -(S[i][i] + 1) / (2 * S[i][k]), i: flint.fmpq(1)}
+        elif S[k][k] > 0:
+            for i in range(k + 1, n):
+                L[i][k] = S[i][k] / S[k][k]
+                for j in range(k + 1, n):
+                    S[i][j] -= L[i][k] * S[k][j]
+        if y is not None:  # z = L^{-T} (0, y): z^T M z = y^T S y
+            z = [y.get(i, _0) for i in range(n)]
+            for i in range(k - 1, -1, -1):
+                z[i] = -sum((L[j][i] * z[j] for j in range(i + 1, n)), _0)
+            return PSDResult(False, d, k, z)
+    return PSDResult(True, d)
+
+
+def is_psd_exact(M) -> bool:
+    """Whether a symmetric rational matrix is PSD, exactly.
+
+    Examples
+    --------
+    >>> is_psd_exact([[1, 2], [2, 4]]), is_psd_exact([[1, 2], [2, 3]])
+    (True, False)
+    """
+    return ldl_psd(M).psd
+
+
+def _refuted(T, what, res, kind="PSD"):
+    """Fails record from a failed LDL^T of T, witness value recomputed."""
+    v = quad(T, res.witness)
+    data = {"witness_of": what, "witness": [str(x) for x in res.witness], "witness_value": str(v)}
+    return FAILS, (f"{what} is not {kind}: pivot {res.failing_index + 1} is {res.pivots[-1]},"
+                   f" z^T ({what}) z = {v}"), data
+
+
+def _pd(mats, what):
+    """Fails record if mats[what] is not PD, else None."""
+    r = ldl(mats[what])
+    return None if r.positive_definite else _refuted(mats[what], what, r, "PD")
+
+
+def decide(kind, mats, value=None):
+    """Decide one claim exactly from its rational data.
+
+    Parameters
+    ----------
+    kind : {"positive_definite", "margin", "rate"}
+        The claim kind.
+    mats : dict
+        Exact matrices (rows of ``fmpq``): ``matrix``, or ``Q`` and ``P``.
+    value : fmpq or None
+        The claimed eps (margin) or alpha (rate); None when there is none.
+
+    Returns
+    -------
+    tuple
+        ``(verdict, detail, evidence)``, evidence a dict of strings.
+
+    Examples
+    --------
+    >>> A = rational_matrix([[2, 1], [1, 2]])
+    >>> decide("margin", {"matrix": A}, flint.fmpq(1))[:2]
+    ('holds', 'matrix - eps I >= 0 with eps = 1: exact LDL^T pivots 1, 0')
+    """
+    if kind not in KINDS:
+        return FAILS, f"unknown claim kind {kind!r}: cannot be verified", {}
+    if kind == "positive_definite":
+        r = ldl(mats["matrix"])
+        if not r.positive_definite:
+            return _refuted(mats["matrix"], "matrix", r, "PD")
+        piv = [str(p) for p in r.pivots]
+        return HOLDS, f"exact LDL^T pivots {', '.join(piv)} all > 0", {"pivots": piv}
+    rate = kind == "rate"
+    bad = _pd(mats, "P") if rate else None
+    if bad is None and value is None:  # nothing certified; a refutation is still possible
+        bad = _pd(mats, "Q" if rate else "matrix")
+        if bad is None:
+            return INCONCLUSIVE, f"no {KINDS[kind][1]} value was certified", {}
+    if bad is not None:
+        return bad
+    if value <= 0:
+        return FAILS, f"{KINDS[kind][1]} = {value} is not > 0", {}
+    T = shifted(mats["Q"], value, mats["P"]) if rate else shifted(mats["matrix"], value)
+    what = "Q - alpha P" if rate else "matrix - eps I"
+    r = ldl_psd(T)
+    if not r.psd:
+        return _refuted(T, what, r)
+    piv = [str(p) for p in r.pivots]
+    return HOLDS, f"{what} >= 0 with {KINDS[kind][1]} = {value}: exact LDL^T pivots " \
+                  f"{', '.join(piv)}", {"pivots": piv}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One certified (or refuted) statement with its exact data.
+
+    Parameters
+    ----------
+    name : str
+        What is claimed, e.g. ``"Q positive definite"``.
+    kind : {"positive_definite", "margin", "rate"}
+        Which exact check re-decides it.
+    verdict : {"holds", "fails", "inconclusive"}
+        The answer; only exact arithmetic sets it.
+    method : str
+        How it was found (``"exact LDL^T"``, ``"SDP + exact rounding"``).
+    margin : str or None
+        The certified eps or alpha, an exact rational string.
+    data : dict
+        Exact data (rational strings) that re-decides the claim.
+    solver : dict or None
+        Solver statistics; never evidence.
+    detail : str
+        The evidence, the counterexample or the reason.
+    """
+
+    name: str
+    kind: str
+    verdict: str
+    method: str
+    margin: str | None = None
+    data: dict = field(default_factory=dict)
+    solver: dict | None = None
+    detail: str = ""
+
+    def __post_init__(self):
+        if self.verdict not in (HOLDS, FAILS, INCONCLUSIVE):
+            raise InputError(f"claim {self.name!r}: verdict {self.verdict!r} is not holds, "
+                             "fails or inconclusive")
+
+    def to_dict(self) -> dict:
+        """JSON-ready record (a deep copy)."""
+        return json.loads(json.dumps({
+            "name": self.name, "kind": self.kind, "verdict": self.verdict, "method": self.method,
+            "margin": self.margin, "detail": self.detail, "data": self.data, "solver": self.solver}))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Claim":
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(str(d["name"]), str(d["kind"]), d["verdict"], str(d.get("method", "")),
+                       d.get("margin"), dict(d.get("data") or {}), d.get("solver"),
+                       str(d.get("detail", "")))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise InputError(f"certificate claim: missing or malformed field {exc}") from None
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Claims about a subject, serialisable and re-checkable.
+
+    Parameters
+    ----------
+    claims : tuple of Claim
+        The claims.
+    subject : dict
+        What was certified (controller, robot, gains, ...).
+
+    Examples
+    --------
+    >>> from lyapkit.certify.sdp import certify_positive_definite
+    >>> c = Certificate((certify_positive_definite([[2, 1], [1, 2]]),), {"what": "Q"})
+    >>> c.verdict, recheck(c.to_json()).verdict
+    ('holds', 'holds')
+    """
+
+    claims: tuple = ()
+    subject: dict = field(default_factory=dict)
+
+    @property
+    def verdict(self) -> str:
+        """Worst verdict of the claims; inconclusive when empty."""
+        return worst(c.verdict for c in self.claims) if self.claims else INCONCLUSIVE
+
+    def to_dict(self) -> dict:
+        """JSON-ready record."""
+        return {"schema": SCHEMA, "verdict": self.verdict, "certified": self.verdict == HOLDS,
+                "subject": json.loads(json.dumps(self.subject)),
+                "claims": [c.to_dict() for c in self.claims]}
+
+    def to_json(self, indent=2) -> str:
+        """The certificate as JSON text."""
+        return json.dumps(self.to_dict(), indent=indent)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Certificate":
+        """Inverse of :meth:`to_dict` (the verdict is recomputed)."""
+        if not isinstance(d, dict) or not isinstance(d.get("claims"), list):
+            raise InputError("certificate: expected an object with a 'claims' list")
+        return cls(tuple(Claim.from_dict(c) for c in d["claims"]), dict(d.get("subject") or {}))
+
+    @classmethod
+    def from_json(cls, text: str) -> "Certificate":
+        """Parse JSON text written by :meth:`to_json`."""
+        try:
+            return cls.from_dict(json.loads(text))
+        except json.JSONDecodeError as exc:
+            raise InputError(f"certificate: not valid JSON ({exc})") from None
+
+
+def _recheck_claim(c: Claim) -> Claim:
+    """Re-decide one claim from its stored data."""
+    mats_names, vname = KINDS.get(c.kind, ((), None))
+    try:
+        mats = {k: rational_matrix(c.data[k], f"stored {k}") for k in mats_names}
+        if len({len(m) for m in mats.values()}) > 1:
+            raise InputError("stored Q and P differ in size")
+        value = None if c.margin is None else to_rational(str(c.margin))
+        if vname and c.data.get(vname) is not None and to_rational(str(c.data[vname])) != value:
+            raise InputError(f"stored margin {c.margin} differs from the certificate's "
+                             f"{vname} = {c.data[vname]}")
+        verdict, detail, _ = decide(c.kind, mats, value)
+    except (InputError, KeyError, TypeError) as exc:
+        verdict, detail = FAILS, f"stored data does not verify: {exc}"
+    if verdict != c.verdict:
+        detail = f"stored verdict {c.verdict!r} disagrees with the exact recheck: {detail}"
+    return Claim(c.name, c.kind, verdict, c.method, c.margin, {**c.data, "stored_verdict": c.verdict},
+                 c.solver, f"recheck: {detail}")
+
+
+def recheck(obj) -> Certificate:
+    """Re-verify a certificate from its stored exact data alone.
+
+    No solver is used: every claim is re-decided by :func:`decide` on the
+    stored rational matrices and its ``margin``. Data that do not verify
+    make the claim *fails* with a detail naming what did not verify; a
+    stored verdict that disagrees with the recheck is said so in the detail
+    (and kept in ``data["stored_verdict"]``).
+
+    Parameters
+    ----------
+    obj : Certificate, dict or str
+        The certificate, its :meth:`Certificate.to_dict` or its JSON text.
+
+    Returns
+    -------
+    Certificate
+        Same subject; the claims carry the re-checked verdicts.
+
+    Examples
+    --------
+    >>> from lyapkit.certify.sdp import certify_positive_definite
+    >>> d = Certificate((certify_positive_definite([[2, 1], [1, 2]]),)).to_dict()
+    >>> d["claims"][0]["data"]["matrix"] = [["2", "3"], ["3", "2"]]
+    >>> recheck(d).verdict
+    'fails'
+    """
+    if isinstance(obj, str):
+        obj = Certificate.from_json(obj)
+    elif isinstance(obj, dict):
+        obj = Certificate.from_dict(obj)
+    elif not isinstance(obj, Certificate):
+        raise InputError(f"recheck: expected a Certificate, dict or JSON text, "
+                         f"got {type(obj).__name__}")
+    return Certificate(tuple(_recheck_claim(c) for c in obj.claims), dict(obj.subject))
