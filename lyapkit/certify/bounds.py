@@ -1,0 +1,270 @@
+"""Certified bounds over all configurations: d_min I <= D(q) <= d_max I, k_c, k_g.
+
+Sound by construction, with every inequality decided in exact arithmetic:
+
+* **Inertia bounds** by branch and bound over the configuration space (the
+  whole torus for revolute joints, the joint limits for prismatic ones).
+  On a box with centre q0 (an exact rational point on each circle) and
+  half-widths h, every entry satisfies the second-order Taylor bound
+  |D_ij(q) - D_ij(q0)| <= sum_k |dD_ij/dq_k(q0)| h_k + 1/2 sum_kl M_ijkl h_k h_l,
+  where M_ijkl bounds |d2 D_ij / dq_k dq_l| everywhere (the sum of the
+  absolute coefficients of that trigonometric polynomial, since |cos|, |sin|
+  <= 1). With R the matrix of these bounds, Weyl's inequality and Gershgorin
+  give lambda_min(D(q)) >= lambda_min(D(q0)) - max_i sum_j R_ij, and the
+  eigenvalue bound of the exact rational D(q0) is itself certified by an
+  exact LDL^T of D(q0) - mu I. Boxes are split until the certified bound is
+  within ``tol`` of the extreme seen on the box centres, or the budget ends
+  (the bound then stays sound, only looser).
+* **Coriolis and gravity-gradient bounds** from the same coefficient sums:
+  ||C(q, qd)||_2 <= k_c ||qd|| with k_c^2 = sum_i ||dC/dqd_i||_F^2 bounded
+  entrywise, and ||dg/dq||_2 <= k_g likewise. These are global and sound;
+  the sampled values printed next to them show how loose they are.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from fractions import Fraction
+
+import flint
+import numpy as np
+
+from ..errors import ModelError
+from .exact import ldl
+
+__all__ = ["inertia_bounds", "coriolis_bound", "gravity_gradient_bound", "robot_bounds"]
+
+_TWO_PI = 2 * math.pi
+
+
+def _numeric_polys(robot, polys):
+    R = robot.ring
+    vals = {s: v for s, v in robot.params.items() if s in set(R.params)}
+    return [R.subs_params(p, vals) if vals else p for p in polys]
+
+
+def _abs_bound(robot, p, xmax):
+    """sup |p| over the torus and the prismatic ranges: sum |coeff| prod |x|^e."""
+    names = robot.ring.ctx.names()
+    total = Fraction(0)
+    for monom, coeff in zip(p.monoms(), p.coeffs()):
+        term = abs(Fraction(int(coeff.p), int(coeff.q)))
+        for nm, e in zip(names, monom):
+            if e and nm[0] == "p" and nm[1:].isdigit():
+                term *= xmax[int(nm[1:]) - 1] ** int(e)
+        total += term
+    return total
+
+
+def _dims(robot, polys):
+    """Joint indices the polynomials depend on."""
+    names = robot.ring.ctx.names()
+    used = set()
+    for p in polys:
+        for nm, d in zip(names, p.degrees()):
+            if d and nm[0] in "scp" and nm[1:].isdigit():
+                used.add(int(nm[1:]) - 1)
+    return sorted(used)
+
+
+def _ranges(robot, dims):
+    out = {}
+    for i in dims:
+        b = robot.chain.bodies[i]
+        if b.kind == "revolute":
+            out[i] = (-math.pi, math.pi)
+        elif b.limits is None:
+            raise ModelError(f"{robot.chain.source or robot.name}: joint {i + 1} ({b.joint}) is prismatic and has no "
+                             "limits: D(q) is unbounded in general; give limits = [lower, upper]")
+        else:
+            out[i] = (float(b.limits[0]), float(b.limits[1]))
+    return out
+
+
+def _point(robot, center):
+    """Exact evaluation point for the ring and the exact angle it stands for."""
+    pts, actual = [], {}
+    for i, k in enumerate(robot.kinds):
+        theta = center.get(i, 0.0)
+        if k == "revolute":
+            t = Fraction(math.tan(theta / 2)).limit_denominator(10**6) if abs(theta) < math.pi - 1e-9 else None
+            if t is None:  # theta = +-pi
+                pts.append((Fraction(-1), Fraction(0)))
+                actual[i] = math.pi
+            else:
+                pts.append(((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)))
+                actual[i] = 2 * math.atan(float(t))
+        else:
+            x = Fraction(theta).limit_denominator(10**6)
+            pts.append(x)
+            actual[i] = float(x)
+    return pts, actual
+
+
+def _exact_eig_bounds(M):
+    """Certified (lo, hi) with lo I <= M <= hi I for an exact symmetric rational M."""
+    A = np.array([[float(x) for x in row] for row in M])
+    ev = np.linalg.eigvalsh(A)
+    n = len(M)
+    scale = max(1.0, float(np.max(np.abs(ev))))
+    lo, hi = None, None
+    for k in range(30):
+        delta = scale * 1e-12 * (4 ** k)
+        if lo is None:
+            mu = Fraction(ev[0] - delta)
+            if ldl([[M[i][j] - (mu if i == j else 0) for j in range(n)] for i in range(n)]).positive_definite:
+                lo = mu
+        if hi is None:
+            mu = Fraction(ev[-1] + delta)
+            if ldl([[(mu if i == j else 0) - M[i][j] for j in range(n)] for i in range(n)]).positive_definite:
+                hi = mu
+        if lo is not None and hi is not None:
+            return lo, hi, ev
+    raise ArithmeticError("could not certify the eigenvalue bounds of an exact matrix")
+
+
+def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
+    """Certified d_min, d_max with d_min I <= D(q) <= d_max I for all q.
+
+    Returns
+    -------
+    dict with ``d_min``, ``d_max`` (exact Fractions, certified),
+    ``d_min_seen``, ``d_max_seen`` (floats, extremes at evaluated points),
+    ``boxes`` (number evaluated), ``dims`` (joints D depends on),
+    ``complete`` (whether the tolerance was reached within the budget).
+    """
+    n = robot.n
+    R = robot.ring
+    Dp = [_numeric_polys(robot, row) for row in robot.D_poly]
+    flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
+    dims = _dims(robot, flat)
+    ranges = _ranges(robot, dims)
+    xmax = [max(abs(Fraction(float(b.limits[0]))), abs(Fraction(float(b.limits[1])))) if b.limits else Fraction(0)
+            for b in robot.chain.bodies]
+    grad = {k: [[R.diff(Dp[i][j], k) for j in range(n)] for i in range(n)] for k in dims}
+    hess = {(k, m): [[_abs_bound(robot, R.diff(grad[k][i][j], m), xmax) for j in range(n)] for i in range(n)]
+            for a, k in enumerate(dims) for m in dims[a:]}
+
+    def box_bounds(center, half):
+        pts, actual = _point(robot, center)
+        # the exact centre differs from the float centre: widen the box to keep covering it
+        h = {k: half[k] + abs(actual[k] - center[k]) + 1e-12 for k in dims}
+        D0 = [[R.evaluate(Dp[i][j], pts, None, None, robot.params) for j in range(n)] for i in range(n)]
+        D0 = [[Fraction(int(x.p), int(x.q)) for x in row] for row in D0]
+        lo, hi, ev = _exact_eig_bounds(D0)
+        hf = {k: Fraction(h[k]) for k in dims}
+        rad = [[Fraction(0)] * n for _ in range(n)]
+        for k in dims:
+            for i in range(n):
+                for j in range(n):
+                    gk = R.evaluate(grad[k][i][j], pts, None, None, robot.params)
+                    rad[i][j] += abs(Fraction(int(gk.p), int(gk.q))) * hf[k]
+        for (k, m), M in hess.items():
+            w = hf[k] * hf[m] * (Fraction(1, 2) if k == m else 1)
+            for i in range(n):
+                for j in range(n):
+                    rad[i][j] += M[i][j] * w
+        rho = max(sum(row) for row in rad)
+        return lo - rho, hi + rho, ev[0], ev[-1]
+
+    center = {k: (a + b) / 2 for k, (a, b) in ranges.items()}
+    half = {k: (b - a) / 2 for k, (a, b) in ranges.items()}
+    seen = [math.inf, -math.inf]
+    leaves, count = [], 0
+
+    def violation(lo, hi):
+        """How far a box's bounds are from the tolerance around what is seen (<= 0: fine)."""
+        return max((seen[0] - tol * abs(seen[0]) - float(lo)) / max(abs(seen[0]), 1e-300),
+                   (float(hi) - seen[1] - tol * abs(seen[1])) / max(abs(seen[1]), 1e-300))
+
+    def push(c, h):
+        nonlocal count
+        lo, hi, elo, ehi = box_bounds(c, h)
+        count += 1
+        seen[0], seen[1] = min(seen[0], elo), max(seen[1], ehi)
+        heapq.heappush(leaves, (-violation(lo, hi), count, c, h, lo, hi))
+
+    push(center, half)
+    complete = not dims
+    done = []
+    while leaves and count < max_boxes:
+        _, cnt, c, h, lo, hi = heapq.heappop(leaves)
+        v = violation(lo, hi)
+        if v <= 0:
+            done.append((v, cnt, c, h, lo, hi))
+            if not leaves:
+                complete = True
+                break
+            continue
+        k = max(dims, key=lambda d: h[d])
+        for sgn in (-1, 1):
+            c2, h2 = dict(c), dict(h)
+            h2[k] = h[k] / 2
+            c2[k] = c[k] + sgn * h[k] / 2
+            push(c2, h2)
+    else:
+        complete = complete or not leaves
+    allb = done + leaves
+    d_min = min(item[4] for item in allb)
+    d_max = max(item[5] for item in allb)
+    seen_lo, seen_hi = seen
+    return {"d_min": d_min, "d_max": d_max, "d_min_seen": seen_lo, "d_max_seen": seen_hi,
+            "boxes": count, "dims": [d + 1 for d in dims], "complete": complete, "tol": tol,
+            "method": "branch and bound, second-order Taylor enclosure, exact LDL^T at box centres"}
+
+
+def coriolis_bound(robot):
+    """Certified k_c with ||C(q, qd)||_2 <= k_c ||qd||_2 for all q, qd."""
+    n = robot.n
+    xmax = [max(abs(Fraction(float(v))) for v in b.limits) if b.limits else Fraction(0) for b in robot.chain.bodies]
+    total = Fraction(0)
+    for i in range(n):
+        for a in range(n):
+            for b in range(n):
+                p = _numeric_polys(robot, [robot.C_poly[a][b]])[0].derivative(f"qd{i + 1}")
+                total += _abs_bound(robot, p, xmax) ** 2
+    return total  # k_c^2 (exact); callers take the square root rounded up
+
+
+def gravity_gradient_bound(robot):
+    """Certified k_g^2 with ||dg/dq||_2 <= k_g for all q (exact upper bound of k_g^2)."""
+    n = robot.n
+    xmax = [max(abs(Fraction(float(v))) for v in b.limits) if b.limits else Fraction(0) for b in robot.chain.bodies]
+    g = _numeric_polys(robot, robot.g_poly)
+    total = Fraction(0)
+    for a in range(n):
+        for k in range(n):
+            total += _abs_bound(robot, robot.ring.diff(g[a], k), xmax) ** 2
+    return total
+
+
+def _sqrt_up(x: Fraction) -> Fraction:
+    """A rational >= sqrt(x)."""
+    r = Fraction(math.sqrt(float(x))) * (1 + Fraction(1, 10**9)) + Fraction(1, 10**12)
+    while r * r < x:
+        r *= 1 + Fraction(1, 10**6)
+    return r
+
+
+def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0):
+    """All certified robot bounds, with the extremes seen on random samples."""
+    ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes)
+    kc = _sqrt_up(coriolis_bound(robot))
+    kg = _sqrt_up(gravity_gradient_bound(robot))
+    rng = np.random.default_rng(seed)
+    kc_seen = kg_seen = 0.0
+    R = robot.ring
+    gg = [[R.diff(robot.g_poly[a], k) for k in range(robot.n)] for a in range(robot.n)]
+    for _ in range(samples):
+        q = rng.uniform(-math.pi, math.pi, robot.n)
+        for i, b in enumerate(robot.chain.bodies):
+            if b.kind == "prismatic" and b.limits:
+                q[i] = rng.uniform(float(b.limits[0]), float(b.limits[1]))
+        qd = rng.normal(size=robot.n)
+        ev = robot.evaluate(q, qd)
+        kc_seen = max(kc_seen, np.linalg.norm(ev["C"], 2) / np.linalg.norm(qd))
+        pts, _, _ = robot._point(q)
+        kg_seen = max(kg_seen, np.linalg.norm(robot._eval(gg, pts, None, None), 2))
+    return {**{k: v for k, v in ib.items() if not k.startswith("_")}, "k_c": kc, "k_g": kg,
+            "k_c_seen": kc_seen, "k_g_seen": kg_seen}

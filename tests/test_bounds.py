@@ -1,0 +1,71 @@
+"""Certified inertia, Coriolis and gravity-gradient bounds are never violated.
+
+The bounds are checked against dense random sampling of the configuration
+space (vectorised float evaluation of the same model); a certified bound may
+be loose, it may never be wrong.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import lyapkit as lk
+from lyapkit.certify.bounds import robot_bounds
+from lyapkit.errors import ModelError
+
+
+def _sampler(robot):
+    M = robot.D.subs(robot.params)
+    return [[sp.lambdify(robot.q, M[i, j], "numpy") for j in range(robot.n)] for i in range(robot.n)]
+
+
+def _configs(robot, m, rng):
+    cols = []
+    for b in robot.chain.bodies:
+        if b.kind == "revolute":
+            cols.append(rng.uniform(-np.pi, np.pi, m))
+        else:
+            cols.append(rng.uniform(float(b.limits[0]), float(b.limits[1]), m))
+    return cols
+
+
+@pytest.mark.parametrize("name, samples, boxes", [("planar2", 100_000, 3000), ("rp", 100_000, 3000),
+                                                  ("puma560", 20_000, 60)])
+def test_certified_inertia_bounds_hold_everywhere(name, samples, boxes):
+    robot = lk.load_robot(name)
+    b = robot_bounds(robot, max_boxes=boxes, samples=50)
+    D = _sampler(robot)
+    rng = np.random.default_rng(11)
+    qs = _configs(robot, samples, rng)
+    n = robot.n
+    mats = np.empty((samples, n, n))
+    for i in range(n):
+        for j in range(n):
+            mats[:, i, j] = np.broadcast_to(np.asarray(D[i][j](*qs), dtype=float), (samples,))
+    ev = np.linalg.eigvalsh(mats)
+    assert ev[:, 0].min() >= float(b["d_min"]) - 1e-12
+    assert ev[:, -1].max() <= float(b["d_max"]) + 1e-12
+    # what was seen while bounding is itself a sample of the same set
+    assert float(b["d_min"]) <= b["d_min_seen"] and b["d_max_seen"] <= float(b["d_max"])
+    assert float(b["k_c"]) >= b["k_c_seen"] and float(b["k_g"]) >= b["k_g_seen"]
+
+
+def test_planar2_bounds_are_tight():
+    b = robot_bounds(lk.load_robot("planar2"), samples=50)
+    assert b["complete"]
+    assert b["d_min_seen"] - float(b["d_min"]) <= 0.02 * b["d_min_seen"]
+    assert float(b["d_max"]) - b["d_max_seen"] <= 0.02 * b["d_max_seen"]
+
+
+def test_prismatic_joint_without_limits_is_refused(tmp_path):
+    from lyapkit.models.library import builtin_path
+
+    text = builtin_path("rp").read_text().replace("limits = [0.2, 1.0]\n", "")
+    assert "[0.2, 1.0]" not in text
+    path = tmp_path / "nolimits.toml"
+    path.write_text(text)
+    robot = lk.load_robot(str(path))
+    with pytest.raises(ModelError, match="prismatic and has no limits"):
+        robot_bounds(robot)
