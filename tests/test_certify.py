@@ -1,4 +1,4 @@
-"""Soundness of the constant-matrix certificates (lyapkit.certify).
+"""Soundness of the constant-matrix certificates.
 
 The battery builds symmetric matrices at the boundary of the PD cone with
 exactly known spectra, Q diag(lambda) Q^T with rational orthogonal Q (Cayley
@@ -32,8 +32,8 @@ TINY = F(1, 10**12)
 
 # --- exact construction -------------------------------------------------------------------
 def mat(rows):
-    n = len(rows)
-    return flint.fmpq_mat(n, n, [F(x) if isinstance(x, int) else x for r in rows for x in r])
+    return flint.fmpq_mat(len(rows), len(rows[0]), [F(x) if isinstance(x, int) else x
+                                                    for r in rows for x in r])
 
 
 def rows(M):
@@ -45,7 +45,7 @@ def eye(n):
 
 
 def cayley(n, rnd):
-    """(I - S)(I + S)^-1 for a random rational skew S: exactly orthogonal."""
+    """(I - S)(I + S)^-1, S rational skew: exactly orthogonal."""
     S = [[F(0)] * n for _ in range(n)]
     for i, j in itertools.combinations(range(n), 2):
         S[i][j] = F(rnd.randint(-3, 3), rnd.randint(1, 3))
@@ -71,7 +71,7 @@ def orthogonal(n, rnd):
 
 
 def loguniform(rnd, lo_exp, hi_exp=0):
-    """m * 10^k, an exact rational between 10^lo_exp and 10^(hi_exp + 1)."""
+    """m * 10^k, exact, between 10^lo_exp and 10^(hi_exp + 1)."""
     k = rnd.randint(lo_exp, hi_exp)
     return F(rnd.randint(1, 9)) * (F(10) ** k if k >= 0 else F(1, 10 ** -k))
 
@@ -108,8 +108,8 @@ def build(kind, rnd):
     elif kind == "neg_tiny":
         lams[0] = -TINY
     elif kind == "zero_eig":
-        lams[: rnd.randint(1, n - 1)] = [F(0)] * rnd.randint(1, n - 1)
-        lams = lams[:n]
+        k = rnd.randint(1, n - 1)
+        lams[:k] = [F(0)] * k
     elif kind == "indefinite":
         lams[0] = -loguniform(rnd, -a)
     lams = [x * scale for x in lams]
@@ -129,12 +129,12 @@ def minors_psd(A):
 
 
 def exact_quad(A, z):
-    z = [Fraction(s) for s in z]
+    z = [Fraction(str(s)) for s in z]
     return sum(z[i] * Fraction(str(A[i][j])) * z[j] for i in range(len(A)) for j in range(len(A)))
 
 
 def to_float_input(A):
-    """The float rounding of A, and the exact rational matrix of those floats."""
+    """Float rounding of A, and the exact value of those floats."""
     Af = [[float(Fraction(int(x.p), int(x.q))) for x in r] for r in A]
     return Af, [[F(Fraction(x).numerator, Fraction(x).denominator) for x in r] for r in Af]
 
@@ -188,30 +188,38 @@ def test_battery_psd_exact(battery):
 def test_battery_agrees_with_sympy(battery):
     for case in battery[::67]:
         M = sp.Matrix([[sp.Rational(int(x.p), int(x.q)) for x in r] for r in case["A"]])
-        assert certify_positive_definite(M).holds if False else True
         expected = "holds" if M.is_positive_definite else "fails"
         assert certify_positive_definite(M).verdict == expected, case["kind"]
 
 
 def test_battery_sdp_margin(battery):
-    pd = [c for c in battery if c["pd"]][::23][:150]
-    other = [c for c in battery if c["pd"] is False][::97][:50]
+    import numpy as np
+
+    exact = battery[::2]
+    take = {"pd_cond": 80, "pd_tiny": 40, "gram_plus_tiny": 30}
+    cases = [c for k, m in take.items() for c in [c for c in exact if c["kind"] == k][:m]]
+    cases += [c for c in exact if not c["pd"]][::50][:50]
     methods = {}
-    for case in pd + other:
+    for case in cases:
         claim = max_margin(case["A"])
         if not case["pd"]:
             assert claim.verdict == "fails" and claim.solver is None
             assert exact_quad(case["A"], claim.data["witness"]) <= 0
             continue
         assert claim.verdict == "holds"  # PD: the exact trace bound always exists
-        eps = Fraction(claim.margin)
-        assert eps > 0 and eps <= Fraction(str(case["lam_min"]))
-        shifted = [[x - (F(eps.numerator, eps.denominator) if i == j else 0) for j, x in enumerate(r)]
-                   for i, r in enumerate(case["A"])]
-        assert minors_psd(shifted)
+        eps = F(Fraction(claim.margin).numerator, Fraction(claim.margin).denominator)
+        n = len(case["A"])
+        assert eps > 0 and minors_psd([[x - (eps if i == j else 0) for j, x in enumerate(r)]
+                                       for i, r in enumerate(case["A"])])
+        if case["lam_min"] is not None:  # M - eps I >= 0 iff eps <= lambda_min
+            lam = case["lam_min"]
+            assert lam / n * (1 - F(1, 10**10)) <= eps <= lam
+            ev = np.linalg.eigvalsh([[float(x) for x in r] for r in case["A"]])
+            if ev[0] / abs(ev).max() > 1e-5:  # well conditioned: the SDP value verifies
+                assert claim.method == "SDP + exact rounding" and eps >= lam * (1 - F(1, 10**3))
         methods[claim.method] = methods.get(claim.method, 0) + 1
-    print("\nmax_margin on", len(pd) + len(other), "matrices; holds by", methods)
-    assert methods.get("SDP + exact rounding", 0) > 50
+    print("\nmax_margin on", len(cases), "matrices; holds by", methods)
+    assert len(cases) == 200 and methods.get("SDP + exact rounding", 0) > 40
 
 
 def test_battery_sdp_rate(battery):
@@ -222,7 +230,23 @@ def test_battery_sdp_rate(battery):
         claim = max_rate(case["A"], P)
         assert claim.verdict == "holds"
         a = F(Fraction(claim.margin).numerator, Fraction(claim.margin).denominator)
-        assert a > 0 and minors_psd([[q - a * p for q, p in zip(rq, rp)] for rq, rp in zip(case["A"], P)])
+        shifted = [[q - a * p for q, p in zip(rq, rp)] for rq, rp in zip(case["A"], P)]
+        assert a > 0 and minors_psd(shifted)
+
+
+def test_battery_scs_counts_only_after_exact_check(battery):
+    exact = battery[::2]
+    cases = [c for c in exact if c["pd"]][::60][:30] + [c for c in exact if not c["pd"]][::300][:10]
+    verdicts = {}
+    for case in cases:
+        claim = max_margin(case["A"], solver="SCS", fallback=False)
+        verdicts[claim.verdict] = verdicts.get(claim.verdict, 0) + 1
+        if claim.verdict == "holds":
+            eps = F(Fraction(claim.margin).numerator, Fraction(claim.margin).denominator)
+            assert case["pd"] and eps > 0 and minors_psd(
+                [[x - (eps if i == j else 0) for j, x in enumerate(r)] for i, r in enumerate(case["A"])])
+        assert (claim.verdict == "fails") == (not case["pd"])
+    print("\nSCS max_margin without fallback on", len(cases), "matrices:", verdicts)
 
 
 # --- textbook case ---------------------------------------------------------------------------
@@ -245,7 +269,7 @@ def test_textbook_margin_and_rate(solver):
 
 def test_textbook_pd_and_counterexample():
     c = certify_positive_definite(Q2)
-    assert c.holds if hasattr(c, "holds") else c.verdict == "holds"
+    assert c.verdict == "holds" and c.data["pivots"] == ["2", "3/2"] and c.method == "exact LDL^T"
     bad = certify_positive_definite([[1, 2], [2, 1]])  # eigenvalues 3 and -1
     assert bad.verdict == "fails" and exact_quad([[1, 2], [2, 1]], bad.data["witness"]) == -3
 
@@ -325,7 +349,8 @@ def test_certificate_round_trip_and_recheck(monkeypatch):
     monkeypatch.setattr(sdp, "_float_guess", lambda *a: pytest.fail("recheck used a solver"))
     again = recheck(text)
     assert [c.verdict for c in again.claims] == [c.verdict for c in cert.claims]
-    assert all(c.detail.startswith("recheck:") and "disagrees" not in c.detail for c in again.claims)
+    assert all(c.detail.startswith("recheck:") for c in again.claims)
+    assert not any("disagrees" in c.detail for c in again.claims)
     assert again.subject == cert.subject and recheck(again).verdict == "fails"
     assert recheck(Certificate(cert.claims[:3])).verdict == "holds"
 
@@ -342,11 +367,12 @@ def edit(cert, i, fn):
     (1, lambda c: c.__setitem__("margin", "2"), "differs"),
     (1, lambda c: (c.__setitem__("margin", "1001/1000"), c["data"].__setitem__("eps", "1001/1000")),
      "not PSD"),
-    (1, lambda c: c["data"]["matrix"][1].__setitem__(1, "19/10"), "not symmetric"),
+    (1, lambda c: c["data"]["matrix"][1].__setitem__(0, "3/2"), "not symmetric"),
     (1, lambda c: c["data"].__setitem__("matrix", [["2", "1"], ["1", "19/10"]]), "not PSD"),
     (2, lambda c: c["data"].__setitem__("P", [["3", "0"], ["0", "3"]]), "not PSD"),
     (2, lambda c: c["data"].__setitem__("P", [["0", "0"], ["0", "3"]]), "P is not PD"),
-    (2, lambda c: c.__setitem__("margin", "-1/2"), "not > 0"),
+    (2, lambda c: (c.__setitem__("margin", "-1/2"), c["data"].__setitem__("alpha", "-1/2")),
+     "not > 0"),
     (0, lambda c: c["data"]["matrix"][0].__setitem__(0, "two"), "not a rational"),
     (0, lambda c: c["data"].pop("matrix"), "does not verify"),
     (0, lambda c: c.__setitem__("kind", "sos"), "unknown claim kind"),
@@ -358,7 +384,8 @@ def test_recheck_altered_json_fails(i, fn, says):
 
 
 def test_recheck_reports_a_wrong_stored_failure():
-    c = edit(make_certificate(), 3, lambda c: c["data"].__setitem__("matrix", [["1", "0"], ["0", "1"]]))
+    c = edit(make_certificate(), 3,
+             lambda c: c["data"].__setitem__("matrix", [["1", "0"], ["0", "1"]]))
     assert c.verdict == "holds" and "stored verdict 'fails' disagrees" in c.detail
 
 

@@ -124,6 +124,67 @@ def _exact_eig_bounds(M):
     raise ArithmeticError("could not certify the eigenvalue bounds of an exact matrix")
 
 
+def _sqrt_up_q(x: Fraction) -> Fraction:
+    """A rational >= sqrt(x), x >= 0 exact."""
+    if x <= 0:
+        return Fraction(0)
+    r = Fraction(math.sqrt(float(x))) * (1 + Fraction(1, 10**9))
+    while r * r < x:
+        r *= 1 + Fraction(1, 10**6)
+    return r
+
+
+def _row_sum_norm(M):
+    return max(sum(abs(x) for x in row) for row in M)
+
+
+def _two_level_lower(D0, Gs, hs, rem):
+    """Lower bound of lambda_min(D0 + F) over ||F - sum G_k d_k|| <= rem, |d_k| <= h_k (exact).
+
+    With v a (rational, approximate) eigenvector of the smallest eigenvalue of D0,
+    rho = v^T D0 v / v^T v, r = ||D0 v - rho v|| / ||v||, L2 a certified lower bound of
+    w^T D0 w over unit w orthogonal to v, and the perturbation bounds
+    f >= -|v^T F v|, g >= ||F v||, phi >= ||F||, every unit x = a v + b w gives
+    x^T (D0 + F) x >= [a b] [[rho - f, -(r + g)], [-(r + g), L2 - phi]] [a b]^T,
+    so lambda_min(D0 + F) is at least the smallest eigenvalue of that 2 x 2 matrix.
+    Returns None when the 2 x 2 bound cannot be certified (e.g. no gap).
+    """
+    n = len(D0)
+    A = np.array([[float(x) for x in row] for row in D0])
+    ev, vecs = np.linalg.eigh(A)
+    v = [Fraction(float(x)) for x in vecs[:, 0]]
+    vv = sum(x * x for x in v)
+    Dv = [sum(D0[i][j] * v[j] for j in range(n)) for i in range(n)]
+    rho = sum(v[i] * Dv[i] for i in range(n)) / vv
+    r = _sqrt_up_q(sum((Dv[i] - rho * v[i]) ** 2 for i in range(n)) / vv)
+    # L2: D0 - L2 I + c v v^T >= 0 certifies w^T D0 w >= L2 for w orthogonal to v
+    scale = max(1.0, float(np.max(np.abs(ev))))
+    c = (Fraction(float(ev[-1] - ev[0])) + 1) / vv
+    L2 = None
+    for k in range(12):
+        mu = Fraction(float(ev[1]) - scale * 1e-10 * 4**k)
+        M = [[D0[i][j] - (mu if i == j else 0) + c * v[i] * v[j] for j in range(n)] for i in range(n)]
+        if ldl(M).positive_definite:
+            L2 = mu
+            break
+    if L2 is None:
+        return None
+    f = rem + sum(abs(sum(v[i] * sum(G[i][j] * v[j] for j in range(n)) for i in range(n))) / vv * h
+                  for G, h in zip(Gs, hs))
+    g = rem + sum(_sqrt_up_q(sum(sum(G[i][j] * v[j] for j in range(n)) ** 2 for i in range(n)) / vv) * h
+                  for G, h in zip(Gs, hs))
+    phi = rem + sum(_row_sum_norm(G) * h for G, h in zip(Gs, hs))
+    a, d, b = rho - f, L2 - phi, r + g
+    if d <= a:
+        return None
+    guess = (float(a) + float(d) - math.hypot(float(a) - float(d), 2 * float(b))) / 2
+    for k in range(12):
+        mu = Fraction(guess - abs(guess) * 1e-9 * 4**k - 1e-300)
+        if a - mu >= 0 and d - mu >= 0 and (a - mu) * (d - mu) >= b * b:
+            return mu
+    return None
+
+
 def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
     """Certified d_min, d_max with d_min I <= D(q) <= d_max I for all q.
 
@@ -154,19 +215,31 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
         D0 = [[Fraction(int(x.p), int(x.q)) for x in row] for row in D0]
         lo, hi, ev = _exact_eig_bounds(D0)
         hf = {k: Fraction(h[k]) for k in dims}
-        rad = [[Fraction(0)] * n for _ in range(n)]
+        Gs = []
         for k in dims:
-            for i in range(n):
-                for j in range(n):
-                    gk = R.evaluate(grad[k][i][j], pts, None, None, robot.params)
-                    rad[i][j] += abs(Fraction(int(gk.p), int(gk.q))) * hf[k]
+            G = [[R.evaluate(grad[k][i][j], pts, None, None, robot.params) for j in range(n)] for i in range(n)]
+            Gs.append([[Fraction(int(x.p), int(x.q)) for x in row] for row in G])
+        rem_m = [[Fraction(0)] * n for _ in range(n)]
         for (k, m), M in hess.items():
             w = hf[k] * hf[m] * (Fraction(1, 2) if k == m else 1)
             for i in range(n):
                 for j in range(n):
-                    rad[i][j] += M[i][j] * w
-        rho = max(sum(row) for row in rad)
-        return lo - rho, hi + rho, ev[0], ev[-1]
+                    rem_m[i][j] += M[i][j] * w
+        rem = _row_sum_norm(rem_m)
+        hs = [hf[k] for k in dims]
+        # Weyl + Gershgorin on the entrywise enclosure
+        rad = [[rem_m[i][j] + sum(abs(G[i][j]) * h for G, h in zip(Gs, hs)) for j in range(n)] for i in range(n)]
+        rho = _row_sum_norm(rad)
+        lo_b, hi_b = lo - rho, hi + rho
+        if n > 1:  # sharper: two-level eigenvalue perturbation bound
+            two = _two_level_lower(D0, Gs, hs, rem)
+            if two is not None:
+                lo_b = max(lo_b, two)
+            neg = _two_level_lower([[-x for x in row] for row in D0], [[[-x for x in row] for row in G] for G in Gs],
+                                   hs, rem)
+            if neg is not None:
+                hi_b = min(hi_b, -neg)
+        return lo_b, hi_b, ev[0], ev[-1]
 
     center = {k: (a + b) / 2 for k, (a, b) in ranges.items()}
     half = {k: (b - a) / 2 for k, (a, b) in ranges.items()}

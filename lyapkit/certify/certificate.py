@@ -198,7 +198,7 @@ def is_psd_exact(M) -> bool:
 
 
 def _refuted(T, what, res, kind="PSD"):
-    """Fails record from a failed LDL^T of T, witness value recomputed."""
+    """Fails record from a failed LDL^T of T (witness recomputed)."""
     v = quad(T, res.witness)
     data = {"witness_of": what, "witness": [str(x) for x in res.witness], "witness_value": str(v)}
     return FAILS, (f"{what} is not {kind}: pivot {res.failing_index + 1} is {res.pivots[-1]},"
@@ -304,7 +304,8 @@ class Claim:
         """JSON-ready record (a deep copy)."""
         return json.loads(json.dumps({
             "name": self.name, "kind": self.kind, "verdict": self.verdict, "method": self.method,
-            "margin": self.margin, "detail": self.detail, "data": self.data, "solver": self.solver}))
+            "margin": self.margin, "detail": self.detail, "data": self.data,
+            "solver": self.solver}))
 
     @classmethod
     def from_dict(cls, d: dict) -> "Claim":
@@ -386,8 +387,8 @@ def _recheck_claim(c: Claim) -> Claim:
         verdict, detail = FAILS, f"stored data does not verify: {exc}"
     if verdict != c.verdict:
         detail = f"stored verdict {c.verdict!r} disagrees with the exact recheck: {detail}"
-    return Claim(c.name, c.kind, verdict, c.method, c.margin, {**c.data, "stored_verdict": c.verdict},
-                 c.solver, f"recheck: {detail}")
+    data = {**c.data, "stored_verdict": c.verdict}
+    return Claim(c.name, c.kind, verdict, c.method, c.margin, data, c.solver, f"recheck: {detail}")
 
 
 def recheck(obj) -> Certificate:

@@ -141,7 +141,8 @@ def round_down(x) -> Fraction:
     Fraction(333333333333, 500000000000)
     """
     x = Fraction(x) if not isinstance(x, flint.fmpq) else Fraction(int(x.p), int(x.q))
-    scale = Fraction(10) ** (DIGITS - 1 - math.floor(math.log10(x.numerator) - math.log10(x.denominator)))
+    magnitude = math.floor(math.log10(x.numerator) - math.log10(x.denominator))
+    scale = Fraction(10) ** (DIGITS - 1 - magnitude)
     return Fraction(math.floor(x * scale)) / scale
 
 
@@ -178,7 +179,7 @@ def _search(kind, mats, solver, name, fallback) -> Claim:
 
 
 def _verified(kind, mats, t, method):
-    """(value, detail, evidence, method) if t verifies exactly, else None."""
+    """(value, detail, evidence, method) if t verifies, else None."""
     if t <= 0:
         return None
     verdict, detail, ev = decide(kind, mats, flint.fmpq(t.numerator, t.denominator))
@@ -200,16 +201,17 @@ def _float_guess(Q, P, solver):
 
     Qf = np.array([[float(x) for x in r] for r in Q])
     Pf = np.eye(len(Q)) if P is None else np.array([[float(x) for x in r] for r in P])
+    if not (np.isfinite(Qf).all() and np.isfinite(Pf).all() and np.abs(Pf).max() > 0):
+        return None, {"solver": solver, "status": "not representable in floats", "value": None}
     if solver == "numpy":
         start = time.perf_counter()
-        try:
-            C = np.linalg.cholesky(Pf)
-            Ci = np.linalg.inv(C)
+        try:  # generalized eigenvalue: lambda_min(C^-1 Q C^-T) with P = C C^T
+            Ci = np.linalg.inv(np.linalg.cholesky(Pf))
             value, status = float(np.linalg.eigvalsh(Ci @ Qf @ Ci.T)[0]), "ok"
         except np.linalg.LinAlgError as exc:
             value, status = None, f"error: {exc}"
-        stats = {"solver": "numpy eigvalsh", "status": status, "value": value}
-        stats["solve_time"] = time.perf_counter() - start
+        stats = {"solver": "numpy eigvalsh", "status": status, "value": value,
+                 "solve_time": time.perf_counter() - start}
     else:
         value, stats = _solve_sdp(Qf, Pf, solver)
     if value is not None and not math.isfinite(value):
@@ -218,19 +220,26 @@ def _float_guess(Q, P, solver):
 
 
 def _solve_sdp(Qf, Pf, solver):
-    """Float SDP max t s.t. Q - t P >> 0 (scaled); (t, statistics)."""
+    """Float SDP max t s.t. Q - t P >> 0, scaled; (t, statistics)."""
+    import warnings
+
     import cvxpy as cp
     import numpy as np
 
+    if solver not in cp.installed_solvers():
+        raise InputError(f"solver {solver!r} is not installed; use one of "
+                         f"{', '.join(cp.installed_solvers())} or 'numpy'")
     sq, sp_ = float(np.abs(Qf).max()) or 1.0, float(np.abs(Pf).max())
     t = cp.Variable()
     prob = cp.Problem(cp.Maximize(t), [Qf / sq - t * (Pf / sp_) >> 0])
     start = time.perf_counter()
-    try:
-        prob.solve(solver=solver)
+    try:  # any solver failure only means "no guess": the exact fallback still runs
+        with warnings.catch_warnings():  # an inaccurate solution shows in the status
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
         status, value = prob.status, (None if t.value is None else float(t.value) * sq / sp_)
-    except (cp.error.SolverError, ValueError) as exc:
-        status, value = f"error: {exc}", None
+    except Exception as exc:  # noqa: BLE001
+        status, value = f"error: {type(exc).__name__}: {exc}", None
     stats = {"solver": solver, "status": status, "value": value,
              "wall_time": time.perf_counter() - start}
     if prob.solver_stats is not None:
