@@ -13,19 +13,15 @@ __all__ = ["dynamics_document", "dynamics_dict"]
 _WHOLE_MATRIX_MAX_N = 3
 
 
-def _num(x):
-    x = sp.nsimplify(x) if not isinstance(x, sp.Basic) else x
-    return str(x) if x.is_Rational else str(x)
-
-
-def _matrix_nodes(name, M, n):
+def _matrix_nodes(name, M, symmetric=False):
+    """One equation for a small matrix, entry by entry for a wide one (upper triangle if symmetric)."""
     widest = max((len(str(e)) for e in M), default=0)
     if M.shape[0] <= _WHOLE_MATRIX_MAX_N and M.shape[1] <= _WHOLE_MATRIX_MAX_N and widest * M.shape[1] <= 80:
         return [Equation(name, M)]
     out = []
     for i in range(M.shape[0]):
         for j in range(M.shape[1]):
-            if M.shape[1] > 1 and M.shape[0] == M.shape[1] and j < i and name.startswith("D"):
+            if symmetric and j < i:
                 continue
             if M[i, j] != 0:
                 label = f"{name}[{i + 1},{j + 1}]" if M.shape[1] > 1 else f"{name}[{i + 1}]"
@@ -54,16 +50,16 @@ def dynamics_document(robot, checks=(), values=None, state=None) -> Document:
                   "D(q) qdd + C(q, qd) qd + B qd + g(q) = u, with the reflected rotor inertia J "
                   "folded into D = D1 + J; C from the Christoffel symbols of D."),
         Table(("parameter", "value", "in D, C, g"),
-              tuple((str(s), _num(v), "substituted" if s in robot.substituted else "symbol")
+              tuple((str(s), str(v), "substituted" if s in robot.substituted else "symbol")
                     for s, v in robot.params.items())) if robot.params else Paragraph("No parameters."),
         *([List(tuple(robot.chain.notes))] if robot.chain.notes else []),
     ))
     sections = [model]
     if values is None:
         body = []
-        body += _matrix_nodes("D(q)", robot.D, n)
-        body += _matrix_nodes("C(q, qd)", robot.C, n)
-        body += _matrix_nodes("g(q)", robot.g, n)
+        body += _matrix_nodes("D(q)", robot.D, symmetric=True)
+        body += _matrix_nodes("C(q, qd)", robot.C)
+        body += _matrix_nodes("g(q)", robot.g)
         if any(e != 0 for e in robot.B):
             body.append(Equation("B", robot.B))
         if any(e != 0 for e in robot.J):
