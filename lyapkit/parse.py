@@ -527,3 +527,34 @@ def parse_assignment(text, *, what="assignment"):
     if not sep or not name.isidentifier() or not value or value.startswith("="):
         raise _fail(what, f"expected NAME=VALUE, got '{_show(text)}'")
     return name, value
+
+
+_DECIMAL = None
+
+
+def decimal_fraction(text, *, what="number"):
+    """Exact Fraction of a plain decimal/scientific literal with bounded size.
+
+    For numbers read from files (TOML floats, URDF attributes): at most 400
+    digits and an exponent of at most 400 in magnitude, so a literal such as
+    ``1e999999999`` is refused instead of building a huge integer.
+
+    Examples
+    --------
+    >>> decimal_fraction("0.1")
+    Fraction(1, 10)
+    """
+    import re
+    from fractions import Fraction
+
+    global _DECIMAL
+    if _DECIMAL is None:
+        _DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE]([+-]?\d+))?")
+    t = str(text).strip()
+    m = _DECIMAL.fullmatch(t)
+    if m is None:
+        raise InputError(f"{what}: '{t[:60]}' is not a number")
+    digits = sum(ch.isdigit() for ch in m.group(1))
+    if digits > 400 or (m.group(3) and abs(int(m.group(3))) > 400):
+        raise InputError(f"{what}: '{t[:60]}' is out of range (at most 400 digits and |exponent| <= 400)")
+    return Fraction(t)

@@ -138,16 +138,17 @@ def check_positive_definite(robot, samples=64, seed=0, D=None) -> CheckResult:
         if not res.positive_definite:
             k = res.failing_index
             z = [str(x) for x in res.witness]
-            return CheckResult("D positive definite", FAILS,
+            return CheckResult("D positive definite (sampled q)", FAILS,
                                f"pivot {k + 1} of LDL^T is {float(res.pivots[k]):.6g} <= 0 at q = "
                                f"{[round(a, 6) for a in angles]} (z = {z} gives z^T D z <= 0)",
                                "exact LDL^T", counterexample={"q": angles, "z": z, "pivot": str(res.pivots[k])})
         ev = np.linalg.eigvalsh(np.array([[float(Fraction(int(x.p), int(x.q))) for x in row] for row in M]))
         lo, hi = min(lo, ev[0]), max(hi, ev[-1])
     where = " at the default parameter values" if robot.param_symbols else ""
-    return CheckResult("D positive definite", HOLDS,
+    return CheckResult("D positive definite (sampled q)", HOLDS,
                        f"exact LDL^T has positive pivots at {samples} rational configurations{where}; "
-                       f"eigenvalues seen in [{lo:.4g}, {hi:.4g}] (samples, not a bound over all q)",
+                       f"eigenvalues seen in [{lo:.4g}, {hi:.4g}] (samples: for all q see "
+                       "lyapkit.certify.bounds)",
                        "exact LDL^T at samples", data={"eig_min": lo, "eig_max": hi, "samples": samples})
 
 
@@ -263,7 +264,8 @@ def run_checks(robot, C=None, pd_samples=64, regressor=None) -> list[CheckResult
     if regressor or (regressor is None and robot.n <= 9):
         out.append(check_regressor(robot, tl))
     if C is not None:
-        out = [r if r.name in ("D symmetric", "D positive definite", "tau (Lagrange) = D qdd + C qd + B qd + g",
+        out = [r if r.name in ("D symmetric", "D positive definite (sampled q)",
+                               "tau (Lagrange) = D qdd + C qd + B qd + g",
                                "linear in parameters (tau = Y theta)")
                else CheckResult(r.name + " [given C]", r.verdict, r.detail, r.method, r.counterexample, r.data)
                for r in out]

@@ -65,10 +65,10 @@ class CheckResult:
 
 
 def worst(verdicts) -> str:
-    """Overall verdict: fails beats inconclusive beats holds."""
+    """Overall verdict: fails beats inconclusive beats holds; anything else counts as inconclusive."""
     verdicts = list(verdicts)
     if FAILS in verdicts:
         return FAILS
-    if INCONCLUSIVE in verdicts:
+    if any(v != HOLDS for v in verdicts):
         return INCONCLUSIVE
     return HOLDS

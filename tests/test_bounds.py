@@ -67,5 +67,5 @@ def test_prismatic_joint_without_limits_is_refused(tmp_path):
     path = tmp_path / "nolimits.toml"
     path.write_text(text)
     robot = lk.load_robot(str(path))
-    with pytest.raises(ModelError, match="prismatic and has no limits"):
+    with pytest.raises(ModelError, match="prismatic without valid limits"):
         robot_bounds(robot)

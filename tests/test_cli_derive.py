@@ -440,7 +440,7 @@ def test_pd_without_gravity_compensation_fails_lasalle():
     th = data["theorem"]
     assert th["name"] == "LaSalle's invariance principle"
     assert th["invariant_verdict"] == "fails" and th["verdict"] == "fails"
-    assert "does not force e = 0" in th["invariant_set"]
+    assert "q_d is not even an equilibrium" in th["invariant_set"]
     assert "cos(q1 + q2)" in th["invariant_set"]  # the gravity residual
 
 

@@ -44,7 +44,7 @@ def test_li_slotine_reproduces_the_lecture(li_slotine):
     assert a.Q == lecture_Q
     # every step was checked generically and on the robot
     for s in a.lyapunov.steps[1:]:
-        assert "symbolic n = 1, 2, 3" in s.detail and "probe n = 4, 5" in s.detail and "robot planar2" in s.detail
+        assert "symbolic n = 1, 2, 3" in s.detail and "probes at n = 4, 5" in s.detail and "robot planar2" in s.detail
     # the robot's Q with symbolic diagonal gains (planar2 has no friction)
     kd1, kd2, l1, l2 = (sp.Symbol(s, positive=True) for s in ("kd1", "kd2", "lambda1", "lambda2"))
     assert a.Q_robot == sp.diag(kd1 * l1**2, kd2 * l2**2, kd1, kd2)
@@ -174,3 +174,42 @@ def test_puma560_li_slotine_concrete():
     a = analyze(close_loop(lk.load_robot("puma560"), "li-slotine", {"Kd": "50", "Lambda": "5"}))
     assert a.verdict == "holds"
     assert all("robot puma560" in s.detail for s in a.lyapunov.steps[1:])
+
+
+@pytest.mark.parametrize("kd", ["0", "-5", "diag(3, 0)"])
+def test_lasalle_needs_damping(kd):
+    """Vdot = -qdot^T (B + K_d) qdot vanishes off qdot = 0 unless B + K_d > 0."""
+    robot = lk.load_robot("planar2")
+    a = analyze(close_loop(robot, "pd-gravity", {"Kp": "10", "Kd": kd}))
+    assert a.verdict == "fails"
+    assert a.theorem["verdict"] == "fails"
+    assert any(c.name.startswith("B + K_d") and c.verdict == "fails" for c in a.conditions)
+
+
+def test_degenerate_and_unstructured_gains_give_verdicts_not_tracebacks(planar2):
+    ct = analyze(close_loop(planar2, "computed-torque", {"Kp": "10", "Kv": "0"}))
+    assert ct.verdict == "fails"
+    full = analyze(close_loop(planar2, "li-slotine", {"Kd": "[[20, 1], [0, 10]]", "Lambda": "5"}))
+    assert full.verdict == "fails"
+    r_only = analyze(close_loop(planar2, "li-slotine", trajectory="setpoint"), "r-only")
+    assert r_only.verdict == "inconclusive"
+    with pytest.raises(lk.InputError, match="set-point controller"):
+        close_loop(planar2, "pd-gravity", trajectory="tracking")
+
+
+def test_multiplier_check_uses_the_transpose_of_D(planar2):
+    """a^T qddot = y^T (D qddot) needs D^T y = a: r^T D^T rdot rewritten with y = r must cite D_sym."""
+    from lyapkit.derivation import Derivation, Step
+    from lyapkit.derivation.symbols import C, B as Bs, Kd as Kds
+
+    loop = close_loop(planar2, "li-slotine")
+    start = Step(r.T * D.T * rdot, "start", kind="given")
+    nxt = Step(-r.T * (C + Bs + Kds) * r, "closed loop without D symmetric", ("plant",), kind="closed_loop",
+               multiplier=r)
+    d = check_derivation(Derivation("t", (start, nxt), loop.controller.law), structures=loop.structures(),
+                         setpoint=False, sizes=(2,), probes=())
+    assert d.steps[1].verdict == "fails"
+    nxt_ok = Step(nxt.expr, nxt.justification, ("plant", "D_sym"), kind="closed_loop", multiplier=r)
+    d = check_derivation(Derivation("t", (start, nxt_ok), loop.controller.law), structures=loop.structures(),
+                         setpoint=False, sizes=(2,), probes=())
+    assert d.steps[1].verdict == "holds"

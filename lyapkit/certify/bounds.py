@@ -74,9 +74,9 @@ def _ranges(robot, dims):
         b = robot.chain.bodies[i]
         if b.kind == "revolute":
             out[i] = (-math.pi, math.pi)
-        elif b.limits is None:
-            raise ModelError(f"{robot.chain.source or robot.name}: joint {i + 1} ({b.joint}) is prismatic and has no "
-                             "limits: D(q) is unbounded in general; give limits = [lower, upper]")
+        elif b.limits is None or not (b.limits[0] < b.limits[1]):
+            raise ModelError(f"{robot.chain.source or robot.name}: joint {i + 1} ({b.joint}) is prismatic without "
+                             "valid limits (lower < upper): the bounds over q need them; give limits = [lower, upper]")
         else:
             out[i] = (float(b.limits[0]), float(b.limits[1]))
     return out
@@ -201,8 +201,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
     flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
     dims = _dims(robot, flat)
     ranges = _ranges(robot, dims)
-    xmax = [max(abs(Fraction(float(b.limits[0]))), abs(Fraction(float(b.limits[1])))) if b.limits else Fraction(0)
-            for b in robot.chain.bodies]
+    xmax = _xmax(robot, flat)
     grad = {k: [[R.diff(Dp[i][j], k) for j in range(n)] for i in range(n)] for k in dims}
     hess = {(k, m): [[_abs_bound(robot, R.diff(grad[k][i][j], m), xmax) for j in range(n)] for i in range(n)]
             for a, k in enumerate(dims) for m in dims[a:]}
@@ -287,24 +286,31 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
             "method": "branch and bound, second-order Taylor enclosure, exact LDL^T at box centres"}
 
 
+def _xmax(robot, polys):
+    """Exact bounds |x_i| <= xmax_i of the prismatic variables the polynomials use."""
+    _ranges(robot, _dims(robot, polys))  # refuses a prismatic joint without limits
+    return [max(abs(Fraction(str(v))) for v in b.limits) if b.limits and b.kind == "prismatic" else Fraction(0)
+            for b in robot.chain.bodies]
+
+
 def coriolis_bound(robot):
-    """Certified k_c with ||C(q, qd)||_2 <= k_c ||qd||_2 for all q, qd."""
+    """Certified upper bound of k_c^2, ||C(q, qd)||_2 <= k_c ||qd||_2 for all q, qd (exact)."""
     n = robot.n
-    xmax = [max(abs(Fraction(float(v))) for v in b.limits) if b.limits else Fraction(0) for b in robot.chain.bodies]
+    xmax = _xmax(robot, [p for row in robot.C_poly for p in row])
     total = Fraction(0)
     for i in range(n):
         for a in range(n):
             for b in range(n):
                 p = _numeric_polys(robot, [robot.C_poly[a][b]])[0].derivative(f"qd{i + 1}")
                 total += _abs_bound(robot, p, xmax) ** 2
-    return total  # k_c^2 (exact); callers take the square root rounded up
+    return total
 
 
 def gravity_gradient_bound(robot):
     """Certified k_g^2 with ||dg/dq||_2 <= k_g for all q (exact upper bound of k_g^2)."""
     n = robot.n
-    xmax = [max(abs(Fraction(float(v))) for v in b.limits) if b.limits else Fraction(0) for b in robot.chain.bodies]
     g = _numeric_polys(robot, robot.g_poly)
+    xmax = _xmax(robot, g)
     total = Fraction(0)
     for a in range(n):
         for k in range(n):

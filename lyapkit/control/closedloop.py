@@ -143,7 +143,10 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         elif isinstance(val, str):
             given[name] = parse_gain(name, val, n)
         else:
-            given[name] = numeric_gain(name, sp.sympify(val), n)  # safe: val is a Python/sympy number
+            if isinstance(val, bool) or not isinstance(val, (int, sp.Basic, sp.MatrixBase)):
+                raise InputError(f"--gain {key}: expected text, an int or a sympy number/matrix, "
+                                 f"got {type(val).__name__}")
+            given[name] = numeric_gain(name, sp.sympify(val, strict=True), n)  # safe: checked types, strict
     structs = dict(ctrl.default_structures)
     for key, s in (structures or {}).items():
         name = key if key in ctrl.gains else by_short.get(key)
@@ -160,6 +163,9 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         setpoint = ctrl.setpoint_only
     elif trajectory in ("setpoint", "tracking"):
         setpoint = trajectory == "setpoint"
+        if ctrl.setpoint_only and not setpoint:
+            raise InputError(f"--trajectory tracking: {ctrl.name} is a set-point controller; its analysis "
+                             "needs a constant q_d")
     else:
         raise InputError(f"--trajectory: expected setpoint or tracking, got '{trajectory}'")
     return ClosedLoop(robot, ctrl, all_gains, setpoint, C=C)

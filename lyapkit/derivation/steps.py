@@ -139,7 +139,8 @@ def _claim(step, prev, be, law):
             lin = sum((coeff[i] * qdd[i][0] for i in range(be.n)), be.const(0))
             if step.multiplier is not None:
                 y = evaluate(step.multiplier, be)
-                Dy = [sum((Dm[i][k] * y[k][0] for k in range(be.n)), be.const(0)) for i in range(be.n)]
+                # a^T qddot = y^T (D qddot) needs D^T y = a
+                Dy = [sum((Dm[k][i] * y[k][0] for k in range(be.n)), be.const(0)) for i in range(be.n)]
                 extra += [Dy[i] - coeff[i] for i in range(be.n)]
                 sub = sum((y[i][0] * F[i][0] for i in range(be.n)), be.const(0))
             else:
@@ -226,6 +227,7 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
                 break
             detail.append(be.describe())
         if verdict == HOLDS:
-            detail = ["exact identity: " + _summary(detail)]
+            detail = ["exact identity for " + _summary(detail).replace("; exact rational probe", "; random exact "
+                                                                          "probes at")]
         checked.append(replace(st, verdict=verdict, detail="; ".join(detail), counterexample=ce))
     return replace(deriv, steps=tuple(checked))

@@ -63,8 +63,9 @@ def _explicit(expr, loop, extra=None):
     subs.update(extra or {})
     out = expr.xreplace(subs)
     out = out.subs(sp.Symbol("n", integer=True, positive=True), n)
-    return sp.Matrix(sp.BlockMatrix(out.blocks.tolist()).as_explicit()) if isinstance(out, sp.BlockMatrix) \
+    M = sp.Matrix(sp.BlockMatrix(out.blocks.tolist()).as_explicit()) if isinstance(out, sp.BlockMatrix) \
         else sp.Matrix(out.as_explicit())
+    return M.applyfunc(sp.expand)
 
 
 def _positivity(expr, robot):
@@ -87,6 +88,12 @@ def _matrix_conditions(name, M, robot, diagonal):
     from ..certify.exact import ldl
 
     n2 = M.shape[0]
+    if M != M.T:
+        i, j = next((i, j) for i in range(n2) for j in range(n2) if M[i, j] != M[j, i])
+        return [CheckResult(f"{name} > 0", FAILS, f"{name} is not symmetric (entry ({i + 1}, {j + 1}) = {M[i, j]}, "
+                            f"entry ({j + 1}, {i + 1}) = {M[j, i]}): the gains do not have the structure the "
+                            "quadratic form needs", "exact identity",
+                            counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]), "transposed": str(M[j, i])})]
     if not M.free_symbols:
         res = ldl(M)
         if res.positive_definite:
@@ -101,6 +108,10 @@ def _matrix_conditions(name, M, robot, diagonal):
                             f"{name} couples the joints symbolically; give numeric gains to decide it exactly",
                             "not decided")]
     n = n2 // 2
+    coupled = [(a, b) for a in range(n2) for b in range(n2) if M[a, b] != 0 and a % n != b % n]
+    if coupled:
+        return [CheckResult(f"{name} > 0", INCONCLUSIVE, f"{name} couples the joints (entry {coupled[0]}); give "
+                            "numeric gains to decide it exactly", "not decided")]
     out = []
     for i in range(n):
         blk = sp.Matrix([[M[i, i], M[i, n + i]], [M[n + i, i], M[n + i, n + i]]])
@@ -174,14 +185,20 @@ def lyapunov_matrix(loop, Q=None):
             Ai = A.extract(idx, idx)
             Qi = Q.extract(idx, idx)
             Pi = Ps.extract(idx, idx)
-            sol = sp.solve(list(Ai.T * Pi + Pi * Ai + Qi), list(Pi.free_symbols), dict=True)[0]
+            sols = sp.solve(list(Ai.T * Pi + Pi * Ai + Qi), list(Pi.free_symbols), dict=True)
+            if not sols:
+                return None
+            sol = sols[0]
             Pi = Pi.xreplace(sol).applyfunc(sp.factor)
             for a in range(2):
                 for b in range(2):
                     P[idx[a], idx[b]] = Pi[a, b]
     else:
         eqs = list(A.T * Ps + Ps * A + Q)
-        sol = sp.solve(eqs, list(Ps.free_symbols), dict=True)[0]
+        sols = sp.solve(eqs, list(Ps.free_symbols), dict=True)
+        if not sols:
+            return None
+        sol = sols[0]
         P = Ps.xreplace(sol)
     return P, A, Q
 
@@ -200,7 +217,12 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
     Q_robot = V_robot = None
     if ctrl.name == "computed-torque":
         res = lyapunov_matrix(loop)
-        if res is None:
+        if res is None and all(loop.gains[g].numeric for g in ("K_p", "K_v")):
+            conditions.append(CheckResult("A^T P_L + P_L A = -Q_L has a solution", FAILS,
+                                          "the Lyapunov equation has no solution for these gains: A = [[0, I], "
+                                          "[-K_p, -K_v]] has eigenvalues summing to zero (e.g. K_p or K_v singular)",
+                                          "exact linear solve"))
+        elif res is None:
             conditions.append(CheckResult("P_L from the Lyapunov equation", INCONCLUSIVE,
                                           "coupled symbolic gains: give numeric K_p, K_v", "not derived"))
         else:
@@ -215,6 +237,12 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
         Q_robot = _explicit(cand.Q, loop)
         if cand.definite:
             conditions += _matrix_conditions("Q", Q_robot, robot, diagonal)
+    if not cand.definite and "K_d" in loop.gains:
+        # Vdot = -qdot^T (B + K_d) qdot (or r^T ... r): zero only where qdot (r) = 0 iff B + K_d > 0
+        BK = robot.B + loop.gains["K_d"].matrix
+        conditions += _matrix_conditions("B + K_d (Vdot = 0 only at zero velocity)",
+                                         sp.BlockMatrix([[BK, sp.zeros(robot.n)], [sp.zeros(robot.n), BK]]).as_explicit(),
+                                         robot, diagonal)[:None if BK.free_symbols else 1]
     if ctrl.name == "li-slotine":
         # V = 1/2 w^T V_matrix w > 0 iff D > 0 and (Schur complement) 2 Lambda K_d > 0
         from ..control.gains import commute as _commute
@@ -243,7 +271,7 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                     hypotheses.append(f"{text} (assumed: the gains are symbolic and not known to commute)")
                 elif c is False:
                     notes.append(f"{text} is false for these gains: the step that needs it fails")
-    theorem = _theorem(loop, cand, ly, conditions)
+    theorem = _theorem(loop, cand, ly, conditions, cl)
     assumptions = []
     for st in cl.steps + ly.steps:
         for u in st.uses:
@@ -260,20 +288,23 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                             tuple(assumptions), tuple(hypotheses), theorem, worst(verdicts), tuple(notes))
 
 
-def _theorem(loop, cand, ly, conditions):
-    steps_ok = all(s.verdict == HOLDS for s in ly.steps[1:])
+def _theorem(loop, cand, ly, conditions, cl=None):
+    rests_on = [s.verdict for s in ly.steps[1:]] + [s.verdict for s in (cl.steps[1:] if cl else ())]
+    rests_on += [c.verdict for c in conditions]
     if cand.definite:
-        conds = worst(c.verdict for c in conditions) if conditions else HOLDS
-        verdict = HOLDS if steps_ok and conds == HOLDS else (FAILS if not steps_ok or conds == FAILS else INCONCLUSIVE)
+        verdict = worst(rests_on)
         return {"name": "Lyapunov's direct method",
                 "statement": "V is positive definite and decrescent and -Vdot = z^T Q z is positive definite: "
                              "z = (e, edot) = 0 is uniformly (exponentially) asymptotically stable; valid for "
                              "time-varying loops, no LaSalle argument needed",
                 "verdict": verdict}
     if loop.setpoint:
+        if "K_p" not in loop.gains:
+            return {"name": "LaSalle's invariance principle (not applicable here)",
+                    "statement": "Vdot <= 0 only; this candidate does not say what the invariant set is",
+                    "verdict": INCONCLUSIVE}
         inv = _invariant_set(loop)
-        verdict = HOLDS if steps_ok and inv.verdict == HOLDS else (FAILS if not steps_ok or inv.verdict == FAILS
-                                                                    else INCONCLUSIVE)
+        verdict = worst(rests_on + [inv.verdict])
         return {"name": "LaSalle's invariance principle",
                 "statement": "autonomous loop (constant q_d), Vdot = -qdot^T (B + K_d) qdot <= 0; the largest "
                              "invariant set in {Vdot = 0} is examined on the closed loop",
@@ -305,8 +336,26 @@ def _invariant_set(loop):
     from ..models.manipulator import _recombine
 
     extra = [_recombine(R.to_expr(d)) for d in diff]
+    # at e = 0 (q = q_d) with qdot = 0 the residual must vanish for q_d to be an equilibrium
+    robot = loop.robot
+    resid = [sp.expand(x.subs({robot.q[i]: sp.Symbol(f"q_d{i + 1}", real=True) for i in range(loop.n)},
+                              simultaneous=True)) for x in extra]
+    if all(x == 0 for x in resid):
+        return CheckResult("invariant set", INCONCLUSIVE,
+                           f"qdot = 0 reduces the closed loop to K_p e + {sp.sstr(sp.Matrix(extra).T)}^T = 0; "
+                           "whether that forces e = 0 is not decided here", "not decided")
+    import random
+
+    rng = random.Random(5)
+    for _ in range(10):
+        pt = {s_: sp.Rational(rng.randint(-6, 6), 4) for x in resid for s_ in x.free_symbols}
+        pt.update({s_: v for s_, v in robot.params.items()})
+        vals = [x.subs(pt) for x in resid]
+        if any(v != 0 for v in vals):
+            break
     return CheckResult("invariant set", FAILS,
-                       f"qdot = 0 reduces the closed loop to K_p e + {sp.sstr(sp.Matrix(extra).T)}^T = 0, which "
-                       "does not force e = 0: the loop converges to the equilibria of that equation "
-                       "(shifted by gravity), not to q_d", "exact identity",
-                       counterexample={"residual_at_e0": [str(x) for x in extra]})
+                       f"qdot = 0 reduces the closed loop to K_p e + {sp.sstr(sp.Matrix(extra).T)}^T = 0; at e = 0 "
+                       "the second term does not vanish, so q_d is not even an equilibrium: the loop settles where "
+                       "K_p e balances it (shifted by gravity), not at q_d", "exact identity",
+                       counterexample={"q_d": {str(k): str(v) for k, v in pt.items() if str(k).startswith("q_d")},
+                                       "residual_at_e0": [str(sp.N(v, 6)) for v in vals]})

@@ -40,10 +40,12 @@ import sympy as sp
 from ..errors import InputError, ModelError
 from ..parse import parse_expr
 from .chain import check_magnitude
-from .chain import PRISMATIC, REVOLUTE, validate_link
+from .chain import PRISMATIC, REVOLUTE, validate_chain, validate_link
 from .dh import MODIFIED, STANDARD, DHRow, chain_from_dh
 
 __all__ = ["load_robot_file", "parse_robot_toml"]
+
+_RESERVED = __import__("re").compile(r"(q|qd|qdd|qdot|qddot|q_d|qdot_d|qddot_d|qdddot_d|s|c|p)\d+|_.*|pi_.*")
 
 _TOP_KEYS = {"name", "description", "convention", "gravity", "params", "joint", "source", "notes"}
 _JOINT_KEYS = {"type", "name", "a", "alpha", "d", "theta", "mass", "com", "inertia", "motor_inertia",
@@ -55,10 +57,11 @@ class _NonFinite(ValueError):
 
 
 def _exact_float(text):
-    try:
-        f = Fraction(text)
-    except ValueError:
-        raise _NonFinite(text) from None
+    from ..parse import decimal_fraction
+
+    if text.lower().lstrip("+-") in ("inf", "nan"):
+        raise _NonFinite(text)
+    f = decimal_fraction(text, what="number")
     return sp.Rational(f.numerator, f.denominator)
 
 
@@ -82,6 +85,8 @@ def parse_robot_toml(text, source="<string>"):
         raise InputError(f"{source}: malformed TOML: {str(exc).splitlines()[0]}") from None
     except _NonFinite as exc:
         raise InputError(f"{source}: '{exc}' is not a finite number") from None
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
@@ -97,8 +102,9 @@ def parse_robot_toml(text, source="<string>"):
         raise InputError(f"{source}: field 'params': expected a table of name = value")
     params, names = {}, {}
     for pname, pval in raw_params.items():
-        if not pname.isidentifier() or pname in ("pi",):
-            raise InputError(f"{source}: params: '{pname}' is not a valid parameter name")
+        if not pname.isidentifier() or pname in ("pi",) or _RESERVED.fullmatch(pname):
+            raise InputError(f"{source}: params: '{pname}' is not a valid parameter name (q1, qd1, qdd1, ... "
+                             "name joint variables; names starting with _ or pi_ are reserved)")
         sym = sp.Symbol(pname, real=True)
         val = _value(pval, {}, f"{source}: params.{pname}")
         if val.free_symbols or not val.is_Rational:
@@ -132,9 +138,10 @@ def parse_robot_toml(text, source="<string>"):
         row = {k: value(j[k], f"{where}: field '{k}'") for k in
                ("a", "alpha", "d", "theta", "mass", "motor_inertia", "gear_ratio", "friction", "motor_friction")
                if k in j}
-        for k in ("alpha",) + (("theta",) if kind == REVOLUTE else ()):
+        for k in ("alpha", "theta"):
             if k in row and row[k].free_symbols:
-                raise InputError(f"{source}: {where}: field '{k}' must be numeric (it is an angle of a fixed rotation)")
+                raise InputError(f"{source}: {where}: field '{k}' must be a number (an angle: a fixed rotation or "
+                                 "the joint offset)")
         com = j.get("com", [0, 0, 0])
         if not isinstance(com, list) or len(com) != 3:
             raise InputError(f"{source}: {where}: field 'com': expected 3 values")
@@ -158,8 +165,13 @@ def parse_robot_toml(text, source="<string>"):
                           friction=friction, limits=limits, name=str(j.get("name", f"link{i}"))))
     if problems:
         raise ModelError("; ".join(problems))
-    return chain_from_dh(name, rows, convention=convention, gravity=gravity, params=params, source=source,
-                         notes=tuple(data.get("notes", ())))
+    notes = data.get("notes", [])
+    if not isinstance(notes, list) or not all(isinstance(x, str) for x in notes):
+        raise InputError(f"{source}: field 'notes': expected a list of strings")
+    chain = chain_from_dh(name, rows, convention=convention, gravity=gravity, params=params, source=source,
+                          notes=tuple(notes))
+    validate_chain(chain, params, source)
+    return chain
 
 
 def _value(x, names, where):

@@ -133,12 +133,13 @@ class _Reader:
 
     def _number(self, text: str, where: str) -> sp.Rational:
         """Exact rational of a decimal or scientific number string."""
+        from ..errors import InputError
+        from ..parse import decimal_fraction
+
         try:
-            if "/" in text or "_" in text:  # Fraction accepts "1/3", "1_0"; URDF has decimals only
-                raise ValueError(text)
-            f = Fraction(text.strip())
-        except (ValueError, ZeroDivisionError):
-            self.fail(f"{where}: '{text}' is not a number")
+            f = decimal_fraction(text, what=where)
+        except InputError as exc:
+            self.fail(str(exc))
         return sp.Rational(f.numerator, f.denominator)
 
     def vector(self, el, attr: str, where: str, default: str = "0 0 0") -> list:
@@ -175,6 +176,8 @@ class _Reader:
                 lim.get("lower") is not None or lim.get("upper") is not None):
             # the URDF spec defaults a missing bound to 0
             limits = tuple(self._number(lim.get(k, "0"), f"{where} <limit {k}>") for k in ("lower", "upper"))
+            if not limits[0] <= limits[1]:
+                self.fail(f"{where} <limit>: lower {limits[0]} is above upper {limits[1]}")
         damping = sp.Integer(0)
         dyn = el.find("dynamics")
         if dyn is not None:
@@ -285,9 +288,13 @@ class _Reader:
             m, c, inertia = _combine(pieces)
             bodies.append(Body(mass=m, com=c, inertia=inertia, **spec))
         g = GRAVITY_SYMBOL
-        return Chain(name=name or robot.get("name") or Path(self.source).stem, bodies=tuple(bodies),
-                     gravity=sp.Matrix([0, 0, -g]), params={g: sp.Rational(981, 100)},
-                     source=self.source, notes=tuple(self.notes))
+        chain = Chain(name=name or robot.get("name") or Path(self.source).stem, bodies=tuple(bodies),
+                      gravity=sp.Matrix([0, 0, -g]), params={g: sp.Rational(981, 100)},
+                      source=self.source, notes=tuple(self.notes))
+        from .chain import validate_chain
+
+        validate_chain(chain, chain.params, self.source)  # e.g. negative <dynamics damping>
+        return chain
 
 
 def _is_psd(M: sp.Matrix) -> bool:
