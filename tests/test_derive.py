@@ -213,3 +213,16 @@ def test_multiplier_check_uses_the_transpose_of_D(planar2):
     d = check_derivation(Derivation("t", (start, nxt_ok), loop.controller.law), structures=loop.structures(),
                          setpoint=False, sizes=(2,), probes=())
     assert d.steps[1].verdict == "holds"
+
+
+@pytest.mark.parametrize("controller, step, dropped", [("pd", 1, "gravity"), ("li-slotine", 1, "const_gains"),
+                                                        ("pd-gravity", 1, "setpoint"),
+                                                        ("computed-torque", 1, "sym:P_L")])
+def test_a_step_that_drops_a_needed_citation_fails(planar2, controller, step, dropped):
+    c = get_controller(controller)
+    d = c.lyapunov_derivation()
+    st = d.steps[step]
+    assert dropped in st.uses
+    bad = d.replace_step(step, uses=tuple(u for u in st.uses if u != dropped))
+    out = check_derivation(bad, structures=c.default_structures, setpoint=c.setpoint_only, probes=())
+    assert out.steps[step].verdict == "fails", (controller, dropped)

@@ -1,4 +1,4 @@
-"""Certificates: exact positive-definiteness, SDP margins and rates (bounds later)."""
+"""Certificates: exact positive-definiteness, SDP margins and rates; robot bounds in `bounds`."""
 
 from .certificate import Certificate, Claim, PSDResult, is_psd_exact, ldl_psd, recheck
 from .exact import LDLResult, ldl

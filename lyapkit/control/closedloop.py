@@ -93,9 +93,9 @@ class ClosedLoop:
         """The robot backend for the given cited assumptions (cached)."""
         from ..derivation.backends import RobotBackend
 
-        key = tuple(sorted(u for u in uses if u.startswith("commute:")))
+        key = tuple(sorted(u for u in uses if u.startswith("commute:") or u == "setpoint"))
         if key not in self._backends:
-            self._backends[key] = RobotBackend(self, uses)
+            self._backends[key] = RobotBackend(self, key)
         return self._backends[key]
 
     def structures(self):

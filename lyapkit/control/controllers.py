@@ -121,7 +121,8 @@ def _li_slotine() -> Controller:
     )
     _ls_r_steps = (
         Step(half * r.T * D * r, "candidate in r alone (no e term)", kind="given", lhs="V"),
-        Step(r.T * D * rdot + half * r.T * Ddot * r, "product rule; D symmetric", ("D_sym",), kind="dt", lhs="Vdot"),
+        Step(r.T * D * rdot + half * r.T * Ddot * r, "product rule; D symmetric; constant Lambda (in r)",
+         ("D_sym", "const_gains"), kind="dt", lhs="Vdot"),
         Step(-r.T * (C + B + Kd) * r + half * r.T * Ddot * r, "closed loop: D rdot = -(C + B + K_d) r",
              ("plant", "D_sym"), kind="closed_loop", multiplier=r, lhs="Vdot"),
         Step(-r.T * (B + Kd) * r + half * r.T * (Ddot - 2 * C) * r, "separate Ddot - 2C", (), lhs="Vdot"),

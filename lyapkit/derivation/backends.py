@@ -108,7 +108,8 @@ class SymbolicBackend:
         self.n = n
         self.uses = set(uses)
         self.structures = dict(structures)
-        self.setpoint = setpoint
+        # a constant q_d is used only by steps that cite it (and only in a set-point loop)
+        self.setpoint = setpoint and "setpoint" in self.uses
         self.rates = {}
         self._base = {}
         self._build()
@@ -191,7 +192,10 @@ class SymbolicBackend:
         base.update(vec)
         # the Lyapunov matrix of the linear error dynamics (computed torque)
         m = 2 * n
-        PL = [[sp.Symbol(f"pl{min(i, j)}{max(i, j)}", real=True) for j in range(m)] for i in range(m)]
+        if "sym:P_L" in uses:
+            PL = [[sp.Symbol(f"pl{min(i, j)}{max(i, j)}", real=True) for j in range(m)] for i in range(m)]
+        else:
+            PL = [[sp.Symbol(f"pl{i}_{j}", real=True) for j in range(m)] for i in range(m)]
         zero = [[sp.Integer(0)] * n for _ in range(n)]
         eye = [[sp.Integer(1 if i == j else 0) for j in range(n)] for i in range(n)]
         neg = [[-x for x in row] for row in base["K_p"]], [[-x for x in row] for row in base["K_v"]]
@@ -205,7 +209,15 @@ class SymbolicBackend:
         base["P_L"], base["Q_L"] = PL, QL
         Psym = sp.Symbol("P", real=True)
         base["P"] = [[Psym]]
-        self.rates[Psym] = sum(vec["g"][i][0] * vec["qdot"][i][0] for i in range(n))
+        # dP/dt = g^T qdot only where "g = dP/dq" is cited
+        self.rates[Psym] = (sum(vec["g"][i][0] * vec["qdot"][i][0] for i in range(n)) if "gravity" in uses
+                            else sp.Symbol("Pdot", real=True))
+        if "const_gains" not in uses:  # gains vary in time unless their constancy is cited
+            for nm in ("K_p", "K_d", "K_v", "Lambda"):
+                for row in base[nm]:
+                    for x in row:
+                        for sym in sp.sympify(x).free_symbols:  # safe: sympy objects built here
+                            self.rates.setdefault(sym, sp.Symbol(f"{sym.name}_dot", real=True))
         self._to_ring(base, [vec["qddot"][i][0] for i in range(n)])
 
     def _to_ring(self, base, qddot_syms):
@@ -378,7 +390,7 @@ class RobotBackend:
         robot = loop.robot
         self.n = n = robot.n
         self.robot = robot
-        self.setpoint = loop.setpoint
+        self.setpoint = loop.setpoint and "setpoint" in uses
         qraw = [robot.q[i] for i in range(n) if robot.kinds[i] == "revolute"]
         traj = [sp.Symbol(f"{nm}{i + 1}", real=True) for nm in ("q_d", "qdot_d", "qddot_d", "qdddot_d")
                 for i in range(n)]

@@ -208,6 +208,9 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
             checked.append(replace(st, verdict=None, detail="start"))
             continue
         prev = steps[k - 1]
+        if st.kind == "closed_loop":  # what a closed-loop substitution uses is recorded, always
+            needed = ("plant",) + (("D_inv",) if st.solution is not None else ())
+            st = replace(st, uses=tuple(st.uses) + tuple(u for u in needed if u not in st.uses))
         verdict, detail, ce = HOLDS, [], None
         for be in _backends(st.uses, structures, setpoint, loop, st.robot, sizes, probes):
             try:

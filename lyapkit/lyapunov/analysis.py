@@ -135,7 +135,7 @@ def _gain_condition(name, M, assumed_commuting=False):
             return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic gains assumed to commute (then the product "
                                "is symmetric); its definiteness is not decided symbolically", "assumed")
         i, j = next((i, j) for i in range(M.rows) for j in range(M.cols) if M[i, j] != M[j, i])
-        return CheckResult(f"{name} > 0", FAILS, f"not symmetric: the gains do not commute (entry ({i + 1}, {j + 1}) "
+        return CheckResult(f"{name} > 0", FAILS, f"not symmetric (entry ({i + 1}, {j + 1}) "
                            f"is {M[i, j]}, entry ({j + 1}, {i + 1}) is {M[j, i]})", "exact identity",
                            counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]),
                                            "transposed": str(M[j, i])})
@@ -278,7 +278,10 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
             t = describe_assumption(u)
             if t not in assumptions:
                 assumptions.append(t)
-    assumptions += ["B = diag(b_i) >= 0 (viscous friction)", "J = Jm G^2 constant (rotor inertia folded into D)"]
+    assumptions += ["B = diag(b_i) >= 0 (viscous friction)", "J = Jm G^2 constant (rotor inertia folded into D)",
+                    "D(q) > 0 for all q (checked at samples by lyapkit dynamics; bounds in lyapkit.certify.bounds)"]
+    if loop.setpoint and not cand.definite:
+        assumptions.append("V radially unbounded (K_p > 0, D(q) >= d_min I) for the global LaSalle conclusion")
     if not loop.setpoint:
         assumptions.append("q_d(t) twice differentiable, with q_d, qdot_d, qddot_d bounded")
         if theorem["name"].startswith("Lyapunov"):
