@@ -191,6 +191,69 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
     sys.exit(EXIT_CODES[analysis.verdict])
 
 
+@main.command()
+@click.argument("controller")
+@click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")
+@click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE", help="A numeric gain (all are required).")
+@click.option("--gains", "gains_file", type=click.Path(dir_okay=False), default=None,
+              help="A TOML file of gains: Kd = 100, Lambda = \"diag(20, 10)\", ...")
+@click.option("--trajectory", type=click.Choice(["setpoint", "tracking"]), default=None)
+@click.option("--candidate", default=None, help="Lyapunov candidate (li-slotine: lecture or r-only).")
+@click.option("--solver", type=click.Choice(["numpy", "CLARABEL", "SCS"]), default="numpy", show_default=True,
+              help="Float guess for margins and rates (always verified exactly).")
+@_param_option
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
+def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, params, fmt):
+    """Certify CONTROLLER with numeric gains on ROBOT: claims, margins, rate.
+
+    Exit code 0 certified, 1 refuted (with a counterexample), 3 inconclusive.
+    """
+    from .certify.verify import verify as run_verify
+    from .control import close_loop, get_controller
+    from .models import load_robot
+    from .verdict import EXIT_CODES
+
+    ctrl = get_controller(controller)
+    model = load_robot(robot, _parse_params(params))
+    values = _gain_values(gains, gains_file)
+    loop = close_loop(model, ctrl, values, trajectory=trajectory)
+    result = run_verify(loop, candidate, solver=solver)
+    if fmt == "json":
+        _emit(json.dumps(result, indent=2, default=str))
+    else:
+        from .report import render
+        from .report.verify import verify_document
+
+        _emit(render(verify_document(result), "text"))
+    sys.exit(EXIT_CODES[result["verdict"]])
+
+
+def _gain_values(gains, gains_file):
+    """--gain NAME=VALUE items and an optional --gains TOML file, as text for the safe parser."""
+    from .parse import parse_assignment
+
+    values = {}
+    if gains_file:
+        import tomllib
+
+        try:
+            data = tomllib.loads(open(gains_file, encoding="utf-8").read())
+        except FileNotFoundError:
+            raise InputError(f"{gains_file}: no such file") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise InputError(f"{gains_file}: cannot read gains ({str(exc).splitlines()[0]})") from None
+        for k, v in data.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+                raise InputError(f"{gains_file}: gain {k}: expected a number or an expression string")
+            values[k] = str(v)
+    for item in gains:
+        name, value = parse_assignment(item, what="--gain")
+        if name in values:
+            raise InputError(f"--gain {name}: given twice")
+        values[name] = value
+    return values
+
+
 def _parse_coriolis(text, model):
     """--coriolis: a matrix expression in the joint variables and parameters."""
     import sympy as sp

@@ -185,7 +185,7 @@ def _two_level_lower(D0, Gs, hs, rem):
     return None
 
 
-def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
+def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=20.0):
     """Certified d_min, d_max with d_min I <= D(q) <= d_max I for all q.
 
     Returns
@@ -193,8 +193,13 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
     dict with ``d_min``, ``d_max`` (exact Fractions, certified),
     ``d_min_seen``, ``d_max_seen`` (floats, extremes at evaluated points),
     ``boxes`` (number evaluated), ``dims`` (joints D depends on),
-    ``complete`` (whether the tolerance was reached within the budget).
+    ``complete`` (whether the tolerance was reached within the budget of
+    ``max_boxes`` boxes and ``time_budget`` seconds; the bounds are sound
+    either way, only looser when incomplete).
     """
+    import time
+
+    deadline = time.monotonic() + time_budget
     n = robot.n
     R = robot.ring
     Dp = [_numeric_polys(robot, row) for row in robot.D_poly]
@@ -260,7 +265,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000):
     push(center, half)
     complete = not dims
     done = []
-    while leaves and count < max_boxes:
+    while leaves and count < max_boxes and time.monotonic() < deadline:
         _, cnt, c, h, lo, hi = heapq.heappop(leaves)
         v = violation(lo, hi)
         if v <= 0:
@@ -326,9 +331,9 @@ def _sqrt_up(x: Fraction) -> Fraction:
     return r
 
 
-def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0):
+def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0, time_budget=20.0):
     """All certified robot bounds, with the extremes seen on random samples."""
-    ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes)
+    ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, time_budget=time_budget)
     kc = _sqrt_up(coriolis_bound(robot))
     kg = _sqrt_up(gravity_gradient_bound(robot))
     rng = np.random.default_rng(seed)
