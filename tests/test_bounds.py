@@ -69,3 +69,12 @@ def test_prismatic_joint_without_limits_is_refused(tmp_path):
     robot = lk.load_robot(str(path))
     with pytest.raises(ModelError, match="prismatic without valid limits"):
         robot_bounds(robot)
+
+
+def test_structural_bound_makes_puma560_tight_below():
+    """D = J + D_links with D_links >= 0: d_min >= min(Jm G^2), which for the PUMA is within 1 % of the sampled min."""
+    from lyapkit.certify.bounds import inertia_bounds
+
+    b = inertia_bounds(lk.load_robot("puma560"), max_boxes=20, time_budget=5)
+    assert 0 < float(b["d_min"]) <= b["d_min_seen"] <= 1.01 * float(b["d_min"])
+    assert float(b["d_max"]) >= b["d_max_seen"]

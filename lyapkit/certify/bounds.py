@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import random
 from fractions import Fraction
 
 import flint
@@ -185,7 +186,7 @@ def _two_level_lower(D0, Gs, hs, rem):
     return None
 
 
-def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=20.0):
+def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=10.0):
     """Certified d_min, d_max with d_min I <= D(q) <= d_max I for all q.
 
     Returns
@@ -245,9 +246,35 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=20.0):
                 hi_b = min(hi_b, -neg)
         return lo_b, hi_b, ev[0], ev[-1]
 
+    # structural bounds, valid for all q: D = J + D_links with D_links >= 0 (a sum of Gram forms with
+    # m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so lambda_min(D) >= min J_ii
+    # (Weyl); and lambda_max(D) <= min(trace D, max row sum of |D_ij|), each bounded over the torus by
+    # the sum of absolute coefficients.
+    Jd = [_numeric_polys(robot, [p])[0] for p in robot.J_poly]
+    lo_struct = min((Fraction(int(p.leading_coefficient().p), int(p.leading_coefficient().q))
+                     if not p.is_zero() else Fraction(0)) for p in Jd)
+    trace = Dp[0][0]
+    for i in range(1, n):
+        trace = trace + Dp[i][i]
+    hi_struct = min(_abs_bound(robot, trace, xmax),
+                    max(sum(_abs_bound(robot, Dp[i][j], xmax) for j in range(n)) for i in range(n)))
+    _box = box_bounds
+
+    def box_bounds(c, h):  # noqa: F811 - the structural bounds tighten every box
+        lo, hi, elo, ehi = _box(c, h)
+        return max(lo, lo_struct), min(hi, hi_struct), elo, ehi
+
     center = {k: (a + b) / 2 for k, (a, b) in ranges.items()}
     half = {k: (b - a) / 2 for k, (a, b) in ranges.items()}
     seen = [math.inf, -math.inf]
+    # a first look at the extremes (exact evaluation at random rational points) to steer the search
+    rng = random.Random(0)
+    for _ in range(min(200, max_boxes)):
+        pts, _ = _point(robot, {k: rng.uniform(a, b) for k, (a, b) in ranges.items()})
+        ev = np.linalg.eigvalsh(np.array([[float(Fraction(int(x.p), int(x.q))) for x in
+                                           (R.evaluate(Dp[i][j], pts, None, None, robot.params) for j in range(n))]
+                                          for i in range(n)]))
+        seen[0], seen[1] = min(seen[0], ev[0]), max(seen[1], ev[-1])
     leaves, count = [], 0
 
     def violation(lo, hi):
@@ -286,8 +313,10 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=20.0):
     d_min = min(item[4] for item in allb)
     d_max = max(item[5] for item in allb)
     seen_lo, seen_hi = seen
-    return {"d_min": d_min, "d_max": d_max, "d_min_seen": seen_lo, "d_max_seen": seen_hi,
-            "boxes": count, "dims": [d + 1 for d in dims], "complete": complete, "tol": tol,
+    d_min, d_max = max(d_min, lo_struct), min(d_max, hi_struct)
+    complete = complete or (seen_lo - float(d_min) <= tol * abs(seen_lo) and float(d_max) - seen_hi <= tol * abs(seen_hi))
+    return {"d_min": d_min, "d_max": d_max, "d_min_seen": float(seen_lo), "d_max_seen": float(seen_hi),
+            "boxes": count, "dims": [d + 1 for d in dims], "complete": bool(complete), "tol": tol,
             "method": "branch and bound, second-order Taylor enclosure, exact LDL^T at box centres"}
 
 
@@ -331,7 +360,7 @@ def _sqrt_up(x: Fraction) -> Fraction:
     return r
 
 
-def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0, time_budget=20.0):
+def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0, time_budget=10.0):
     """All certified robot bounds, with the extremes seen on random samples."""
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, time_budget=time_budget)
     kc = _sqrt_up(coriolis_bound(robot))
@@ -351,4 +380,4 @@ def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0, time_
         pts, _, _ = robot._point(q)
         kg_seen = max(kg_seen, np.linalg.norm(robot._eval(gg, pts, None, None), 2))
     return {**{k: v for k, v in ib.items() if not k.startswith("_")}, "k_c": kc, "k_g": kg,
-            "k_c_seen": kc_seen, "k_g_seen": kg_seen}
+            "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}
