@@ -22,6 +22,34 @@ from .properties import (
 )
 from .verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
+
+def recheck(certificate):
+    """Re-verify a saved certificate (JSON text, dict or Certificate) without any solver."""
+    from .certify import recheck as _recheck
+
+    return _recheck(certificate)
+
+
+def verify(loop, candidate=None, **kw):
+    """Certify a closed loop with numeric gains (see :func:`lyapkit.certify.verify.verify`)."""
+    from .certify.verify import verify as _verify
+
+    return _verify(loop, candidate, **kw)
+
+
+def close_loop(robot, controller, gains=None, **kw):
+    """Close a controller around a robot (see :func:`lyapkit.control.close_loop`)."""
+    from .control import close_loop as _close_loop
+
+    return _close_loop(robot, controller, gains, **kw)
+
+
+def analyze(loop, candidate=None):
+    """Machine-checked Lyapunov analysis (see :func:`lyapkit.lyapunov.analyze`)."""
+    from .lyapunov import analyze as _analyze
+
+    return _analyze(loop, candidate)
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -29,5 +57,5 @@ __all__ = [
     "LyapkitError", "Manipulator", "ModelError", "SolverError", "check_coriolis_consistency",
     "check_energy_identity", "check_lagrangian", "check_positive_definite", "check_regressor",
     "check_skew_symmetry", "check_symmetric", "derive_dynamics", "load_chain", "load_robot", "planar2",
-    "puma560", "robots_table", "run_checks",
+    "puma560", "robots_table", "run_checks", "recheck", "verify", "close_loop", "analyze",
 ]

@@ -32,7 +32,7 @@ def _configs(robot, m, rng):
 
 
 @pytest.mark.parametrize("name, samples, boxes", [("planar2", 100_000, 3000), ("rp", 100_000, 3000),
-                                                  ("puma560", 20_000, 60)])
+                                                  ("planar3", 100_000, 200), ("puma560", 100_000, 60)])
 def test_certified_inertia_bounds_hold_everywhere(name, samples, boxes):
     robot = lk.load_robot(name)
     b = robot_bounds(robot, max_boxes=boxes, samples=50)

@@ -54,18 +54,29 @@ class LyapunovAnalysis:
         return self.closed_loop.steps + self.lyapunov.steps
 
 
-def _explicit(expr, loop, extra=None):
-    """A matrix expression with the robot's B and the loop's gains substituted."""
-    n = loop.n
-    subs = {B: loop.robot.B}
-    for name, G in loop.gains.items():
-        subs[sp.MatrixSymbol(name, sp.Symbol("n", integer=True, positive=True), sp.Symbol("n", integer=True, positive=True))] = G.matrix
-    subs.update(extra or {})
-    out = expr.xreplace(subs)
-    out = out.subs(sp.Symbol("n", integer=True, positive=True), n)
-    M = sp.Matrix(sp.BlockMatrix(out.blocks.tolist()).as_explicit()) if isinstance(out, sp.BlockMatrix) \
-        else sp.Matrix(out.as_explicit())
-    return M.applyfunc(sp.expand)
+class _Values:
+    """A backend for :func:`lyapkit.derivation.backends.evaluate` holding explicit sympy matrices."""
+
+    def __init__(self, n, mats):
+        self.n = n
+        self._mats = mats
+
+    def const(self, x):
+        return sp.Rational(x) if not isinstance(x, sp.Basic) else x
+
+    def base(self, name):
+        if name not in self._mats:
+            raise TypeError(f"no value for symbol {name}")
+        return self._mats[name]
+
+
+def _explicit(expr, loop):
+    """A matrix expression with the robot's B and the loop's gains substituted, expanded."""
+    from ..derivation.backends import evaluate
+
+    mats = {"B": loop.robot.B.tolist()}
+    mats.update({name: G.matrix.tolist() for name, G in loop.gains.items()})
+    return sp.Matrix(evaluate(expr, _Values(loop.n, mats))).applyfunc(sp.expand)
 
 
 def _positivity(expr, robot):
