@@ -141,3 +141,27 @@ def test_cli_verify_exit_codes(tmp_path):
     assert via_file.exit_code == 0, via_file.output
     missing = runner.invoke(main, ["verify", "li-slotine", "--robot", "planar2", "--gain", "Kd=100"])
     assert missing.exit_code == 2
+
+
+def test_cli_verify_bad_input(tmp_path):
+    runner = CliRunner()
+    base = ["verify", "li-slotine", "--robot", "planar2"]
+    cases = [
+        (["--gains", str(tmp_path / "missing.toml")], "no such file"),
+        (["--gain", "Kd=100", "--gain", "Lambda=abc"], "unknown name 'abc'"),
+        (["--gain", "Kd=100", "--gain", "Lambda=20", "--gain", "Kd=3"], "given twice"),
+        (["--gain", "Kd=eye(3)", "--gain", "Lambda=20"], "expected 2x2"),
+    ]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("Kd = [1, 2\n")
+    cases.append((["--gains", str(bad)], "cannot read gains"))
+    for extra, message in cases:
+        res = runner.invoke(main, base + extra)
+        assert res.exit_code == 2, (extra, res.output)
+        assert message in res.output, (extra, res.output)
+
+
+def test_pd_gravity_claims_include_the_invariant_set(planar2):
+    v = verify(close_loop(planar2, "pd-gravity", {"Kp": "100", "Kd": "20"}))
+    inv = [c for c in v["claims"] if c["name"].startswith("invariant set")]
+    assert inv and inv[0]["verdict"] == "holds"

@@ -191,6 +191,9 @@ def verify(loop, candidate=None, *, max_boxes=3000, solver="numpy") -> dict:
             if c.verdict == FAILS and counterexample is None and c.counterexample:
                 counterexample = c.counterexample
     theorem = dict(a.theorem)
+    if "invariant_verdict" in theorem:
+        claims.append(_rec("invariant set in {Vdot = 0} is {e = 0, qdot = 0}", theorem["invariant_verdict"],
+                           "exact identity on the closed loop", theorem.get("invariant_set", "")))
     verdict = worst([c["verdict"] for c in claims] + [theorem["verdict"]])
     cert = Certificate(tuple(cert_claims), subject={"controller": ctrl.name, "robot": robot.name,
                                                     "gains": {k: str(G.matrix.tolist()) for k, G in loop.gains.items()}})
