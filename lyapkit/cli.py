@@ -160,23 +160,12 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
     from .control import close_loop, get_controller
     from .lyapunov import analyze
     from .models import load_robot
-    from .parse import parse_assignment
     from .verdict import EXIT_CODES
 
     ctrl = get_controller(controller)
     model = load_robot(robot, _parse_params(params))
-    gain_values = {}
-    for item in gains:
-        name, value = parse_assignment(item, what="--gain")
-        if name in gain_values:
-            raise InputError(f"--gain {name}: given twice")
-        gain_values[name] = value
-    structs = {}
-    for item in structures:
-        name, value = parse_assignment(item, what="--structure")
-        if name in structs:
-            raise InputError(f"--structure {name}: given twice")
-        structs[name] = value
+    gain_values = _assignments(gains, "--gain")
+    structs = _assignments(structures, "--structure")
     C_user = _parse_coriolis(coriolis, model) if coriolis else None
     loop = close_loop(model, ctrl, gain_values, structures=structs, trajectory=trajectory, C=C_user)
     analysis = analyze(loop, candidate)
@@ -228,10 +217,21 @@ def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, 
     sys.exit(EXIT_CODES[result["verdict"]])
 
 
-def _gain_values(gains, gains_file):
-    """--gain NAME=VALUE items and an optional --gains TOML file, as text for the safe parser."""
+def _assignments(items, option, values=None):
+    """NAME=VALUE items of a repeatable option as a dict (a name given twice is an error)."""
     from .parse import parse_assignment
 
+    values = {} if values is None else values
+    for item in items:
+        name, value = parse_assignment(item, what=option)
+        if name in values:
+            raise InputError(f"{option} {name}: given twice")
+        values[name] = value
+    return values
+
+
+def _gain_values(gains, gains_file):
+    """--gain NAME=VALUE items and an optional --gains TOML file, as text for the safe parser."""
     values = {}
     if gains_file:
         import tomllib
@@ -246,12 +246,7 @@ def _gain_values(gains, gains_file):
             if isinstance(v, bool) or not isinstance(v, (int, float, str)):
                 raise InputError(f"{gains_file}: gain {k}: expected a number or an expression string")
             values[k] = str(v)
-    for item in gains:
-        name, value = parse_assignment(item, what="--gain")
-        if name in values:
-            raise InputError(f"--gain {name}: given twice")
-        values[name] = value
-    return values
+    return _assignments(gains, "--gain", values)
 
 
 def _parse_coriolis(text, model):
