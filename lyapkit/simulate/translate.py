@@ -45,7 +45,7 @@ def to_casadi(expr, mapping, _memo=None):
     >>> x = sp.Symbol("x"); X = ca.SX.sym("x")
     >>> f = ca.Function("f", [X], [to_casadi(sp.sin(x) ** 2 + x / 3, {x: X})])
     >>> round(float(f(1.0)), 6)
-    1.041431
+    1.041407
     """
     import casadi as ca
 
