@@ -60,13 +60,10 @@ def _param_option(f):
 
 
 def _parse_params(items):
-    from .parse import parse_assignment, parse_number
+    from .parse import parse_number
 
-    out = {}
-    for item in items:
-        name, value = parse_assignment(item, what="--param")
-        out[name] = parse_number(value, what=f"--param {name}")
-    return out
+    return {name: parse_number(value, what=f"--param {name}")
+            for name, value in _assignments(items, "--param").items()}
 
 
 def _emit(text):

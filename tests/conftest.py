@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import time
+import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -34,3 +39,42 @@ def real_urdf_path(name: str) -> Path:
     if path is None or not path.is_file():
         pytest.skip(f"example-robot-data URDF for {name} not found")
     return path
+
+
+@dataclass(frozen=True)
+class Run:
+    """The outcome of one CLI run (subprocess or in-process)."""
+
+    code: int
+    stdout: str
+    stderr: str
+    seconds: float = 0.0
+
+
+def cli_env():
+    """Environment for CLI subprocesses: UTF-8 output, a fixed terminal width."""
+    env = dict(os.environ)
+    env.update(PYTHONIOENCODING="utf-8", PYTHONUTF8="1", COLUMNS="100")
+    return env
+
+
+def cli_subprocess(cmd, cwd, timeout=120):
+    """Run a command line (list) in a fresh interpreter and time it."""
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, encoding="utf-8", env=cli_env(),
+                       timeout=timeout)
+    return Run(p.returncode, p.stdout, p.stderr, time.perf_counter() - t0)
+
+
+def run_inprocess(args):
+    """Run ``lyapkit ARGS`` with CliRunner; an escaped exception goes to stderr as a traceback."""
+    from click.testing import CliRunner
+
+    from lyapkit.cli import main
+
+    t0 = time.perf_counter()
+    result = CliRunner().invoke(main, list(args), prog_name="lyapkit")
+    stderr = result.stderr
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        stderr += "".join(traceback.format_exception(*result.exc_info))
+    return Run(result.exit_code, result.stdout, stderr, time.perf_counter() - t0)

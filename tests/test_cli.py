@@ -18,21 +18,16 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
 import sys
 import time
-import traceback
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import lyapkit
-from lyapkit.cli import main
 
 ROBOTS_DIR = Path(lyapkit.__file__).parent / "models" / "robots"
 CLI = [sys.executable, "-m", "lyapkit.cli"]
@@ -45,36 +40,12 @@ MODES = ("subprocess", "inprocess")
 # ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Run:
-    code: int
-    stdout: str
-    stderr: str
-    seconds: float = 0.0
-
-
-def _env():
-    env = dict(os.environ)
-    env.update(PYTHONIOENCODING="utf-8", PYTHONUTF8="1", COLUMNS="100")
-    return env
+from conftest import cli_subprocess, run_inprocess  # noqa: E402
 
 
 def run_subprocess(args, cwd, argv0=None):
     """Run the command line in a fresh interpreter."""
-    cmd = [*(argv0 or CLI), *args]
-    t0 = time.perf_counter()
-    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, encoding="utf-8", env=_env(), timeout=120)
-    return Run(p.returncode, p.stdout, p.stderr, time.perf_counter() - t0)
-
-
-def run_inprocess(args):
-    """Run the command line with CliRunner; an escaped exception goes to stderr as a traceback."""
-    t0 = time.perf_counter()
-    result = CliRunner().invoke(main, list(args), prog_name="lyapkit")
-    stderr = result.stderr
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        stderr += "".join(traceback.format_exception(*result.exc_info))
-    return Run(result.exit_code, result.stdout, stderr, time.perf_counter() - t0)
+    return cli_subprocess([*(argv0 or CLI), *args], cwd, timeout=120)
 
 
 def expand(args, inputs):

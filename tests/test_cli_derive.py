@@ -20,20 +20,13 @@ how the command should behave (see their reasons).
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
 import sys
-import time
-import traceback
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from fractions import Fraction
 
 import pytest
-from click.testing import CliRunner
 
-from lyapkit.cli import main
 
 CLI = [sys.executable, "-m", "lyapkit.cli"]
 WORKERS = 2  # the machine is shared: a derive run is CPU-bound
@@ -44,36 +37,12 @@ MODES = ("subprocess", "inprocess")
 # ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Run:
-    code: int
-    stdout: str
-    stderr: str
-    seconds: float = 0.0
-
-
-def _env():
-    env = dict(os.environ)
-    env.update(PYTHONIOENCODING="utf-8", PYTHONUTF8="1", COLUMNS="100")
-    return env
+from conftest import cli_subprocess, run_inprocess  # noqa: E402
 
 
 def run_subprocess(args, cwd):
     """Run ``lyapkit ARGS`` in a fresh interpreter."""
-    t0 = time.perf_counter()
-    p = subprocess.run([*CLI, *args], cwd=cwd, capture_output=True, text=True, encoding="utf-8", env=_env(),
-                       timeout=180)
-    return Run(p.returncode, p.stdout, p.stderr, time.perf_counter() - t0)
-
-
-def run_inprocess(args):
-    """Run ``lyapkit ARGS`` with CliRunner; an escaped exception goes to stderr as a traceback."""
-    t0 = time.perf_counter()
-    result = CliRunner().invoke(main, list(args), prog_name="lyapkit")
-    stderr = result.stderr
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        stderr += "".join(traceback.format_exception(*result.exc_info))
-    return Run(result.exit_code, result.stdout, stderr, time.perf_counter() - t0)
+    return cli_subprocess([*CLI, *args], cwd, timeout=180)
 
 
 def assert_run(run, code):

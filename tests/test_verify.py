@@ -81,7 +81,6 @@ def _simulate(planar2, Kd, lam, z0, t_end=2.0):
     from scipy.integrate import solve_ivp
 
     p = planar2.params
-    q, qd = sp.Matrix(planar2.q), sp.Matrix(planar2.qd)
     D = sp.lambdify([*planar2.q], planar2.D.subs(p), "numpy")
     C = sp.lambdify([*planar2.q, *planar2.qd], planar2.C.subs(p), "numpy")
     g = sp.lambdify([*planar2.q], planar2.g.subs(p), "numpy")
@@ -151,6 +150,7 @@ def test_cli_verify_bad_input(tmp_path):
         (["--gain", "Kd=100", "--gain", "Lambda=abc"], "unknown name 'abc'"),
         (["--gain", "Kd=100", "--gain", "Lambda=20", "--gain", "Kd=3"], "given twice"),
         (["--gain", "Kd=eye(3)", "--gain", "Lambda=20"], "expected 2x2"),
+        (["--gain", "Kd=100", "--gain", "Lambda=20", "--param", "m1=1", "--param", "m1=2"], "--param m1: given twice"),
     ]
     bad = tmp_path / "bad.toml"
     bad.write_text("Kd = [1, 2\n")

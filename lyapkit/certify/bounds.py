@@ -28,7 +28,6 @@ import math
 import random
 from fractions import Fraction
 
-import flint
 import numpy as np
 
 from ..errors import ModelError
@@ -125,11 +124,14 @@ def _exact_eig_bounds(M):
     raise ArithmeticError("could not certify the eigenvalue bounds of an exact matrix")
 
 
-def _sqrt_up_q(x: Fraction) -> Fraction:
-    """A rational >= sqrt(x), x >= 0 exact."""
+def _sqrt_up(x: Fraction) -> Fraction:
+    """A rational >= sqrt(x) for an exact x (0 for x <= 0)."""
     if x <= 0:
         return Fraction(0)
-    r = Fraction(math.sqrt(float(x))) * (1 + Fraction(1, 10**9))
+    f = float(x)
+    if f == 0.0:  # below the float range: sqrt(x) < 1e-150
+        return Fraction(1, 10**150)
+    r = Fraction(math.sqrt(f)) * (1 + Fraction(1, 10**9))
     while r * r < x:
         r *= 1 + Fraction(1, 10**6)
     return r
@@ -157,7 +159,7 @@ def _two_level_lower(D0, Gs, hs, rem):
     vv = sum(x * x for x in v)
     Dv = [sum(D0[i][j] * v[j] for j in range(n)) for i in range(n)]
     rho = sum(v[i] * Dv[i] for i in range(n)) / vv
-    r = _sqrt_up_q(sum((Dv[i] - rho * v[i]) ** 2 for i in range(n)) / vv)
+    r = _sqrt_up(sum((Dv[i] - rho * v[i]) ** 2 for i in range(n)) / vv)
     # L2: D0 - L2 I + c v v^T >= 0 certifies w^T D0 w >= L2 for w orthogonal to v
     scale = max(1.0, float(np.max(np.abs(ev))))
     c = (Fraction(float(ev[-1] - ev[0])) + 1) / vv
@@ -172,7 +174,7 @@ def _two_level_lower(D0, Gs, hs, rem):
         return None
     f = rem + sum(abs(sum(v[i] * sum(G[i][j] * v[j] for j in range(n)) for i in range(n))) / vv * h
                   for G, h in zip(Gs, hs))
-    g = rem + sum(_sqrt_up_q(sum(sum(G[i][j] * v[j] for j in range(n)) ** 2 for i in range(n)) / vv) * h
+    g = rem + sum(_sqrt_up(sum(sum(G[i][j] * v[j] for j in range(n)) ** 2 for i in range(n)) / vv) * h
                   for G, h in zip(Gs, hs))
     phi = rem + sum(_row_sum_norm(G) * h for G, h in zip(Gs, hs))
     a, d, b = rho - f, L2 - phi, r + g
@@ -350,14 +352,6 @@ def gravity_gradient_bound(robot):
         for k in range(n):
             total += _abs_bound(robot, robot.ring.diff(g[a], k), xmax) ** 2
     return total
-
-
-def _sqrt_up(x: Fraction) -> Fraction:
-    """A rational >= sqrt(x)."""
-    r = Fraction(math.sqrt(float(x))) * (1 + Fraction(1, 10**9)) + Fraction(1, 10**12)
-    while r * r < x:
-        r *= 1 + Fraction(1, 10**6)
-    return r
 
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=3000, samples=2000, seed=0, time_budget=10.0):

@@ -24,7 +24,7 @@ from functools import lru_cache
 import sympy as sp
 
 from ..derivation.steps import Derivation, Step
-from ..derivation.symbols import (B, C, D, Ddot, Kd, Kp, Kv, Lam, P, e, edot, g, n, q, qddot, qddot_d, qdot,
+from ..derivation.symbols import (B, C, D, Ddot, Kd, Kp, Kv, Lam, P, e, edot, g, n, qddot, qddot_d, qdot,
                                   qdot_d, r, rdot, z)
 from ..errors import InputError
 

@@ -114,9 +114,6 @@ class SymbolicBackend:
         self._base = {}
         self._build()
 
-    def const(self, x):
-        return sp.Rational(x) if not isinstance(x, sp.Basic) else x
-
     def _mat(self, name, sym=False, diag=False):
         n = self.n
         if diag:

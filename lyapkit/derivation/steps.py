@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 import sympy as sp
 
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
-from .backends import ProbeBackend, RobotBackend, SymbolicBackend, evaluate
+from .backends import ProbeBackend, SymbolicBackend, evaluate
 from .symbols import B, C, D, g, qddot, qdot
 
 __all__ = ["Step", "Derivation", "check_derivation", "ASSUMPTIONS", "describe_assumption"]

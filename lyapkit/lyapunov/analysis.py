@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+from ..control.gains import commute
 from ..derivation.steps import check_derivation, describe_assumption
-from ..derivation.symbols import B, Kd, Kp, Kv, Lam
+from ..derivation.symbols import Kp
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult, worst
 
 __all__ = ["LyapunovAnalysis", "analyze", "lyapunov_matrix"]
@@ -256,11 +257,9 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                                          robot, diagonal)[:None if BK.free_symbols else 1]
     if ctrl.name == "li-slotine":
         # V = 1/2 w^T V_matrix w > 0 iff D > 0 and (Schur complement) 2 Lambda K_d > 0
-        from ..control.gains import commute as _commute
-
         conditions.append(_gain_condition("Lambda K_d (V positive definite, with D > 0)",
                                           loop.gains["Lambda"].matrix * loop.gains["K_d"].matrix,
-                                          assumed_commuting=_commute(loop.gains["Lambda"], loop.gains["K_d"]) is None))
+                                          assumed_commuting=commute(loop.gains["Lambda"], loop.gains["K_d"]) is None))
     if ctrl.name == "pd-gravity":
         conditions.append(_gain_condition("K_p (V positive definite, with D > 0)", loop.gains["K_p"].matrix))
     if ctrl.name == "pd" and all(p.is_zero() for p in robot.g_poly):
@@ -270,8 +269,6 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                                       "needs K_p > k_g, a bound of the gravity gradient over all q, which derive does not compute",
                                       "not decided here"))
     # hypotheses: cited commutations of symbolic gains that the structure does not imply
-    from ..control.gains import commute
-
     for st in ly.steps:
         for u in st.uses:
             if u.startswith("commute:"):

@@ -32,7 +32,6 @@ Numbers are exact: 0.1 is 1/10.
 from __future__ import annotations
 
 import tomllib
-from fractions import Fraction
 from pathlib import Path
 
 import sympy as sp

@@ -11,7 +11,6 @@ from the root, following each link's child joints in document order.
 
 from __future__ import annotations
 
-from fractions import Fraction
 from pathlib import Path
 
 import defusedxml
