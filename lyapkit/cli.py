@@ -214,6 +214,195 @@ def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, 
     sys.exit(EXIT_CODES[result["verdict"]])
 
 
+@main.command()
+@click.argument("controller")
+@click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")
+@click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE", help="A numeric gain (all are required).")
+@click.option("--gains", "gains_file", type=click.Path(dir_okay=False), default=None,
+              help="A TOML file of gains.")
+@click.option("--trajectory", "trajectory", default=None, metavar="SPEC",
+              help="setpoint:q=0.5,0.3 or sine:amp=0.5,freq=0.25[,offset=...] (per joint or one for all). "
+                   "Default: sine (tracking controllers) or a 0.5 rad step (setpoint controllers).")
+@click.option("--duration", type=float, default=10.0, show_default=True, help="Seconds.")
+@click.option("--rate", type=float, default=None, metavar="HZ",
+              help="Sampled control at this rate with zero-order hold (integrated by RK4).")
+@click.option("--integrator", type=click.Choice(["cvodes", "rk4"]), default=None,
+              help="Default: cvodes (continuous control), rk4 with --rate.")
+@click.option("--step", type=float, default=None, help="RK4 step in seconds without --rate (default 0.001).")
+@click.option("--output-step", type=float, default=None,
+              help="Output sampling in seconds (default: the control period, RK4 step, or 0.001).")
+@_param_option
+@click.option("--plant-param", "plant_params", multiple=True, metavar="NAME=VALUE",
+              help="The true robot's parameter where it differs from the controller's (model mismatch).")
+@click.option("--torque-limit", default=None, metavar="VALUES", help="Saturate |u_i| at these (one or per joint).")
+@click.option("--x0", "x0", default=None, metavar="q=...,qd=...", help="Initial state (default: q = 0, qd = 0).")
+@click.option("--candidate", default=None, help="Lyapunov candidate V(t) is reported for.")
+@click.option("--compare", "compare", default=None, metavar="CONTROLLER2", help="Run a second controller too.")
+@click.option("--gain2", "gains2", multiple=True, metavar="NAME=VALUE", help="A gain of the --compare controller.")
+@click.option("--plot", "plot", type=click.Path(dir_okay=False), default=None,
+              help="Write a figure (.png, .pdf or .svg).")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write the samples as CSV.")
+@click.option("--compile/--no-compile", "compile_", default=True, show_default=True,
+              help="Generate and compile C (cached); otherwise the interpreted CasADi function.")
+@click.option("--certify/--no-certify", default=True, show_default=True,
+              help="Run lyapkit verify and check V(t) and the certified envelope on the run.")
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
+def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, integrator, step, output_step, params,
+             plant_params, torque_limit, x0, candidate, compare, gains2, plot, csv_path, compile_, certify, fmt):
+    """Simulate CONTROLLER with numeric gains on ROBOT (compiled CasADi closed loop).
+
+    Exit code 0 when the run is bounded and every enforced check holds, 1 when
+    it diverges or V(t) / the certified envelope is violated on a certified loop.
+    """
+    from .control import close_loop, get_controller
+    from .models import load_robot
+    from .simulate import simulate as run_simulation
+    from .simulate.plot import plot_format
+
+    ctrl = get_controller(controller)
+    if plot:
+        plot_format(plot)
+    if gains2 and not compare:
+        raise InputError("--gain2: give --compare CONTROLLER2 as well")
+    pinned = _parse_params(params)
+    model = load_robot(robot, pinned)
+    plant = None
+    if plant_params:
+        from .parse import parse_number
+
+        over = {name: parse_number(v, what=f"--plant-param {name}")
+                for name, v in _assignments(plant_params, "--plant-param").items()}
+        known = {str(s) for s in model.params} | set(map(str, pinned))
+        for name in over:
+            if name not in known:
+                raise InputError(f"--plant-param {name}: {model.name} has no parameter '{name}' "
+                                 f"(it has {', '.join(sorted(known))})")
+        plant = load_robot(robot, {**pinned, **over})
+    n = model.n
+    ref = _parse_trajectory(trajectory, model) if trajectory else None
+    mode = None if ref is None else ("setpoint" if ref.kind == "setpoint" else "tracking")
+    loop = close_loop(model, ctrl, _gain_values(gains, gains_file), trajectory=mode)
+    limit = None
+    if torque_limit is not None:
+        limit = _float_vector(torque_limit, n, "--torque-limit")
+    state = _parse_x0(x0, n)
+    opts = dict(plant=plant, reference=ref, duration=duration, x0=state, rate=rate, integrator=integrator, step=step,
+                output_step=output_step, torque_limit=limit, compile=compile_, certify=certify)
+    runs = [run_simulation(loop, candidate=candidate, **opts)]
+    if compare:
+        ctrl2 = get_controller(compare)
+        loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"), trajectory=mode or
+                           ("setpoint" if loop.setpoint else "tracking"))
+        opts["reference"] = runs[0].reference_obj
+        runs.append(run_simulation(loop2, **opts))
+    summaries = [r.summary() for r in runs]
+    bad = [s for s in summaries if s["verdict"] != "holds"]
+    if fmt == "json":
+        out = dict(summaries[0])
+        if compare:
+            out["compare"] = summaries[1]
+        _emit(json.dumps(out, indent=2))
+    else:
+        from .report import render
+        from .report.simulate import simulate_document
+
+        _emit(render(simulate_document(summaries), "text"))
+    diverged = [s for s in summaries if s["diverged"]]
+    if diverged:
+        s = diverged[0]
+        unwritten = "; no --plot or --csv written" if (plot or csv_path) else ""
+        click.echo(f"lyapkit: {s['controller']} diverged at t = {s['diverged_at']:.6g} s{unwritten}", err=True)
+        sys.exit(1)
+    if csv_path:
+        runs[0].to_csv(csv_path)
+    if plot:
+        runs[0].plot(plot, compare=runs[1] if compare else None)
+    sys.exit(1 if bad else 0)
+
+
+def _spec_items(text, what):
+    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: a comma-separated item without '=' continues the value."""
+    items, depth, cur = [], 0, ""
+    for ch in text:
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur)
+    out, last = {}, None
+    for item in items:
+        name, sep, value = item.partition("=")
+        if sep and name.strip().isidentifier():
+            last = name.strip()
+            if last in out:
+                raise InputError(f"{what}: {last} given twice")
+            out[last] = value.strip()
+        elif last is None:
+            raise InputError(f"{what}: expected NAME=VALUE items, got '{item.strip()}'")
+        else:
+            out[last] += "," + item.strip()
+    return out
+
+
+def _float_vector(text, n, what):
+    """One value (for every joint) or n values, each a finite real number (safe parser)."""
+    from .parse import parse_vector
+
+    vals = []
+    for v in parse_vector(text, None, what=what):
+        x = complex(v.evalf()) if v.is_number else None
+        if x is None or x.imag != 0 or not math.isfinite(x.real):
+            raise InputError(f"{what}: {v} is not a finite real number")
+        vals.append(x.real)
+    if len(vals) == 1:
+        vals = vals * n
+    if len(vals) != n:
+        raise InputError(f"{what}: expected 1 or {n} values, got {len(vals)}")
+    return vals
+
+
+def _parse_trajectory(spec, model):
+    """--trajectory setpoint:q=... | sine:amp=...,freq=...[,offset=...]."""
+    from .simulate import Reference
+
+    kind, sep, rest = spec.partition(":")
+    kind = kind.strip()
+    if kind not in ("setpoint", "sine"):
+        raise InputError(f"--trajectory: expected setpoint:q=... or sine:amp=...,freq=..., got '{spec}'")
+    items = _spec_items(rest, "--trajectory") if rest.strip() else {}
+    n = model.n
+    allowed = {"setpoint": ("q",), "sine": ("amp", "freq", "offset")}[kind]
+    for k in items:
+        if k not in allowed:
+            raise InputError(f"--trajectory {kind}: unknown key '{k}' (expected {', '.join(allowed)})")
+    vals = {k: _float_vector(v, n, f"--trajectory {k}") for k, v in items.items()}
+    if kind == "setpoint":
+        if "q" not in vals:
+            raise InputError("--trajectory setpoint: give q=... (one value or one per joint)")
+        return Reference.setpoint(vals["q"])
+    if any(f < 0 for f in vals.get("freq", [])):
+        raise InputError("--trajectory freq: expected non-negative frequencies")
+    return Reference.sine(n, vals.get("amp"), vals.get("freq"), vals.get("offset"))
+
+
+def _parse_x0(text, n):
+    """--x0 q=...,qd=... (qd defaults to zero) as a state vector."""
+    if text is None:
+        return None
+    items = _spec_items(text, "--x0")
+    for k in items:
+        if k not in ("q", "qd"):
+            raise InputError(f"--x0: unknown key '{k}' (expected q=... and qd=...)")
+    q = _float_vector(items["q"], n, "--x0 q") if "q" in items else [0.0] * n
+    qd = _float_vector(items["qd"], n, "--x0 qd") if "qd" in items else [0.0] * n
+    return q + qd
+
+
 def _assignments(items, option, values=None):
     """NAME=VALUE items of a repeatable option as a dict (a name given twice is an error)."""
     from .parse import parse_assignment

@@ -17,11 +17,13 @@ the function (``casadi.solve``), never through a symbolic inverse.
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import sympy as sp
 
 from ..errors import InputError
 
-__all__ = ["to_casadi", "closed_loop_rhs", "sine_trajectory"]
+__all__ = ["to_casadi", "PolySX", "SXValues", "closed_loop_rhs", "sine_trajectory", "sympy_law"]
 
 _FUNCS = {
     sp.sin: "sin", sp.cos: "cos", sp.tan: "tan", sp.exp: "exp", sp.log: "log", sp.Abs: "fabs",
@@ -94,17 +96,114 @@ def to_casadi(expr, mapping, _memo=None):
     return out
 
 
-def sine_trajectory(n, amp=None, freq=None):
-    """q_d(t) = amp sin(2 pi freq t) per joint, as sympy expressions in t, with two derivatives."""
+class PolySX:
+    """CasADi SX values of the model's exact polynomials (in s_i, c_i, p_i, qd_i), parameters folded.
+
+    Monomials are built once each, incrementally (one multiplication per new
+    monomial), and every polynomial is summed as sum_v v(qd) * (sum_m c_m m(q)):
+    the velocity monomials factored out of the configuration part. This is the
+    same polynomial the report shows expanded, in a form that costs little to
+    evaluate.
+
+    Parameters
+    ----------
+    ring : lyapkit.algebra.TrigRing
+    values : dict
+        Parameter symbol -> exact value (all parameters left in the polynomials).
+    q, qd : casadi.SX
+        Joint positions and velocities (n x 1).
+    """
+
+    def __init__(self, ring, values, q, qd):
+        import casadi as ca
+
+        self.ring, self.values = ring, dict(values)
+        names = ring.ctx.names()
+        leaves = []
+        for nm in names:
+            if nm[0] == "s" and nm[1:].isdigit():
+                leaves.append(ca.sin(q[int(nm[1:]) - 1]))
+            elif nm[0] == "c" and nm[1:].isdigit():
+                leaves.append(ca.cos(q[int(nm[1:]) - 1]))
+            elif nm[0] == "p" and nm[1:].isdigit():
+                leaves.append(q[int(nm[1:]) - 1])
+            elif nm.startswith("qdd"):
+                leaves.append(None)
+            elif nm.startswith("qd"):
+                leaves.append(qd[int(nm[2:]) - 1])
+            else:
+                leaves.append(None)
+        self._leaves = leaves
+        self._nconf = sum(1 for nm in names if nm[0] in "scp" and nm[1:].isdigit())
+        self._memo = {(0,) * len(names): ca.SX(1)}
+
+    def _mono(self, exps):
+        if exps in self._memo:
+            return self._memo[exps]
+        k = next(i for i, e in enumerate(exps) if e)
+        leaf = self._leaves[k]
+        if leaf is None:
+            raise InputError(f"simulation: the model still depends on '{self.ring.ctx.names()[k]}'")
+        parent = exps[:k] + (exps[k] - 1,) + exps[k + 1:]
+        out = self._mono(parent) * leaf
+        self._memo[exps] = out
+        return out
+
+    def __call__(self, poly):
+        """The SX value of one polynomial."""
+        import casadi as ca
+
+        if self.values:
+            poly = self.ring.subs_params(poly, self.values)
+        groups = {}
+        nc = self._nconf
+        width = len(self._leaves)
+        for monom, coeff in zip(poly.monoms(), poly.coeffs()):
+            conf = tuple(monom[:nc]) + (0,) * (width - nc)
+            vel = (0,) * nc + tuple(monom[nc:])
+            groups.setdefault(vel, []).append((conf, float(Fraction(int(coeff.p), int(coeff.q)))))
+        total = ca.SX(0)
+        for vel, terms in groups.items():
+            part = ca.SX(0)
+            for conf, c in terms:
+                m = self._mono(conf)
+                part = part + (c if conf == (0,) * width else c * m)
+            total = total + (part if vel == (0,) * width else self._mono(vel) * part)
+        return total
+
+
+class SXValues:
+    """A backend for :func:`lyapkit.derivation.backends.evaluate` holding CasADi SX matrices."""
+
+    def __init__(self, n, mats):
+        self.n = n
+        self._mats = mats
+
+    def const(self, x):
+        return float(x)
+
+    def base(self, name):
+        if name not in self._mats:
+            raise InputError(f"simulation: no value for '{name}' in the control law or Lyapunov candidate")
+        return self._mats[name]
+
+
+def sine_trajectory(n, amp=None, freq=None, offset=None):
+    """q_d(t) = offset + amp sin(2 pi freq t) per joint, as sympy expressions in t, with two derivatives."""
     t = sp.Symbol("t", real=True)
     amp = [sp.Rational(1, 2)] * n if amp is None else [sp.Rational(a) for a in amp]
     freq = [sp.Rational(1, 4)] * n if freq is None else [sp.Rational(f) for f in freq]
-    qd = [a * sp.sin(2 * sp.pi * f * t) for a, f in zip(amp, freq)]
+    offset = [0] * n if offset is None else [sp.Rational(o) for o in offset]
+    qd = [o + a * sp.sin(2 * sp.pi * f * t) for o, a, f in zip(offset, amp, freq)]
     return t, sp.Matrix(qd), sp.Matrix([sp.diff(x, t) for x in qd]), sp.Matrix([sp.diff(x, t, 2) for x in qd])
 
 
-def _law(loop, traj):
-    """The control law u as a sympy vector in q, qd, t (evaluated from the controller's matrix expression)."""
+def sympy_law(loop, traj):
+    """The control law u as a sympy vector in q, qd, t, evaluated from the controller's matrix expression.
+
+    The reference the compiled functions are tested against (it goes through
+    the sympy matrices the report shows, not through the polynomials).
+    """
     from ..derivation.backends import evaluate
     from ..lyapunov.analysis import _Values
 
@@ -124,34 +223,27 @@ def _law(loop, traj):
 
 
 def closed_loop_rhs(loop, traj=None):
-    """CasADi Function f(t, x) -> xdot for the closed loop, plus the sympy pieces it came from.
+    """CasADi Function f(t, x) -> xdot for the closed loop, plus the sympy pieces to test it against.
 
-    Returns
-    -------
-    (f, parts) where ``parts`` holds the sympy ``u``, ``D``, ``h`` (= C qd + B qd + g),
-    the time symbol and the trajectory, for checks against sympy.
+    ``traj`` is a sine reference ``(amp, freq)`` per joint (default 1/2 rad at
+    1/4 Hz). The function is :attr:`ClosedLoopSystem.ode` with the loop's gains
+    bound; ``parts`` holds the sympy ``u`` (from :func:`sympy_law`), ``D``,
+    ``h`` (= C qd + B qd + g), the time symbol and the trajectory.
     """
     import casadi as ca
 
+    from .system import ClosedLoopSystem, Reference
+
     robot = loop.robot
     n = robot.n
-    traj = traj or sine_trajectory(n)
-    t = traj[0]
-    u = _law(loop, traj)
+    amp, freq = traj if traj is not None else ([sp.Rational(1, 2)] * n, [sp.Rational(1, 4)] * n)
+    ref = Reference.sine(n, amp=[float(a) for a in amp], freq=[float(f) for f in freq])
+    system = ClosedLoopSystem(loop, reference=ref)
+    T = ca.SX.sym("t")
+    X = ca.SX.sym("x", 2 * n)
+    f = ca.Function("closed_loop", [T, X], [system.ode(T, X, system.param_vector())], ["t", "x"], ["xdot"])
+    st = sine_trajectory(n, amp, freq)
     p = robot.params
     D = robot.D.subs(p)
     h = (robot.C * sp.Matrix(robot.qd) + robot.B * sp.Matrix(robot.qd) + robot.g).subs(p)
-    T = ca.SX.sym("t")
-    X = ca.SX.sym("x", 2 * n)
-    mapping = {t: T}
-    mapping.update({robot.q[i]: X[i] for i in range(n)})
-    mapping.update({robot.qd[i]: X[n + i] for i in range(n)})
-    memo = {}
-    Dc = ca.SX(n, n)
-    for i in range(n):
-        for j in range(n):
-            Dc[i, j] = to_casadi(D[i, j], mapping, memo)
-    rhs = ca.vertcat(*[to_casadi(u[i] - h[i], mapping, memo) for i in range(n)])
-    qdd = ca.solve(Dc, rhs)
-    f = ca.Function("closed_loop", [T, X], [ca.vertcat(X[n:], qdd)], ["t", "x"], ["xdot"])
-    return f, {"u": u, "D": D, "h": h, "t": t, "traj": traj}
+    return f, {"u": sympy_law(loop, st), "D": D, "h": h, "t": st[0], "traj": st, "system": system}

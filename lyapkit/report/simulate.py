@@ -1,0 +1,77 @@
+"""The simulation report: the summary table of one run (or two, side by side) and its checks."""
+
+from __future__ import annotations
+
+from .document import Check, ChecksTable, Document, Paragraph, Section, Table
+
+__all__ = ["simulate_document"]
+
+
+def _f(x, fmt=".4g"):
+    return "-" if x is None else format(x, fmt)
+
+
+def _yes(b):
+    return "-" if b is None else ("yes" if b else "no")
+
+
+def _checks(s):
+    """Enforced checks as Check nodes, and observations that are not checks (with the reason) as text."""
+    checks, observed = [], []
+    if s["diverged"]:
+        checks.append(Check("run stays bounded", "fails", f"diverged at t = {s['diverged_at']:.6g} s"))
+    else:
+        checks.append(Check("run stays bounded", "holds",
+                            f"|q|, |qd| finite and within the bound up to t = {s['duration']:g} s"))
+    mono = ("V(t) non-increasing on the samples", s["V_monotone"],
+            f"worst increase between samples {s['V_worst_increase']:.3g}")
+    env = None
+    if s["rate"] is not None and s["envelope_held"] is not None:
+        env = (f"V(t) <= V(0) exp(-{s['rate']:.4g} t), the certified envelope", s["envelope_held"],
+               f"max V(t) / (V(0) exp(-rate t)) = {_f(s['envelope_max_ratio'])} above the noise floor")
+    for item in (mono, env):
+        if item is None:
+            continue
+        name, ok, detail = item
+        if s["checks_enforced"]:
+            checks.append(Check(name, "holds" if ok else "fails", detail))
+        else:
+            observed.append(f"{name}: {'yes' if ok else 'no'} ({detail})")
+    return checks, observed
+
+
+def simulate_document(summaries) -> Document:
+    """Build the terminal report from one or two :meth:`Trajectory.summary` dicts."""
+    first = summaries[0]
+    names = tuple(s["controller"] for s in summaries)
+    rows = [
+        ("RMS tracking error |e|", *(_f(s["rms_error"]) for s in summaries)),
+        ("max tracking error |e|", *(_f(s["max_error"]) for s in summaries)),
+        ("final |e|", *(_f(s["final_error"]) for s in summaries)),
+        ("max |torque|", *(_f(s["max_torque"]) for s in summaries)),
+        ("saturated (fraction of samples)", *(_f(s["saturated_fraction"], ".3g") for s in summaries)),
+        ("V(0) -> V(T)", *(f"{_f(s['V0'])} -> {_f(s['V_final'])}" for s in summaries)),
+        ("V decreased monotonically", *(_yes(s["V_monotone"]) for s in summaries)),
+        ("certified (lyapkit verify)", *(_yes(s["certified"]) for s in summaries)),
+        ("certified rate", *(_f(s["rate"]) for s in summaries)),
+        ("envelope held", *(_yes(s["envelope_held"]) for s in summaries)),
+        ("diverged", *(("at t = " + _f(s["diverged_at"], ".6g") + " s") if s["diverged"] else "no"
+                       for s in summaries)),
+        ("integrator", *(s["integrator"] for s in summaries)),
+        ("compiled", *(("C" if s["compiled"] else "interpreted") for s in summaries)),
+    ]
+    nodes = [Section("Run", (
+        Paragraph(f"{' vs '.join(names)} on {first['robot']}, {first['duration']:g} s, {first['reference']}; "
+                  f"V is the '{first['candidate']}' candidate."),
+        Table(("", *names), tuple(rows)),
+    ))]
+    for s in summaries:
+        checks, observed = _checks(s)
+        body = [ChecksTable(tuple(checks))]
+        if observed:
+            why = s["not_applicable"] or "the loop is not certified by lyapkit verify"
+            body.append(Paragraph(f"Observed, not checked ({why}): " + "; ".join(observed) + "."))
+        nodes.append(Section(f"Checks: {s['controller']}", tuple(body)))
+    notes = sorted({s["compilation"] for s in summaries})
+    nodes.append(Section("Numerics", tuple(Paragraph(n) for n in notes)))
+    return Document(f"Simulation: {' vs '.join(names)} on {first['robot']}", tuple(nodes))

@@ -1,0 +1,136 @@
+"""``simulate`` and ``simulate_batch``: a closed loop in, :class:`Trajectory` objects out."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..verdict import HOLDS
+from .run import Simulator
+from .system import ClosedLoopSystem
+from .trajectory import Trajectory
+
+__all__ = ["simulate", "simulate_batch", "certificate_for"]
+
+
+def certificate_for(loop, candidate=None):
+    """What ``verify`` certifies for the loop: verdict and rate (the V envelope V(0) exp(-rate t))."""
+    from ..certify.verify import verify
+
+    res = verify(loop, candidate)
+    return {"certified": res["verdict"] == HOLDS, "verdict": res["verdict"], "rate": res["rate"],
+            "rate_exact": res["rate_exact"], "envelope": res["envelope"]}
+
+
+def _x0(x0, n):
+    if x0 is None:
+        return np.zeros(2 * n)
+    x0 = np.asarray(x0, float).ravel()
+    if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
+        raise InputError(f"--x0: expected q and qd with {n} finite values each")
+    return x0
+
+
+def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applicable=None, x_gains=None):
+    import casadi as ca
+
+    n = system.n
+    X = raw.x[:, b, :]
+    N = X.shape[0]
+    out = system.outputs.map(N)(ca.DM(raw.t).T, ca.DM(X.T), ca.repmat(ca.DM(p), 1, N))
+    q_d, qd_d, u, u_raw, V, Vdot = (np.array(o).T for o in out)
+    reasons = [] if applicable is None else [applicable]
+    tr = Trajectory(
+        controller=system.controller.name, robot=system.plant.name, t=raw.t, q=X[:, :n], qd=X[:, n:],
+        q_d=q_d, qd_d=qd_d, u=u, u_raw=u_raw, V=V.ravel(), Vdot=Vdot.ravel(), integrator=sim.description,
+        compiled=sim.compiled, note=sim.note, reference=system.reference.describe(), candidate=system.candidate.name,
+        diverged=raw.diverged[b], torque_limit=system.torque_limit, certificate=certificate,
+        reference_obj=system.reference, gains=x_gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
+    if tr.saturated > 0:
+        reasons.append("torques saturated")
+    tr.applicable = "; ".join(reasons) or None
+    return tr
+
+
+def _applicability(system, sim):
+    reasons = []
+    if system.mismatch:
+        reasons.append("model mismatch (the plant's parameters differ)")
+    if sim.rate:
+        reasons.append("sampled control (zero-order hold); the certificate is for continuous control")
+    return "; ".join(reasons) or None
+
+
+def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=None, integrator=None,
+             step=None, output_step=None, torque_limit=None, candidate=None, compile=True, certify=True,
+             substeps=1) -> Trajectory:
+    """Simulate a closed loop with numeric gains.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        Controller, its model and gains.
+    plant : Manipulator, optional
+        The true robot (model mismatch when its parameters differ).
+    reference : Reference, optional
+    duration : float
+        Seconds.
+    x0 : array, optional
+        (q, qd) at t = 0 (default zero: at rest at the zero configuration).
+    rate : float, optional
+        Control rate in Hz (zero-order hold, RK4).
+    certify : bool
+        Run :func:`lyapkit.verify` and check V(t) and the certified envelope on the run.
+
+    Examples
+    --------
+    >>> import lyapkit as lk
+    >>> loop = lk.close_loop(lk.load_robot("planar2"), "computed-torque", {"Kp": 100, "Kv": 20})
+    >>> run = simulate(loop, duration=1.0, certify=False)
+    >>> run.summary()["final_error"] < 1e-3
+    True
+    """
+    system = ClosedLoopSystem(loop, plant=plant, reference=reference, torque_limit=torque_limit,
+                              candidate=candidate)
+    sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step,
+                    compile=compile, substeps=substeps)
+    p = system.param_vector()
+    raw = sim.run(_x0(x0, system.n), p, duration)
+    cert = certificate_for(loop, candidate) if certify else None
+    return _trajectory(system, sim, raw, 0, p, candidate, cert, _applicability(system, sim))
+
+
+def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None, duration=10.0, rate=None,
+                   integrator=None, step=None, output_step=None, torque_limit=None, candidate=None, compile=True,
+                   threads=2):
+    """Many initial states and/or gain sets at once (one CasADi ``map``); a list of :class:`Trajectory`.
+
+    ``x0s`` is (B, 2n); ``gain_sets`` a list of B gain dicts as for
+    :func:`lyapkit.close_loop`. Either may be None (then the other sets B).
+    The members are integrated by the same compiled code as single runs.
+    """
+    from ..control import close_loop
+
+    system = ClosedLoopSystem(loop, plant=plant, reference=reference, torque_limit=torque_limit,
+                              candidate=candidate)
+    n = system.n
+    if gain_sets is not None:
+        loops = [close_loop(loop.robot, loop.controller, g, trajectory="setpoint" if loop.setpoint else "tracking")
+                 for g in gain_sets]
+        P = np.stack([system.param_vector(gains=lp.gains) for lp in loops])
+    else:
+        loops = None
+        P = system.param_vector()[None, :]
+    X0 = np.zeros((1, 2 * n)) if x0s is None else np.asarray(x0s, float).reshape(-1, 2 * n)
+    B = max(len(X0), len(P))
+    if len(X0) not in (1, B) or len(P) not in (1, B):
+        raise InputError("simulate_batch: x0s and gain_sets must have the same length")
+    X0 = np.broadcast_to(X0, (B, 2 * n))
+    P = np.broadcast_to(P, (B, system.n_p))
+    sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step, batch=B,
+                    compile=compile, threads=threads)
+    raw = sim.run(X0, P, duration)
+    app = _applicability(system, sim)
+    return [_trajectory(system, sim, raw, b, P[b], candidate, None, app,
+                        None if loops is None else {k: str(G.matrix.tolist()) for k, G in loops[b].gains.items()})
+            for b in range(B)]

@@ -1,0 +1,86 @@
+"""C code generation for CasADi functions, compiled with the system compiler and cached on disk.
+
+:func:`compiled` generates C for a function (and, on request, its Jacobian,
+which CVODES needs), hashes the code together with the compiler command and
+the CasADi version, and loads ``<cache>/casadi/<name>-<hash>.so`` if it is
+there; otherwise it compiles into a temporary file and renames it into place
+(so a half-written library is never loaded). The cache directory is
+``$LYAPKIT_CACHE_DIR`` (default ``~/.cache/lyapkit``), shared with the bound
+cache. Without a compiler, with ``LYAPKIT_NO_COMPILE=1`` or when compiling
+fails, the interpreted CasADi function is returned with a note saying so.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+
+__all__ = ["compiled", "find_compiler", "FLAGS"]
+
+FLAGS = ("-O3", "-fPIC", "-shared")
+COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C file
+
+
+def find_compiler():
+    """The C compiler: $CC, else cc, else gcc; None when there is none."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def _cache_dir():
+    from ..certify.verify import _cache_dir as base
+
+    return base() / "casadi"
+
+
+def compiled(fn, *, jacobian=False, openmp=False, enabled=True):
+    """A compiled equivalent of ``fn`` (cached), or ``fn`` itself.
+
+    Returns
+    -------
+    (function, compiled, note)
+        ``compiled`` is True for generated C; ``note`` says which was used and why.
+    """
+    import casadi as ca
+
+    if not enabled or os.environ.get("LYAPKIT_NO_COMPILE"):
+        return fn, False, "interpreted CasADi function (compilation switched off)"
+    cc = find_compiler()
+    if cc is None:
+        return fn, False, "interpreted CasADi function (no C compiler found: set CC)"
+    name = fn.name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    cg.add(fn)
+    if jacobian:
+        cg.add(fn.jacobian())
+    code = cg.dump()
+    flags = (*FLAGS, "-fopenmp") if openmp else FLAGS
+    key = hashlib.sha256("\n".join([ca.__version__, os.path.basename(cc), *flags, code]).encode()).hexdigest()[:24]
+    cache = _cache_dir()
+    path = cache / f"{name}-{key}.so"
+    if path.exists():
+        try:
+            return ca.external(name, str(path)), True, f"compiled C (cached {path.name})"
+        except RuntimeError:
+            path.unlink(missing_ok=True)
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=cache) as tmp:
+            src = os.path.join(tmp, f"{name}.c")
+            with open(src, "w") as fh:
+                fh.write(code)
+            out = os.path.join(tmp, f"{name}.so")
+            res = subprocess.run([cc, *flags, "-o", out, src, "-lm"], capture_output=True, text=True,
+                                 timeout=COMPILE_TIMEOUT)
+            if res.returncode != 0:
+                first = (res.stderr.strip().splitlines() or ["unknown error"])[0]
+                return fn, False, f"interpreted CasADi function (the C compiler failed: {first})"
+            os.replace(out, path)
+    except (OSError, subprocess.SubprocessError) as exc:
+        return fn, False, f"interpreted CasADi function (could not compile: {exc})"
+    return ca.external(name, str(path)), True, f"compiled C ({path.name}, {os.path.basename(cc)} {' '.join(flags)})"

@@ -1,0 +1,94 @@
+"""Figures of simulated runs (matplotlib, non-interactive Agg backend), written atomically."""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["plot_trajectories", "write_atomic", "PLOT_FORMATS"]
+
+MAX_POINTS = 2000
+PLOT_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
+
+
+def plot_format(path):
+    """The figure format from the file extension (png, pdf, svg), or a clear error."""
+    ext = os.path.splitext(str(path))[1].lower()
+    if ext not in PLOT_FORMATS:
+        raise InputError(f"--plot {path}: expected a .png, .pdf or .svg file name")
+    return PLOT_FORMATS[ext]
+
+
+def write_atomic(path, data: bytes):
+    """Write a file through a temporary in the same directory, renamed into place (never half-written)."""
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        raise InputError(f"{path}: directory {d} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".lyapkit-", dir=d)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; an output file gets the usual mode
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+
+
+def plot_trajectories(path, runs):
+    """One figure: tracking error per joint, V(t) on a log scale with the certified envelope, torques."""
+    fmt = plot_format(path)
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    from .trajectory import V_ATOL
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    styles = ["-", "--", ":"]
+    for r, run in enumerate(runs):
+        ls = styles[r % len(styles)]
+        label = run.controller
+        step = max(1, len(run.t) // MAX_POINTS)  # a figure shows ~1000 pixels; keep the first and last sample
+        idx = np.unique(np.r_[np.arange(0, len(run.t), step), len(run.t) - 1])
+        t = run.t[idx]
+        for i in range(run.n):
+            axes[0].plot(t, run.e[idx, i], ls, color=f"C{i}", label=f"{label}: e{i + 1}")
+            axes[2].plot(t, run.u[idx, i], ls, color=f"C{i}", label=f"{label}: u{i + 1}")
+        V = np.where(run.V[idx] > 0, run.V[idx], np.nan)
+        axes[1].semilogy(t, V, ls, color=f"C{run.n + r}", label=f"{label}: V ({run.candidate})")
+        if r == 0 and run.V[0] > 0:
+            axes[1].axhline(V_ATOL * run.V[0], color="0.7", lw=0.8, ls=":",
+                            label="integration noise floor (checks ignore V below it)")
+        cert = run.certificate or {}
+        if cert.get("rate") is not None and run.V[0] > 0:
+            env = run.V[0] * np.exp(-cert["rate"] * t)
+            note = "" if run.applicable is None else " (not applicable: " + run.applicable + ")"
+            axes[1].semilogy(t, env, ls, color="0.4", lw=1,
+                             label=f"{label}: certified V(0) exp(-{cert['rate']:.3g} t){note}")
+    axes[0].set_ylabel("tracking error e = q - q_d")
+    axes[1].set_ylabel("V(t)")
+    axes[2].set_ylabel("joint torque u")
+    axes[2].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    title = " vs ".join(f"{run.controller}" for run in runs)
+    fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference}", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())

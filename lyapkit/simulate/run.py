@@ -1,0 +1,252 @@
+"""Integrating the closed loop: CVODES (continuous control) and fixed-step RK4 (sampled or continuous).
+
+A :class:`Simulator` compiles what it integrates once and runs it for any
+initial state and parameter vector (gains and reference), one at a time or
+as a batch through CasADi ``map``:
+
+* ``rk4`` with a control rate: zero-order hold. At each sample t_k the law
+  is evaluated once and u(t_k) is held over [t_k, t_k + 1/rate) while the
+  plant is integrated by one classical RK4 step (``substeps`` to refine);
+* ``rk4`` without a rate: the law is evaluated at every RK4 stage;
+* ``cvodes``: CASADI's SUNDIALS CVODES (BDF, Newton with the compiled
+  Jacobian), on the continuous closed loop, output on a fixed grid.
+
+The compiled segment (``output_every`` control steps per call) is called
+through CasADi's zero-copy buffers: the arguments and results point straight
+into the trajectory array, so a step costs the C evaluation and ~0.2 us.
+
+Divergence: a state that is not finite or exceeds :data:`DIVERGENCE_BOUND`
+in absolute value stops the run and is reported with the time it happened.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+from .compile import compiled
+
+__all__ = ["Simulator", "RawRun", "DIVERGENCE_BOUND"]
+
+DIVERGENCE_BOUND = 1e4  # |q_i|, |qd_i| beyond this (rad, m, per second) is a diverged run
+_CVODES_SEGMENTS = 20
+
+
+class RawRun:
+    """States on the output grid for a batch: ``t`` (N,), ``x`` (N, B, 2n), and where members diverged."""
+
+    def __init__(self, t, x, diverged):
+        self.t, self.x, self.diverged = t, x, diverged
+
+
+class Simulator:
+    """Compiled integration of a :class:`ClosedLoopSystem`.
+
+    Parameters
+    ----------
+    system : ClosedLoopSystem
+    integrator : {"cvodes", "rk4"}, optional
+        Default: rk4 with a control rate, cvodes otherwise.
+    rate : float, optional
+        Control rate in Hz (zero-order hold; needs rk4).
+    step : float, optional
+        RK4 step without a rate (default 1 ms).
+    output_step : float, optional
+        Output sampling (default: the control period or RK4 step, 1 ms for cvodes).
+    batch : int
+        Members integrated together (CasADi ``map``).
+    compile : bool
+        Generate and compile C (cached); the interpreted function otherwise.
+    reltol, abstol : float
+        CVODES tolerances.
+    """
+
+    def __init__(self, system, *, integrator=None, rate=None, step=None, output_step=None, batch=1,
+                 substeps=1, compile=True, reltol=1e-10, abstol=1e-12, threads=2):
+        integrator = integrator or ("rk4" if rate else "cvodes")
+        if integrator not in ("cvodes", "rk4"):
+            raise InputError(f"--integrator: expected cvodes or rk4, got '{integrator}'")
+        if rate is not None and integrator != "rk4":
+            raise InputError("--rate: sampled control (zero-order hold) is integrated with --integrator rk4")
+        if rate is not None and not (math.isfinite(rate) and 0 < rate <= 1e6):
+            raise InputError("--rate: expected a control rate in Hz between 0 and 1e6")
+        if step is not None and rate is not None:
+            raise InputError("--step: with --rate the step is the control period")
+        if step is not None and not (math.isfinite(step) and 0 < step <= 1):
+            raise InputError("--step: expected a step in seconds between 0 and 1")
+        if not (isinstance(substeps, int) and 1 <= substeps <= 1000):
+            raise InputError("--substeps: expected an integer from 1 to 1000")
+        self.system, self.integrator, self.rate, self.batch = system, integrator, rate, int(batch)
+        self.substeps = substeps
+        n = system.n
+        self.nx = 2 * n
+        if integrator == "rk4":
+            self.h = 1.0 / rate if rate else (step or 1e-3)
+            out = output_step or self.h
+            self.every = max(1, int(round(out / self.h)))
+            if self.every > 1000:
+                raise InputError("--output-step: at most 1000 integration steps per output sample")
+            self.dt_out = self.every * self.h
+            single = self._rk4_single()
+            fn = single if self.batch == 1 else self._rk4_batch(single, "openmp")
+            self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=compile)
+            if self.batch > 1 and not self.compiled:
+                self.fn = self._rk4_batch(single, "thread", threads)
+        else:
+            self.h = None
+            self.dt_out = output_step or 1e-3
+            self.every = 1
+            dae = self._dae()
+            self.dae, self.compiled, self.note = compiled(dae, jacobian=True, enabled=compile)
+            self.reltol, self.abstol = reltol, abstol
+            self._integrators = {}
+            self.threads = threads
+        if not (math.isfinite(self.dt_out) and self.dt_out > 0):
+            raise InputError("--output-step: expected a positive number of seconds")
+
+    @property
+    def description(self):
+        if self.integrator == "cvodes":
+            return f"cvodes (reltol {self.reltol:g}, abstol {self.abstol:g})"
+        if self.rate:
+            sub = f", {self.substeps} substeps" if self.substeps > 1 else ""
+            return f"rk4, zero-order hold at {self.rate:g} Hz{sub}"
+        return f"rk4, step {self.h:g} s (continuous control)"
+
+    # -- building -------------------------------------------------------------
+    def _rk4_step(self, x, t, p):
+        s = self.system
+        h = self.h
+        if self.rate:
+            u, k1 = s.sample(t, x, p)
+            hs = h / self.substeps
+            for j in range(self.substeps):
+                if j:
+                    k1 = s.plant_fn(x, u)
+                k2 = s.plant_fn(x + hs / 2 * k1, u)
+                k3 = s.plant_fn(x + hs / 2 * k2, u)
+                k4 = s.plant_fn(x + hs * k3, u)
+                x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return x
+        k1 = s.ode(t, x, p)
+        k2 = s.ode(t + h / 2, x + h / 2 * k1, p)
+        k3 = s.ode(t + h / 2, x + h / 2 * k2, p)
+        k4 = s.ode(t + h, x + h * k3, p)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def _rk4_single(self):
+        import casadi as ca
+
+        x0, t0, p = ca.MX.sym("x", self.nx), ca.MX.sym("t0"), ca.MX.sym("p", self.system.n_p)
+        x = x0
+        for i in range(self.every):
+            x = self._rk4_step(x, t0 + i * self.h, p)
+        return ca.Function("segment", [x0, t0, p], [x], ["x", "t0", "p"], ["x_next"])
+
+    def _rk4_batch(self, single, parallelization, threads=2):
+        import casadi as ca
+
+        B = self.batch
+        X, t0, P = ca.MX.sym("x", self.nx, B), ca.MX.sym("t0"), ca.MX.sym("p", self.system.n_p, B)
+        mapped = single.map(B, parallelization, threads) if parallelization == "thread" else single.map(B, parallelization)
+        return ca.Function("segment_batch", [X, t0, P], [mapped(X, ca.repmat(t0, 1, B), P)],
+                           ["x", "t0", "p"], ["x_next"])
+
+    def _dae(self):
+        """The DAE function CVODES integrates: local time tau, p = (system p, t_offset)."""
+        import casadi as ca
+
+        s = self.system
+        tau, x, pp = ca.SX.sym("t"), ca.SX.sym("x", self.nx), ca.SX.sym("p", s.n_p + 1)
+        z, u = ca.SX.sym("z", 0), ca.SX.sym("u", 0)
+        xdot = s.ode(tau + pp[-1], x, pp[:-1])
+        empty = ca.SX(0, 1)
+        return ca.Function("dae", [tau, x, z, pp, u], [xdot, empty, empty, empty],
+                           ["t", "x", "z", "p", "u"], ["ode", "alg", "quad", "zero"])
+
+    def _integrator(self, m):
+        import casadi as ca
+
+        if m not in self._integrators:
+            grid = [self.dt_out * (i + 1) for i in range(m)]
+            opts = {"reltol": self.reltol, "abstol": self.abstol, "max_num_steps": 100000}
+            f = ca.integrator(f"cvodes_{m}", "cvodes", self.dae, 0.0, grid, opts)
+            if self.batch > 1:
+                f = f.map(self.batch, "thread", self.threads)
+            self._integrators[m] = f
+        return self._integrators[m]
+
+    # -- running ------------------------------------------------------------------
+    def run(self, x0, p, duration):
+        """Integrate from x0 (B, 2n) with parameters p (B, n_p) over [0, duration]."""
+        x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), (self.batch, self.nx)))
+        p = np.ascontiguousarray(np.broadcast_to(np.asarray(p, float), (self.batch, self.system.n_p)))
+        if not (math.isfinite(duration) and duration > 0):
+            raise InputError("--duration: expected a positive number of seconds")
+        M = int(round(duration / self.dt_out))
+        if M < 1 or abs(M * self.dt_out - duration) > 1e-9 * max(1.0, duration):
+            raise InputError(f"--duration: {duration:g} s is not a whole number of output steps "
+                             f"({self.dt_out:g} s)")
+        if M > 2_000_000:
+            raise InputError("--duration: more than 2,000,000 output samples; give a larger --output-step")
+        X = np.full((M + 1, self.batch, self.nx), np.nan)
+        X[0] = x0
+        diverged = [None] * self.batch
+        if self.integrator == "rk4":
+            last = self._run_rk4(X, p, M)
+        else:
+            last = self._run_cvodes(X, p, M)
+        t = np.arange(M + 1) * self.dt_out
+        for b in range(self.batch):
+            bad = ~np.all(np.isfinite(X[:, b]) & (np.abs(X[:, b]) <= DIVERGENCE_BOUND), axis=1)
+            if bad.any():
+                k = int(np.argmax(bad))
+                diverged[b] = {"t": float(t[k]), "t_last_good": float(t[k - 1]) if k else 0.0,
+                               "reason": ("not finite" if not np.all(np.isfinite(X[k, b])) else
+                                          f"|x| > {DIVERGENCE_BOUND:g}")}
+                X[k + 1:, b] = np.nan
+        if last is not None:
+            for b in range(self.batch):
+                if diverged[b] is None:
+                    diverged[b] = last
+        return RawRun(t, X, diverged)
+
+    def _run_rk4(self, X, p, M):
+        buf, trigger = self.fn.buffer()
+        t0 = np.zeros(1)
+        buf.set_arg(1, memoryview(t0))
+        buf.set_arg(2, memoryview(p))
+        check = max(1, min(1000, M // 20))
+        for k in range(M):
+            t0[0] = k * self.dt_out
+            buf.set_arg(0, memoryview(X[k]))
+            buf.set_res(0, memoryview(X[k + 1]))
+            trigger()
+            if k % check == 0 and not np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND):
+                good = np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND, axis=1)
+                if not good.any():
+                    return None  # every member diverged; the scan in run() dates it
+        return None
+
+    def _run_cvodes(self, X, p, M):
+        seg = max(1, -(-M // _CVODES_SEGMENTS))
+        k = 0
+        while k < M:
+            m = min(seg, M - k)
+            f = self._integrator(m)
+            pp = np.hstack([p, np.full((self.batch, 1), k * self.dt_out)])
+            try:
+                res = f(x0=X[k].T, p=pp.T)
+            except RuntimeError as exc:
+                msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "integrator failure"
+                return {"t": (k + 1) * self.dt_out, "t_last_good": k * self.dt_out,
+                        "reason": f"CVODES failed after t = {k * self.dt_out:g} s ({msg[:160]})"}
+            xf = np.array(res["xf"])  # (2n, B*m) for a batch: members side by side
+            X[k + 1:k + m + 1] = xf.reshape(self.nx, self.batch, m).transpose(2, 1, 0) if self.batch > 1 \
+                else xf.T[:, None, :]
+            k += m
+            if not np.all(np.isfinite(X[k]) & (np.abs(X[k]) <= DIVERGENCE_BOUND)):
+                return None
+        return None

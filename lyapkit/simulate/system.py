@@ -1,0 +1,275 @@
+"""The closed loop as CasADi functions: a plant, a controller, a reference and a Lyapunov candidate.
+
+The plant and the controller are separate models of the same chain: the
+controller evaluates its law with *its* parameters (estimates), the plant
+integrates with the true ones (``--plant-param``), so model mismatch is the
+two differing. Both come from the model's exact polynomials
+(:class:`~lyapkit.simulate.translate.PolySX`); the law and the candidate V are
+the controller's matrix expressions evaluated on CasADi values
+(:func:`lyapkit.derivation.backends.evaluate`), the same data the derivation
+checks (DESIGN.md decision 7).
+
+Gains and the reference are *inputs* ``p`` of every function, not constants,
+so one compiled function serves every gain set, every reference and every
+member of a batch.
+
+Functions (all CasADi SX, inputs ``t`` (1), ``x = (q, qd)`` (2n), ``p``):
+
+* ``ctrl(t, x, p) -> (u, u_raw)``: the law, after and before saturation;
+* ``plant(x, u) -> xdot``: D qdd = u - C qd - B qd - g solved by an LDL^T
+  factorisation inside the function (D is symmetric positive definite; no
+  symbolic inverse);
+* ``ode(t, x, p) -> xdot``: the two composed (continuous control);
+* ``sample(t, x, p) -> (u, xdot)``: both at once (a zero-order-hold sample);
+* ``outputs(t, x, p) -> (q_d, qd_d, u, u_raw, V, Vdot)``: Vdot by the chain
+  rule along the true closed loop, dV/dx xdot + dV/dt, independent of the
+  derivation's algebra.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["Reference", "ClosedLoopSystem", "lyapunov_P"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A desired trajectory q_d(t) = offset + amp sin(2 pi freq t), per joint (a setpoint has amp = 0)."""
+
+    kind: str
+    offset: tuple
+    amp: tuple
+    freq: tuple
+
+    @classmethod
+    def setpoint(cls, q):
+        q = tuple(float(v) for v in q)
+        return cls("setpoint", q, (0.0,) * len(q), (0.0,) * len(q))
+
+    @classmethod
+    def sine(cls, n, amp=None, freq=None, offset=None):
+        def vec(v, default):
+            v = [default] if v is None else list(v)
+            if len(v) == 1:
+                v = v * n
+            if len(v) != n:
+                raise InputError(f"--trajectory: expected 1 or {n} values, got {len(v)}")
+            return tuple(float(x) for x in v)
+
+        return cls("sine", vec(offset, 0.0), vec(amp, 0.5), vec(freq, 0.25))
+
+    @property
+    def n(self):
+        return len(self.offset)
+
+    def values(self):
+        return [*self.offset, *self.amp, *self.freq]
+
+    def describe(self):
+        fmt = lambda v: ", ".join(f"{x:g}" for x in v)  # noqa: E731
+        if self.kind == "setpoint":
+            return f"setpoint q_d = ({fmt(self.offset)})"
+        off = "" if not any(self.offset) else f"({fmt(self.offset)}) + "
+        return f"q_d = {off}({fmt(self.amp)}) sin(2 pi ({fmt(self.freq)}) t)"
+
+    def at(self, t):
+        """q_d, qd_d at the times t (numpy), each (len(t), n)."""
+        t = np.asarray(t, float)[:, None]
+        o, a, f = (np.asarray(v, float)[None, :] for v in (self.offset, self.amp, self.freq))
+        w = 2 * math.pi * f
+        return o + a * np.sin(w * t), a * w * np.cos(w * t)
+
+
+def _sx_reference(t, pr, n):
+    """q_d, qd_d, qdd_d as SX from the reference inputs pr = (offset, amp, freq)."""
+    import casadi as ca
+
+    o, a, f = pr[:n], pr[n:2 * n], pr[2 * n:3 * n]
+    w = 2 * math.pi * f
+    s, c = ca.sin(w * t), ca.cos(w * t)
+    return o + a * s, a * w * c, -a * w * w * s
+
+
+def _ldl_solve(D, b):
+    """Solve D x = b for symmetric positive definite D (lists of SX), by LDL^T without pivoting."""
+    n = len(b)
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        d[j] = D[j][j] - sum((L[j][k] * L[j][k] * d[k] for k in range(1, j)), L[j][0] * L[j][0] * d[0]) \
+            if j else D[0][0]
+        for i in range(j + 1, n):
+            acc = D[i][j]
+            for k in range(j):
+                acc = acc - L[i][k] * L[j][k] * d[k]
+            L[i][j] = acc / d[j]
+    y = [None] * n
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc = acc - L[i][k] * y[k]
+        y[i] = acc
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i] / d[i]
+        for k in range(i + 1, n):
+            acc = acc - L[k][i] * x[k]
+        x[i] = acc
+    return x
+
+
+def _model_values(robot, q, qd):
+    """D, C, B, g, P of a model as SX lists (parameters folded to the model's values)."""
+    import casadi as ca
+
+    from .translate import PolySX
+
+    b = PolySX(robot.ring, robot.params, q, qd)
+    n = robot.n
+    D = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i, n):
+            D[i][j] = D[j][i] = b(robot.D_poly[i][j])
+    C = [[b(robot.C_poly[i][j]) for j in range(n)] for i in range(n)]
+    g = [[b(robot.g_poly[i])] for i in range(n)]
+    B = [[b(robot.B_poly[i]) if i == j else ca.SX(0) for j in range(n)] for i in range(n)]
+    return {"D": D, "C": C, "B": B, "g": g, "P": [[b(robot.P_poly)]]}
+
+
+def lyapunov_P(Kp, Kv):
+    """P_L with A^T P_L + P_L A = -I, A = [[0, I], [-Kp, -Kv]] (floats, by the Kronecker form)."""
+    Kp, Kv = np.asarray(Kp, float), np.asarray(Kv, float)
+    n = Kp.shape[0]
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Kp, -Kv]])
+    m = 2 * n
+    eye = np.eye(m)
+    # vec(A^T P + P A) = (I kron A^T + A^T kron I) vec(P) (column-major vec)
+    K = np.kron(eye, A.T) + np.kron(A.T, eye)
+    P = np.linalg.solve(K, -eye.reshape(-1, order="F")).reshape(m, m, order="F")
+    return (P + P.T) / 2
+
+
+class ClosedLoopSystem:
+    """A controller with numeric gains closed around a plant, as CasADi functions.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The controller, its model (estimates) and numeric gains.
+    plant : Manipulator, optional
+        The true robot (default: the controller's model, no mismatch).
+    reference : Reference, optional
+        Default: a 0.5 rad, 0.25 Hz sine (tracking) or a 0.5 rad step (setpoint).
+    torque_limit : sequence of float, optional
+        |u_i| <= limit_i, applied to the law's output.
+    candidate : str, optional
+        The Lyapunov candidate V(t) is reported for.
+    """
+
+    def __init__(self, loop, *, plant=None, reference=None, torque_limit=None, candidate=None):
+        import casadi as ca
+
+        from ..derivation.backends import evaluate
+        from .translate import SXValues
+
+        model = loop.robot
+        plant = plant or model
+        n = model.n
+        if plant.n != n or tuple(plant.kinds) != tuple(model.kinds):
+            raise InputError("simulation: the plant and the controller's model must have the same joints")
+        for name, G in loop.gains.items():
+            if not G.numeric:
+                from ..control.gains import gain_symbol_name
+
+                raise InputError(f"simulation needs numeric gains: give --gain {gain_symbol_name(name)}=...")
+        self.loop, self.model, self.plant, self.n = loop, model, plant, n
+        self.controller = loop.controller
+        self.candidate = loop.controller.candidate(candidate)
+        self.reference = reference or (Reference.setpoint([0.5 if k == "revolute" else 0.1 for k in model.kinds])
+                                       if loop.setpoint else Reference.sine(n))
+        if loop.setpoint and self.reference.kind != "setpoint":
+            raise InputError(f"--trajectory: {loop.controller.name} regulates to a setpoint; "
+                             "give --trajectory setpoint:q=...")
+        self.torque_limit = None if torque_limit is None else tuple(float(v) for v in torque_limit)
+        if self.torque_limit is not None and (len(self.torque_limit) != n
+                                              or not all(v > 0 and math.isfinite(v) for v in self.torque_limit)):
+            raise InputError(f"--torque-limit: expected 1 or {n} positive finite numbers")
+
+        # parameter layout: gains (n x n each, row-major), P_L for a quadratic candidate, the reference
+        self.layout = [(g, n * n) for g in loop.controller.gains]
+        self.needs_PL = loop.controller.name == "computed-torque"
+        if self.needs_PL:
+            self.layout.append(("P_L", 4 * n * n))
+        self.layout.append(("reference", 3 * n))
+        n_p = sum(k for _, k in self.layout)
+        t, x, p = ca.SX.sym("t"), ca.SX.sym("x", 2 * n), ca.SX.sym("p", n_p)
+        q, qd = x[:n], x[n:]
+        blocks, off = {}, 0
+        for name, k in self.layout:
+            blocks[name] = p[off:off + k]
+            off += k
+
+        def mat(v, m):
+            return [[v[i * m + j] for j in range(m)] for i in range(m)]
+
+        q_d, qd_d, qdd_d = _sx_reference(t, blocks["reference"], n)
+        signals = {"q": [[q[i]] for i in range(n)], "qdot": [[qd[i]] for i in range(n)],
+                   "q_d": [[q_d[i]] for i in range(n)], "qdot_d": [[qd_d[i]] for i in range(n)],
+                   "qddot_d": [[qdd_d[i]] for i in range(n)]}
+        gains = {g: mat(blocks[g], n) for g in loop.controller.gains}
+        if self.needs_PL:
+            gains["P_L"] = mat(blocks["P_L"], 2 * n)
+        mine = _model_values(model, q, qd)
+        truth = mine if plant is model else _model_values(plant, q, qd)
+
+        law = evaluate(loop.controller.law, SXValues(n, {**mine, **signals, **gains}))
+        u_raw = ca.vertcat(*[law[i][0] for i in range(n)])
+        if self.torque_limit is not None:
+            lim = ca.DM(self.torque_limit)
+            u = ca.fmin(ca.fmax(u_raw, -lim), lim)
+        else:
+            u = u_raw
+        uu = ca.SX.sym("u", n)
+        h = [sum((truth["C"][i][j] * qd[j] + truth["B"][i][j] * qd[j] for j in range(n)), truth["g"][i][0])
+             for i in range(n)]
+        qdd = _ldl_solve(truth["D"], [uu[i] - h[i] for i in range(n)])
+        plant_rhs = ca.vertcat(qd, *qdd)
+        self.plant_fn = ca.Function("plant", [x, uu], [ca.cse(plant_rhs)], ["x", "u"], ["xdot"])
+        xdot = ca.substitute(plant_rhs, uu, u)
+        self.ode = ca.Function("ode", [t, x, p], [ca.cse(xdot)], ["t", "x", "p"], ["xdot"])
+        self.ctrl = ca.Function("ctrl", [t, x, p], ca.cse([u, u_raw]), ["t", "x", "p"], ["u", "u_raw"])
+        # the law and the plant at the same state share sin(q), cos(q): the first RK4 stage of a sample
+        self.sample = ca.Function("sample", [t, x, p], ca.cse([u, xdot]), ["t", "x", "p"], ["u", "xdot"])
+        Vv = evaluate(self.candidate.V, SXValues(n, {**truth, **signals, **gains}))[0][0]
+        Vdot = ca.jtimes(Vv, x, xdot) + ca.jacobian(Vv, t)
+        outs = ca.cse([q_d, qd_d, u, u_raw, Vv, Vdot])
+        self.outputs = ca.Function("outputs", [t, x, p], outs, ["t", "x", "p"],
+                                   ["q_d", "qd_d", "u", "u_raw", "V", "Vdot"])
+        self.n_p = n_p
+
+    @property
+    def mismatch(self):
+        """Whether the plant's parameters differ from the controller's."""
+        return self.plant is not self.model and dict(self.plant.params) != dict(self.model.params)
+
+    def param_vector(self, gains=None, reference=None):
+        """The input p for a gain set (default: the loop's) and a reference (default: the system's)."""
+        G = {name: np.array(g.matrix.tolist(), dtype=float) for name, g in (gains or self.loop.gains).items()}
+        ref = reference or self.reference
+        if ref.n != self.n:
+            raise InputError(f"--trajectory: expected {self.n} joints")
+        parts = []
+        for name, _ in self.layout:
+            if name == "reference":
+                parts.append(np.asarray(ref.values(), float))
+            elif name == "P_L":
+                parts.append(lyapunov_P(G["K_p"], G["K_v"]).ravel())
+            else:
+                parts.append(G[name].ravel())
+        return np.concatenate(parts)

@@ -1,0 +1,192 @@
+"""A simulated run and the checks on it: V non-increasing, the certified envelope, divergence, saturation.
+
+The checks are decisions about sampled data, and they say what they cover:
+they look at the output samples only (not between them), within the stated
+tolerances. They *enforce* (verdict HOLDS or FAILS) only when the run is the
+situation the certificate is about: the certified controller, the exact
+model (no mismatch), continuous control, no saturation. Otherwise the
+observation is reported and the verdict is "not applicable".
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..verdict import FAILS, HOLDS
+
+__all__ = ["Trajectory", "check_monotone", "check_envelope", "V_RTOL", "V_ATOL"]
+
+V_RTOL = 1e-6  # allowed relative increase of V between samples (integration error)
+V_ATOL = 1e-10  # ... and absolute, as a fraction of V(0): below it V is at integration-noise level
+
+
+def check_monotone(V, rtol=V_RTOL, atol=V_ATOL):
+    """V non-increasing on the samples: V[k+1] <= V[k] + rtol |V[k]| + atol V[0]. Returns a dict."""
+    V = np.asarray(V, float)
+    if V.size < 2:
+        return {"verdict": HOLDS, "worst_increase": 0.0, "at_index": None}
+    slack = rtol * np.abs(V[:-1]) + atol * abs(V[0])
+    excess = np.diff(V) - slack
+    k = int(np.argmax(excess))
+    ok = bool(excess[k] <= 0)
+    return {"verdict": HOLDS if ok else FAILS, "worst_increase": float(np.diff(V)[k]), "at_index": None if ok else k}
+
+
+def check_envelope(t, V, rate, rtol=V_RTOL, atol=V_ATOL):
+    """V(t) <= V(0) exp(-rate t) (1 + rtol) + atol V(0) on the samples. Returns a dict."""
+    t, V = np.asarray(t, float), np.asarray(V, float)
+    bound = V[0] * np.exp(-rate * t) * (1 + rtol) + atol * abs(V[0])
+    excess = V - bound
+    k = int(np.argmax(excess))
+    ok = bool(excess[k] <= 0)
+    env = V[0] * np.exp(-rate * t)
+    above = env > atol * abs(V[0])  # the ratio means something only above the noise floor
+    above[0] = False
+    ratio = float(np.max(V[above] / env[above])) if above.any() else None
+    return {"verdict": HOLDS if ok else FAILS, "max_ratio": ratio, "at_t": None if ok else float(t[k])}
+
+
+@dataclass
+class Trajectory:
+    """One simulated run of a closed loop.
+
+    Arrays are indexed by sample: ``t`` (N,), ``q``, ``qd``, ``q_d``, ``qd_d``,
+    ``u`` (the applied torque), ``u_raw`` (the law before saturation), each
+    (N, n); ``V``, ``Vdot`` (N,) for the controller's Lyapunov candidate
+    (evaluated with the plant's true D; Vdot along the simulated closed loop).
+    """
+
+    controller: str
+    robot: str
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    u: np.ndarray
+    u_raw: np.ndarray
+    V: np.ndarray
+    Vdot: np.ndarray
+    integrator: str = ""
+    compiled: bool = False
+    note: str = ""
+    reference: str = ""
+    candidate: str = ""
+    diverged: dict | None = None
+    torque_limit: tuple | None = None
+    certificate: dict | None = None
+    applicable: str | None = None
+    gains: dict = field(default_factory=dict)
+    reference_obj: object = None
+
+    @property
+    def e(self):
+        """Tracking error q - q_d."""
+        return self.q - self.q_d
+
+    @property
+    def edot(self):
+        return self.qd - self.qd_d
+
+    @property
+    def n(self):
+        return self.q.shape[1]
+
+    @property
+    def duration(self):
+        return float(self.t[-1])
+
+    @property
+    def saturated(self):
+        """Fraction of samples at which some torque was clipped."""
+        if self.torque_limit is None:
+            return 0.0
+        lim = np.asarray(self.torque_limit)[None, :]
+        return float(np.mean(np.any(np.abs(self.u_raw) > lim * (1 + 1e-12), axis=1)))
+
+    # -- summaries -------------------------------------------------------------
+    def _ok(self):
+        """Samples before divergence."""
+        return np.all(np.isfinite(self.q), axis=1) & np.all(np.isfinite(self.qd), axis=1)
+
+    def summary(self):
+        """The figures and checks of the run (JSON-ready)."""
+        ok = self._ok()
+        e = self.e[ok]
+        en = np.linalg.norm(e, axis=1)
+        u = self.u[ok]
+        V, Vdot, t = self.V[ok], self.Vdot[ok], self.t[ok]
+        mono = check_monotone(V)
+        cert = self.certificate or {}
+        rate = cert.get("rate")
+        env = check_envelope(t, V, rate) if rate is not None and V[0] > 0 else None
+        enforced = self.applicable is None and cert.get("certified")
+        out = {
+            "controller": self.controller, "robot": self.robot, "duration": self.duration,
+            "reference": self.reference, "candidate": self.candidate,
+            "rms_error": float(np.sqrt(np.mean(en ** 2))), "max_error": float(en.max()),
+            "final_error": float(en[-1]),
+            "rms_error_per_joint": [float(v) for v in np.sqrt(np.mean(e ** 2, axis=0))],
+            "max_torque": float(np.abs(u).max()),
+            "max_torque_per_joint": [float(v) for v in np.abs(u).max(axis=0)],
+            "saturated_fraction": self.saturated,
+            "V0": float(V[0]), "V_final": float(V[-1]), "max_Vdot": float(Vdot.max()),
+            "V_monotone": mono["verdict"] == HOLDS, "V_worst_increase": mono["worst_increase"],
+            "envelope_held": None if env is None else env["verdict"] == HOLDS,
+            "envelope_max_ratio": None if env is None else env["max_ratio"],
+            "certified": bool(cert.get("certified")), "rate": rate,
+            "checks_enforced": bool(enforced),
+            "not_applicable": self.applicable,
+            "diverged": self.diverged is not None,
+            "diverged_at": None if self.diverged is None else self.diverged["t"],
+            "integrator": self.integrator, "compiled": self.compiled, "compilation": self.note,
+            "samples": int(len(self.t)),
+        }
+        verdict = HOLDS
+        if self.diverged is not None:
+            verdict = FAILS
+        elif enforced and (mono["verdict"] == FAILS or (env is not None and env["verdict"] == FAILS)):
+            verdict = FAILS
+        out["verdict"] = verdict
+        return out
+
+    # -- output ---------------------------------------------------------------
+    def columns(self):
+        """(name, array) pairs of the per-sample data."""
+        cols = [("t", self.t)]
+        n = self.n
+        for name, arr in (("q", self.q), ("qd", self.qd), ("q_d", self.q_d), ("qd_d", self.qd_d), ("e", self.e),
+                          ("u", self.u)):
+            cols += [(f"{name}{i + 1}", arr[:, i]) for i in range(n)]
+        cols += [("V", self.V), ("Vdot", self.Vdot)]
+        return cols
+
+    def to_csv(self, path=None):
+        """The samples as CSV text (written atomically to ``path`` when given)."""
+        cols = self.columns()
+        buf = io.StringIO()
+        buf.write(",".join(c for c, _ in cols) + "\n")
+        np.savetxt(buf, np.column_stack([a for _, a in cols]), fmt="%.17g", delimiter=",")
+        text = buf.getvalue()
+        if path is not None:
+            from .plot import write_atomic
+
+            write_atomic(path, text.encode())
+        return text
+
+    def to_dict(self, samples=True):
+        """Summary and (optionally) the samples as lists."""
+        d = self.summary()
+        if samples:
+            d["samples_data"] = {c: [None if not math.isfinite(v) else float(v) for v in a] for c, a in self.columns()}
+        return d
+
+    def plot(self, path, compare=None):
+        """Tracking error, V(t) (log) with the certified envelope, torques; overlay of ``compare``."""
+        from .plot import plot_trajectories
+
+        plot_trajectories(path, [self] + ([compare] if compare is not None else []))
