@@ -13,6 +13,14 @@ from pathlib import Path
 import pytest
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """Bounds and compiled closed loops go to a per-session cache, not the user's (tests stay hermetic)."""
+    if "LYAPKIT_CACHE_DIR" not in os.environ:
+        os.environ["LYAPKIT_CACHE_DIR"] = str(tmp_path_factory.mktemp("lyapkit-cache"))
+    yield
+
+
 def robots_dir() -> Path | None:
     """example-robot-data's robots/ directory (shipped in the cmeel prefix)."""
     candidates = []

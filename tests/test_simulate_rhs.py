@@ -26,7 +26,7 @@ def test_compiled_rhs_equals_sympy_rhs(robot, controller):
     D = sp.lambdify(syms, parts["D"], "numpy")
     h = sp.lambdify(syms, parts["h"], "numpy")
     rng = np.random.default_rng(4)
-    states = 100 if n <= 3 else 20
+    states = 100
     for _ in range(states):
         t = rng.uniform(0, 5)
         x = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.uniform(-2, 2, n)])

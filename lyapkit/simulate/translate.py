@@ -143,7 +143,10 @@ class PolySX:
         k = next(i for i, e in enumerate(exps) if e)
         leaf = self._leaves[k]
         if leaf is None:
-            raise InputError(f"simulation: the model still depends on '{self.ring.ctx.names()[k]}'")
+            nm = self.ring.ctx.names()[k]
+            if nm.startswith("_p"):
+                nm = str((self.ring.params + self.ring.extra)[int(nm[2:])])
+            raise InputError(f"simulation: the model parameter '{nm}' has no value (give --param {nm}=...)")
         parent = exps[:k] + (exps[k] - 1,) + exps[k + 1:]
         out = self._mono(parent) * leaf
         self._memo[exps] = out

@@ -1,0 +1,100 @@
+"""`lyapkit simulate` through the real command line (in-process, plus one subprocess)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from conftest import cli_subprocess, run_inprocess
+
+LS = ["--gain", "Kd=50", "--gain", "Lambda=5"]
+
+
+def test_text_summary_and_outputs(tmp_path):
+    png, csv = tmp_path / "run.png", tmp_path / "run.csv"
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "3",
+                       "--plot", str(png), "--csv", str(csv)])
+    assert r.code == 0, r.stderr
+    for row in ("RMS tracking error", "max |torque|", "final |e|", "V decreased monotonically", "envelope held",
+                "integrator", "compiled", "cvodes"):
+        assert row in r.stdout
+    assert "✓ holds" in r.stdout and png.read_bytes()[:4] == b"\x89PNG"
+    assert csv.read_text().startswith("t,q1,q2,")
+
+
+def test_json_keys_and_compare_with_mismatch():
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "5",
+                       "--plant-param", "m2=1.5", "--compare", "computed-torque", "--gain2", "Kp=100",
+                       "--gain2", "Kv=20", "--format", "json"])
+    assert r.code == 0, r.stderr
+    d = json.loads(r.stdout)
+    for key in ("controller", "robot", "duration", "rms_error", "max_error", "final_error", "max_torque",
+                "V_monotone", "envelope_held", "compiled", "integrator"):
+        assert key in d and key in d["compare"]
+    assert d["controller"] == "li-slotine" and d["compare"]["controller"] == "computed-torque"
+    assert "mismatch" in d["not_applicable"] and not d["diverged"] and not d["compare"]["diverged"]
+
+
+def test_sampled_control_setpoint_and_x0():
+    r = run_inprocess(["simulate", "pd-gravity", "--robot", "planar2", "--gain", "Kp=100", "--gain", "Kd=20",
+                       "--trajectory", "setpoint:q=0.5,-0.3", "--rate", "1000", "--x0", "q=0.1,0.1,qd=0,0",
+                       "--duration", "4", "--format", "json"])
+    assert r.code == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["integrator"].startswith("rk4, zero-order hold at 1000 Hz") and d["final_error"] < 1e-3
+    assert "setpoint q_d = (0.5, -0.3)" in d["reference"]
+
+
+def test_torque_limit_reported():
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "2",
+                       "--torque-limit", "30", "--format", "json"])
+    assert r.code == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["max_torque"] <= 30 + 1e-9 and d["saturated_fraction"] > 0 and "saturated" in d["not_applicable"]
+
+
+def test_unstable_gains_exit_1_and_write_nothing(tmp_path):
+    png = tmp_path / "bad.png"
+    r = run_inprocess(["simulate", "computed-torque", "--robot", "planar2", "--gain", "Kp=-50", "--gain", "Kv=10",
+                       "--plot", str(png), "--no-certify"])
+    assert r.code == 1
+    assert "diverged at t =" in r.stderr and "no --plot or --csv written" in r.stderr
+    assert "✗ fails" in r.stdout and not png.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--trajectory", "ramp:q=1"], "--trajectory: expected setpoint"),
+    (["--trajectory", "sine:amp=1,2,3"], "--trajectory amp: expected 1 or 2 values, got 3"),
+    (["--trajectory", "sine:speed=1"], "unknown key 'speed'"),
+    (["--plot", "out.jpg"], ".png, .pdf or .svg"),
+    (["--plant-param", "mass=2"], "--plant-param mass: planar2 has no parameter 'mass'"),
+    (["--x0", "q=1,2,3"], "--x0 q: expected 1 or 2 values, got 3"),
+    (["--x0", "p=1"], "--x0: unknown key 'p'"),
+    (["--rate", "1000", "--integrator", "cvodes"], "--rate: sampled control"),
+    (["--duration", "-1"], "--duration: expected a positive number"),
+    (["--torque-limit", "5,-1"], "--torque-limit: expected 1 or 2 positive"),
+    (["--gain2", "Kp=1"], "--gain2: give --compare"),
+    (["--x0", "q=__import__('os')"], "--x0"),
+    (["--rate", "nan"], "--rate"),
+])
+def test_bad_input_one_line_exit_2(args, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, *args])
+    assert r.code == 2, (r.stdout, r.stderr)
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_gain_is_an_error():
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", "--gain", "Kd=50"])
+    assert r.code == 2 and "--gain Lambda" in r.stderr
+
+
+def test_whole_process(tmp_path):
+    """The real console entry point in a fresh interpreter (timing is measured in benchmarks/, not here)."""
+    r = cli_subprocess([sys.executable, "-m", "lyapkit.cli", "simulate", "li-slotine", "--robot", "planar2", *LS,
+                        "--format", "json"], cwd=tmp_path)
+    assert r.code == 0, r.stderr
+    assert json.loads(r.stdout)["envelope_held"] is True
