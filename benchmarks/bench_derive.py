@@ -43,7 +43,6 @@ def _student(queue):
     t = sp.Symbol("t")
     n = robot.n
     qf = [sp.Function(f"q{i + 1}")(t) for i in range(n)]
-    qdf = [sp.Function(f"qd{i + 1}")(t) for i in range(n)]
     qdes = [sp.Function(f"qdes{i + 1}")(t) for i in range(n)]
     sub = {**dict(zip(robot.q, qf))}
     D = robot.D.subs(sub)

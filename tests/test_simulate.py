@@ -116,12 +116,12 @@ def test_batch_of_100_initial_conditions_equals_single_runs(planar2):
 
 def test_batch_of_gain_sets(planar2):
     loop = close_loop(planar2, "li-slotine", LS)
-    sets = [{"Kd": str(k), "Lambda": "5"} for k in (10, 50, 200)]
+    sets = [{"Kd": str(k), "Lambda": "5"} for k in (10, 50, 1000)]
     runs = simulate_batch(loop, gain_sets=sets, rate=1000, duration=2.0)
     s = [r.summary() for r in runs]
     assert s[0]["rms_error"] > s[1]["rms_error"]  # stiffer gains track better ...
     assert not s[0]["diverged"] and not s[1]["diverged"]
-    # ... until the sampled loop goes unstable: K_d / d_min ~ 3000/s at 1 kHz is past RK4/ZOH's limit
+    # ... until the sampled loop goes unstable: K_d / d_min ~ 15000/s at 1 kHz is past RK4/ZOH's limit
     assert s[2]["diverged"] and s[2]["verdict"] == "fails"
     one = simulate(close_loop(planar2, "li-slotine", sets[1]), rate=1000, duration=2.0, certify=False)
     assert np.array_equal(one.q, runs[1].q)

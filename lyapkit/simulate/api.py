@@ -102,7 +102,7 @@ def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=N
 
 def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None, duration=10.0, rate=None,
                    integrator=None, step=None, output_step=None, torque_limit=None, candidate=None, compile=True,
-                   threads=2):
+                   threads=None):
     """Many initial states and/or gain sets at once (one CasADi ``map``); a list of :class:`Trajectory`.
 
     ``x0s`` is (B, 2n); ``gain_sets`` a list of B gain dicts as for

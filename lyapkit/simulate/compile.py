@@ -18,7 +18,7 @@ import shutil
 import subprocess
 import tempfile
 
-__all__ = ["compiled", "find_compiler", "FLAGS"]
+__all__ = ["FLAGS", "compile_source", "compiled", "find_compiler"]
 
 FLAGS = ("-O3", "-fPIC", "-shared")
 COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C file
@@ -38,8 +38,39 @@ def _cache_dir():
     return base() / "casadi"
 
 
+def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
+    """Compile C source into a cached shared library: (path, note) or (None, reason)."""
+    import casadi as ca
+
+    cc = find_compiler()
+    if cc is None:
+        return None, "no C compiler found: set CC"
+    key = hashlib.sha256("\n".join([ca.__version__, os.path.basename(cc), *flags, *libs, key_extra, code])
+                         .encode()).hexdigest()[:24]
+    cache = _cache_dir()
+    path = cache / f"{name}-{key}.so"
+    if path.exists():
+        return path, f"cached {path.name}"
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=cache) as tmp:
+            src = os.path.join(tmp, f"{name}.c")
+            with open(src, "w") as fh:
+                fh.write(code)
+            out = os.path.join(tmp, f"{name}.so")
+            res = subprocess.run([cc, *flags, "-o", out, src, *libs], capture_output=True, text=True,
+                                 timeout=COMPILE_TIMEOUT, check=False)
+            if res.returncode != 0:
+                first = (res.stderr.strip().splitlines() or ["unknown error"])[0]
+                return None, f"the C compiler failed: {first[:200]}"
+            os.replace(out, path)
+    except (OSError, subprocess.SubprocessError) as exc:
+        return None, f"could not compile: {exc}"
+    return path, f"{path.name}, {os.path.basename(cc)} {' '.join(flags)}"
+
+
 def compiled(fn, *, jacobian=False, openmp=False, enabled=True):
-    """A compiled equivalent of ``fn`` (cached), or ``fn`` itself.
+    """A compiled equivalent of the CasADi function ``fn`` (cached), or ``fn`` itself.
 
     Returns
     -------
@@ -50,37 +81,17 @@ def compiled(fn, *, jacobian=False, openmp=False, enabled=True):
 
     if not enabled or os.environ.get("LYAPKIT_NO_COMPILE"):
         return fn, False, "interpreted CasADi function (compilation switched off)"
-    cc = find_compiler()
-    if cc is None:
-        return fn, False, "interpreted CasADi function (no C compiler found: set CC)"
     name = fn.name()
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     cg.add(fn)
     if jacobian:
         cg.add(fn.jacobian())
-    code = cg.dump()
     flags = (*FLAGS, "-fopenmp") if openmp else FLAGS
-    key = hashlib.sha256("\n".join([ca.__version__, os.path.basename(cc), *flags, code]).encode()).hexdigest()[:24]
-    cache = _cache_dir()
-    path = cache / f"{name}-{key}.so"
-    if path.exists():
-        try:
-            return ca.external(name, str(path)), True, f"compiled C (cached {path.name})"
-        except RuntimeError:
-            path.unlink(missing_ok=True)
+    path, note = compile_source(name, cg.dump(), flags)
+    if path is None:
+        return fn, False, f"interpreted CasADi function ({note})"
     try:
-        cache.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=cache) as tmp:
-            src = os.path.join(tmp, f"{name}.c")
-            with open(src, "w") as fh:
-                fh.write(code)
-            out = os.path.join(tmp, f"{name}.so")
-            res = subprocess.run([cc, *flags, "-o", out, src, "-lm"], capture_output=True, text=True,
-                                 timeout=COMPILE_TIMEOUT)
-            if res.returncode != 0:
-                first = (res.stderr.strip().splitlines() or ["unknown error"])[0]
-                return fn, False, f"interpreted CasADi function (the C compiler failed: {first})"
-            os.replace(out, path)
-    except (OSError, subprocess.SubprocessError) as exc:
-        return fn, False, f"interpreted CasADi function (could not compile: {exc})"
-    return ca.external(name, str(path)), True, f"compiled C ({path.name}, {os.path.basename(cc)} {' '.join(flags)})"
+        return ca.external(name, str(path)), True, f"compiled C ({note})"
+    except RuntimeError as exc:
+        path.unlink(missing_ok=True)
+        return fn, False, f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"

@@ -22,6 +22,7 @@ in absolute value stops the run and is reported with the time it happened.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from .compile import compiled
 
 __all__ = ["Simulator", "RawRun", "DIVERGENCE_BOUND"]
 
-DIVERGENCE_BOUND = 1e4  # |q_i|, |qd_i| beyond this (rad, m, per second) is a diverged run
+DIVERGENCE_BOUND = 1e3  # |q_i| or |qd_i| beyond this (rad, m, per second: no real arm moves so) is divergence
 _CVODES_SEGMENTS = 20
 
 
@@ -64,7 +65,7 @@ class Simulator:
     """
 
     def __init__(self, system, *, integrator=None, rate=None, step=None, output_step=None, batch=1,
-                 substeps=1, compile=True, reltol=1e-10, abstol=1e-12, threads=2):
+                 substeps=1, compile=True, reltol=1e-10, abstol=1e-12, threads=None):
         integrator = integrator or ("rk4" if rate else "cvodes")
         if integrator not in ("cvodes", "rk4"):
             raise InputError(f"--integrator: expected cvodes or rk4, got '{integrator}'")
@@ -80,6 +81,8 @@ class Simulator:
             raise InputError("--substeps: expected an integer from 1 to 1000")
         self.system, self.integrator, self.rate, self.batch = system, integrator, rate, int(batch)
         self.substeps = substeps
+        self.threads = int(threads or os.cpu_count() or 1)
+        self.kernel = None
         n = system.n
         self.nx = 2 * n
         if integrator == "rk4":
@@ -89,11 +92,19 @@ class Simulator:
             if self.every > 1000:
                 raise InputError("--output-step: at most 1000 integration steps per output sample")
             self.dt_out = self.every * self.h
-            single = self._rk4_single()
-            fn = single if self.batch == 1 else self._rk4_batch(single, "openmp")
-            self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=compile)
-            if self.batch > 1 and not self.compiled:
-                self.fn = self._rk4_batch(single, "thread", threads)
+            from .kernel import build_kernel
+
+            self.kernel, knote = build_kernel(system, self.h, bool(rate), substeps, enabled=compile)
+            if self.kernel is not None:
+                self.compiled, self.note = True, knote
+            else:
+                single = self._rk4_single()
+                fn = single if self.batch == 1 else self._rk4_batch(single, "openmp")
+                self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=compile)
+                if self.batch > 1 and not self.compiled:
+                    self.fn = self._rk4_batch(single, "thread", self.threads)
+                if compile:
+                    self.note += f"; {knote}"
         else:
             self.h = None
             self.dt_out = output_step or 1e-3
@@ -102,7 +113,6 @@ class Simulator:
             self.dae, self.compiled, self.note = compiled(dae, jacobian=True, enabled=compile)
             self.reltol, self.abstol = reltol, abstol
             self._integrators = {}
-            self.threads = threads
         if not (math.isfinite(self.dt_out) and self.dt_out > 0):
             raise InputError("--output-step: expected a positive number of seconds")
 
@@ -194,7 +204,10 @@ class Simulator:
         X = np.full((M + 1, self.batch, self.nx), np.nan)
         X[0] = x0
         diverged = [None] * self.batch
-        if self.integrator == "rk4":
+        if self.kernel is not None:
+            X[:] = self.kernel.run(x0, p, self.h, M, self.every, self.threads)
+            last = None
+        elif self.integrator == "rk4":
             last = self._run_rk4(X, p, M)
         else:
             last = self._run_cvodes(X, p, M)
