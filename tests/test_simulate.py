@@ -179,6 +179,29 @@ def test_compiled_equals_interpreted(planar2):
     assert np.allclose(a.q, b.q, rtol=1e-12, atol=1e-13)
 
 
+def test_kernel_threads_and_fallback_agree(planar2, monkeypatch):
+    """The SIMD kernel with 1 or 2 threads, and CasADi's generated code when there is no kernel, agree."""
+    import lyapkit.simulate.kernel as kernel
+
+    loop = close_loop(planar2, "li-slotine", LS)
+    system = ClosedLoopSystem(loop)
+    x0 = np.array([0.2, -0.1, 0.0, 0.3])
+    p = system.param_vector()
+    one = Simulator(system, rate=1000, threads=1)
+    two = Simulator(system, rate=1000, threads=2)
+    assert "SIMD kernel" in one.note
+    a, b = one.run(x0, p, 1.0).x, two.run(x0, p, 1.0).x
+    assert np.array_equal(a, b)
+
+    def unsupported(*args, **kw):
+        raise kernel.UnsupportedBody("test")
+
+    monkeypatch.setattr(kernel, "kernel_source", unsupported)
+    fallback = Simulator(system, rate=1000)
+    assert fallback.kernel is None and "no SIMD kernel (test)" in fallback.note and fallback.compiled
+    assert np.allclose(fallback.run(x0, p, 1.0).x, a, rtol=1e-12, atol=1e-13)
+
+
 def test_codegen_cache_and_fallbacks(planar2, monkeypatch, tmp_path):
     from lyapkit.simulate.compile import compiled
 

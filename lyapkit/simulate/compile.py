@@ -69,7 +69,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
     return path, f"{path.name}, {os.path.basename(cc)} {' '.join(flags)}"
 
 
-def compiled(fn, *, jacobian=False, openmp=False, enabled=True):
+def compiled(fn, *, jacobian=False, openmp=False, enabled=True, fd=False):
     """A compiled equivalent of the CasADi function ``fn`` (cached), or ``fn`` itself.
 
     Returns
@@ -91,7 +91,8 @@ def compiled(fn, *, jacobian=False, openmp=False, enabled=True):
     if path is None:
         return fn, False, f"interpreted CasADi function ({note})"
     try:
-        return ca.external(name, str(path)), True, f"compiled C ({note})"
+        opts = {"enable_fd": True, "fd_method": "central"} if fd else {}
+        return ca.external(name, str(path), opts), True, f"compiled C ({note})"
     except RuntimeError as exc:
         path.unlink(missing_ok=True)
         return fn, False, f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"

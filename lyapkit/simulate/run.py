@@ -8,12 +8,20 @@ as a batch through CasADi ``map``:
   is evaluated once and u(t_k) is held over [t_k, t_k + 1/rate) while the
   plant is integrated by one classical RK4 step (``substeps`` to refine);
 * ``rk4`` without a rate: the law is evaluated at every RK4 stage;
-* ``cvodes``: CASADI's SUNDIALS CVODES (BDF, Newton with the compiled
-  Jacobian), on the continuous closed loop, output on a fixed grid.
+* ``cvodes``: SUNDIALS CVODES through CasADi (BDF with Newton iterations),
+  on the continuous closed loop, output on a fixed grid. The right-hand side
+  is the compiled function; Newton's Jacobian is its central finite
+  difference (2n + 1 compiled calls). The Jacobian only steers the Newton
+  iteration, the accuracy is set by the residual and the tolerances, and
+  compiling the symbolic Jacobian of a 6-DOF closed loop took ~16 s.
 
-The compiled segment (``output_every`` control steps per call) is called
+Fixed-step RK4 runs in the vectorised C kernel of :mod:`.kernel` when a
+compiler is there (the time loop in C, SIMD across batch members); the
+fallback is CasADi's generated code for one output interval per call.
+
+The fallback segment (``output_step`` worth of steps per call) is called
 through CasADi's zero-copy buffers: the arguments and results point straight
-into the trajectory array, so a step costs the C evaluation and ~0.2 us.
+into the trajectory array, so a call costs the C evaluation and ~0.2 us.
 
 Divergence: a state that is not finite or exceeds :data:`DIVERGENCE_BOUND`
 in absolute value stops the run and is reported with the time it happened.
@@ -110,7 +118,7 @@ class Simulator:
             self.dt_out = output_step or 1e-3
             self.every = 1
             dae = self._dae()
-            self.dae, self.compiled, self.note = compiled(dae, jacobian=True, enabled=compile)
+            self.dae, self.compiled, self.note = compiled(dae, enabled=compile, fd=True)
             self.reltol, self.abstol = reltol, abstol
             self._integrators = {}
         if not (math.isfinite(self.dt_out) and self.dt_out > 0):

@@ -152,7 +152,7 @@ class Trajectory:
         elif enforced and (mono["verdict"] == FAILS or (env is not None and env["verdict"] == FAILS)):
             verdict = FAILS
         out["verdict"] = verdict
-        return out
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 
     # -- output ---------------------------------------------------------------
     def columns(self):
