@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 
 import click
@@ -277,22 +278,39 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
             if name not in known:
                 raise InputError(f"--plant-param {name}: {model.name} has no parameter '{name}' "
                                  f"(it has {', '.join(sorted(known))})")
-        plant = load_robot(robot, {**pinned, **over})
+        try:
+            plant = load_robot(robot, {**pinned, **over})
+        except LyapkitError as exc:
+            raise InputError(str(exc).replace("--param", "--plant-param")) from None
     n = model.n
     ref = _parse_trajectory(trajectory, model) if trajectory else None
     mode = None if ref is None else ("setpoint" if ref.kind == "setpoint" else "tracking")
     loop = close_loop(model, ctrl, _gain_values(gains, gains_file), trajectory=mode)
+    loop2 = None
+    if compare:
+        ctrl2 = get_controller(compare)
+        if ctrl2.setpoint_only and not loop.setpoint:
+            raise InputError(f"--compare {compare}: a setpoint controller cannot track {controller}'s reference; "
+                             "give --trajectory setpoint:q=... to compare them on a setpoint")
+        loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"),
+                           trajectory="setpoint" if loop.setpoint else "tracking")
+        missing = [g for g, G in loop2.gains.items() if not G.numeric]
+        if missing:
+            from .control.gains import gain_symbol_name
+
+            raise InputError(f"--gain2: give --gain2 {gain_symbol_name(missing[0])}=... for {compare}")
     limit = None
     if torque_limit is not None:
         limit = _float_vector(torque_limit, n, "--torque-limit")
     state = _parse_x0(x0, n)
-    opts = dict(plant=plant, reference=ref, duration=duration, x0=state, rate=rate, integrator=integrator, step=step,
-                output_step=output_step, torque_limit=limit, compile=compile_, certify=certify)
+    outputs = [(opt, path) for opt, path in (("--csv", csv_path), ("--plot", plot)) if path]
+    for opt, path in outputs:
+        _check_writable(opt, path)
+    opts = {"plant": plant, "reference": ref, "duration": duration, "x0": state, "rate": rate,
+            "integrator": integrator, "step": step, "output_step": output_step, "torque_limit": limit,
+            "compile": compile_, "certify": certify}
     runs = [run_simulation(loop, candidate=candidate, **opts)]
-    if compare:
-        ctrl2 = get_controller(compare)
-        loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"), trajectory=mode or
-                           ("setpoint" if loop.setpoint else "tracking"))
+    if loop2 is not None:
         opts["reference"] = runs[0].reference_obj
         runs.append(run_simulation(loop2, **opts))
     summaries = [r.summary() for r in runs]
@@ -301,7 +319,7 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         out = dict(summaries[0])
         if compare:
             out["compare"] = summaries[1]
-        _emit(json.dumps(out, indent=2))
+        _emit(json.dumps(out, indent=2, allow_nan=False))
     else:
         from .report import render
         from .report.simulate import simulate_document
@@ -313,11 +331,34 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         unwritten = "; no --plot or --csv written" if (plot or csv_path) else ""
         click.echo(f"lyapkit: {s['controller']} diverged at t = {s['diverged_at']:.6g} s{unwritten}", err=True)
         sys.exit(1)
+    from .simulate.plot import figure_bytes, write_atomic
+
+    data = []
     if csv_path:
-        runs[0].to_csv(csv_path)
+        data.append((csv_path, runs[0].to_csv().encode()))
     if plot:
-        runs[0].plot(plot, compare=runs[1] if compare else None)
+        data.append((plot, figure_bytes(plot, runs)))
+    written = []
+    try:
+        for path, blob in data:
+            write_atomic(path, blob)
+            written.append(path)
+    except InputError:
+        for path in written:
+            os.unlink(path)
+        raise
     sys.exit(1 if bad else 0)
+
+
+def _check_writable(opt, path):
+    """An output file's directory must exist and be writable, checked before any work is done."""
+    d = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise InputError(f"{opt} {path}: is a directory")
+    if not os.path.isdir(d):
+        raise InputError(f"{opt} {path}: directory {d} does not exist")
+    if not os.access(d, os.W_OK):
+        raise InputError(f"{opt} {path}: directory {d} is not writable")
 
 
 def _spec_items(text, what):

@@ -78,6 +78,19 @@ def test_unstable_gains_exit_1_and_write_nothing(tmp_path):
     (["--gain2", "Kp=1"], "--gain2: give --compare"),
     (["--x0", "q=__import__('os')"], "--x0"),
     (["--rate", "nan"], "--rate"),
+    (["--rate", "1000", "--output-step", "nan"], "--output-step"),
+    (["--rate", "1000", "--output-step", "inf"], "--output-step"),
+    (["--rate", "1000", "--output-step", "-1"], "--output-step"),
+    (["--rate", "1000", "--output-step", "0.0015"], "--output-step: 0.0015 s is not a whole number"),
+    (["--output-step", "0"], "--output-step"),
+    (["--integrator", "cvodes", "--step", "0.5"], "--step: the RK4 step"),
+    (["--trajectory", "sine:amp=1,freq=1e160"], "--trajectory: q_d or its rate"),
+    (["--x0", "q=2000"], "--x0: |q|, |qd| must be below"),
+    (["--csv", "ok.csv", "--plot", "nodir/x.png"], "--plot nodir/x.png: directory"),
+    (["--csv", "."], "Invalid value for '--csv': File '.' is a directory"),
+    (["--compare", "computed-torque", "--gain2", "Kp=100"], "--gain2: give --gain2 Kv=..."),
+    (["--compare", "pd-gravity", "--gain2", "Kp=1", "--gain2", "Kd=1"], "--compare pd-gravity: a setpoint"),
+    (["--plant-param", "m2=-1"], "--plant-param"),
 ])
 def test_bad_input_one_line_exit_2(args, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -85,6 +98,12 @@ def test_bad_input_one_line_exit_2(args, message, tmp_path, monkeypatch):
     assert r.code == 2, (r.stdout, r.stderr)
     assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_no_certify_is_not_reported_as_uncertified():
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "1", "--no-certify"])
+    assert r.code == 0, r.stderr
+    assert "not run" in r.stdout and "not verified (--no-certify)" in r.stdout
 
 
 def test_missing_gain_is_an_error():

@@ -37,7 +37,7 @@ def test_computed_torque_matches_the_analytic_error_solution(planar2):
     ref = Reference.sine(2, amp=[0.5, 0.3], freq=[0.25, 0.4])
     x0 = [0.3, -0.2, 0.1, 0.5]
     run = simulate(loop, reference=ref, x0=x0, duration=3.0, output_step=0.01, certify=False)
-    assert run.diverged is None and run.compiled in (True, False)
+    assert run.diverged is None
     qd0, qdd0 = ref.at([0.0])
     for i in range(2):
         A = np.array([[0.0, 1.0], [-Kp[i], -Kv[i]]])
@@ -267,3 +267,48 @@ def test_larger_robots_simulate(robot):
     run = simulate(loop, duration=2.0, certify=False)
     s = run.summary()
     assert not s["diverged"] and s["V_monotone"] and s["final_error"] < s["max_error"]
+
+
+def test_cvodes_batch_member_diverges_alone(planar2):
+    loop = close_loop(planar2, "computed-torque", {"Kp": "100", "Kv": "20"})
+    runs = simulate_batch(loop, gain_sets=[{"Kp": "100", "Kv": "20"}, {"Kp": "-50", "Kv": "10"}],
+                          integrator="cvodes", duration=5.0)
+    assert runs[0].diverged is None and runs[0].summary()["final_error"] < 1e-6
+    assert runs[1].diverged is not None and runs[1].summary()["verdict"] == "fails"
+
+
+def test_running_minimum_stops_creeping_increases():
+    V = np.exp(0.9e-6 * np.arange(1_000_000))  # each step within 1e-6 relative, 2.46x in total
+    assert check_monotone(V)["verdict"] == "fails"
+
+
+def test_start_on_the_reference_is_not_a_false_failure(planar2):
+    """V(0) = 0 (q = q_d, qd = qd_d at t = 0): V stays at integration-noise level, which is not an increase."""
+    loop = close_loop(planar2, "li-slotine", LS)
+    run = simulate(loop, x0=[0, 0, np.pi / 4, np.pi / 4], duration=2.0)
+    s = run.summary()
+    assert s["V0"] < 1e-20 and s["checks_enforced"] and s["V_monotone"] and s["verdict"] == "holds"
+
+
+def test_enforcement_conditions(planar2):
+    loop = close_loop(planar2, "li-slotine", LS)
+    limited = simulate(loop, torque_limit=[1e4, 1e4], duration=1.0).summary()
+    assert limited["saturated_fraction"] == 0 and not limited["checks_enforced"]
+    assert "torque limit" in limited["not_applicable"]
+    fixed = simulate(loop, integrator="rk4", duration=1.0).summary()
+    assert not fixed["checks_enforced"] and "fixed-step RK4" in fixed["not_applicable"]
+    unverified = simulate(loop, duration=1.0, certify=False).summary()
+    assert unverified["certified"] is None and not unverified["checks_enforced"]
+    # an identical model loaded again is not a mismatch; a different mass is
+    same = ClosedLoopSystem(loop, plant=lk.load_robot("planar2"))
+    other = ClosedLoopSystem(loop, plant=lk.load_robot("planar2", {"m2": 2}))
+    assert not same.mismatch and other.mismatch
+
+
+def test_prismatic_limits_are_respected_or_reported():
+    rp = lk.load_robot("rp")
+    loop = close_loop(rp, "li-slotine", LS)
+    ok = simulate(loop, duration=2.0).summary()
+    assert ok["checks_enforced"] and ok["verdict"] == "holds"
+    out = simulate(loop, reference=Reference.sine(2, amp=[0.5, 0.5], offset=[0, 0.6]), duration=2.0).summary()
+    assert not out["checks_enforced"] and "q2 leaves its limits" in out["not_applicable"]

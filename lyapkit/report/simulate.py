@@ -23,11 +23,15 @@ def _checks(s):
     else:
         checks.append(Check("run stays bounded", "holds",
                             f"|q|, |qd| finite and within the bound up to t = {s['duration']:g} s"))
-    mono = ("V(t) non-increasing on the samples", s["V_monotone"],
-            f"worst increase between samples {s['V_worst_increase']:.3g}")
+    mono = (f"V(t) non-increasing on the {s['samples']} samples", s["V_monotone"],
+            f"worst increase over the running minimum {s['V_worst_increase']:.3g}, within the integration-noise "
+            "allowance" if s["V_monotone"] else
+            f"worst increase over the running minimum {s['V_worst_increase']:.3g}, beyond the integration-noise "
+            "allowance")
     env = None
     if s["rate"] is not None and s["envelope_held"] is not None:
-        env = (f"V(t) <= V(0) exp(-{s['rate']:.4g} t), the certified envelope", s["envelope_held"],
+        env = (f"V(t) <= V(0) exp(-{s['rate']:.4g} t), the certified envelope, on the {s['samples']} samples",
+               s["envelope_held"],
                f"max V(t) / (V(0) exp(-rate t)) = {_f(s['envelope_max_ratio'])} above the noise floor")
     for item in (mono, env):
         if item is None:
@@ -52,7 +56,8 @@ def simulate_document(summaries) -> Document:
         ("saturated (fraction of samples)", *(_f(s["saturated_fraction"], ".3g") for s in summaries)),
         ("V(0) -> V(T)", *(f"{_f(s['V0'])} -> {_f(s['V_final'])}" for s in summaries)),
         ("V decreased monotonically", *(_yes(s["V_monotone"]) for s in summaries)),
-        ("certified (lyapkit verify)", *(_yes(s["certified"]) for s in summaries)),
+        ("certified (lyapkit verify)", *("not run" if s["certified"] is None else _yes(s["certified"])
+                                         for s in summaries)),
         ("certified rate", *(_f(s["rate"]) for s in summaries)),
         ("envelope held", *(_yes(s["envelope_held"]) for s in summaries)),
         ("diverged", *(("at t = " + _f(s["diverged_at"], ".6g") + " s") if s["diverged"] else "no"
@@ -69,7 +74,8 @@ def simulate_document(summaries) -> Document:
         checks, observed = _checks(s)
         body = [ChecksTable(tuple(checks))]
         if observed:
-            why = s["not_applicable"] or "the loop is not certified by lyapkit verify"
+            why = s["not_applicable"] or ("not verified (--no-certify)" if s["certified"] is None
+                                          else "the loop is not certified by lyapkit verify")
             body.append(Paragraph(f"Observed, not checked ({why}): " + "; ".join(observed) + "."))
         nodes.append(Section(f"Checks: {s['controller']}", tuple(body)))
     notes = sorted({s["compilation"] for s in summaries})

@@ -22,12 +22,18 @@ def certificate_for(loop, candidate=None):
             "rate_exact": res["rate_exact"], "envelope": res["envelope"]}
 
 
-def _x0(x0, n):
+def _x0(x0, system):
+    from .run import DIVERGENCE_BOUND
+
+    n = system.n
     if x0 is None:
-        return np.zeros(2 * n)
+        return system.default_x0()
     x0 = np.asarray(x0, float).ravel()
     if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
         raise InputError(f"--x0: expected q and qd with {n} finite values each")
+    if np.abs(x0).max() > DIVERGENCE_BOUND / 10:
+        raise InputError(f"--x0: |q|, |qd| must be below {DIVERGENCE_BOUND / 10:g} (beyond {DIVERGENCE_BOUND:g} "
+                         "a run counts as diverged)")
     return x0
 
 
@@ -38,16 +44,27 @@ def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applic
     X = raw.x[:, b, :]
     N = X.shape[0]
     out = system.outputs.map(N)(ca.DM(raw.t).T, ca.DM(X.T), ca.repmat(ca.DM(p), 1, N))
-    q_d, qd_d, u, u_raw, V, Vdot = (np.array(o).T for o in out)
+    q_d, qd_d, u, u_raw, V, Vdot, dV = (np.array(o).T for o in out)
     reasons = [] if applicable is None else [applicable]
+    slack = None
+    if sim.integrator == "cvodes":
+        from .trajectory import NOISE
+
+        slack = dV.ravel() * NOISE * (sim.reltol * np.max(np.abs(X), axis=1) + sim.abstol)
+    left = system.outside_limits(X[:, :n])
+    if left:
+        reasons.append("; ".join(f"q{i + 1} leaves its limits [{lo:g}, {hi:g}], the range the D(q) bounds are "
+                                 "certified on" for i, (lo, hi) in left))
     tr = Trajectory(
         controller=system.controller.name, robot=system.plant.name, t=raw.t, q=X[:, :n], qd=X[:, n:],
         q_d=q_d, qd_d=qd_d, u=u, u_raw=u_raw, V=V.ravel(), Vdot=Vdot.ravel(), integrator=sim.description,
         compiled=sim.compiled, note=sim.note, reference=system.reference.describe(), candidate=system.candidate.name,
         diverged=raw.diverged[b], torque_limit=system.torque_limit, certificate=certificate,
-        reference_obj=system.reference, gains=x_gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
+        reference_obj=system.reference, V_slack=slack, gains=x_gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
     if tr.saturated > 0:
         reasons.append("torques saturated")
+    elif system.torque_limit is not None:
+        reasons.append("a torque limit is set (saturation between samples would not be seen)")
     tr.applicable = "; ".join(reasons) or None
     return tr
 
@@ -58,6 +75,8 @@ def _applicability(system, sim):
         reasons.append("model mismatch (the plant's parameters differ)")
     if sim.rate:
         reasons.append("sampled control (zero-order hold); the certificate is for continuous control")
+    elif sim.integrator == "rk4":
+        reasons.append("fixed-step RK4 (its error is not controlled; use cvodes for the checks)")
     return "; ".join(reasons) or None
 
 
@@ -95,7 +114,7 @@ def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=N
     sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step,
                     compile=compile, substeps=substeps)
     p = system.param_vector()
-    raw = sim.run(_x0(x0, system.n), p, duration)
+    raw = sim.run(_x0(x0, system), p, duration)
     cert = certificate_for(loop, candidate) if certify else None
     return _trajectory(system, sim, raw, 0, p, candidate, cert, _applicability(system, sim))
 
@@ -121,7 +140,9 @@ def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None
     else:
         loops = None
         P = system.param_vector()[None, :]
-    X0 = np.zeros((1, 2 * n)) if x0s is None else np.asarray(x0s, float).reshape(-1, 2 * n)
+    X0 = system.default_x0()[None, :] if x0s is None else np.asarray(x0s, float).reshape(-1, 2 * n)
+    for row in X0:
+        _x0(row, system)
     B = max(len(X0), len(P))
     if len(X0) not in (1, B) or len(P) not in (1, B):
         raise InputError("simulate_batch: x0s and gain_sets must have the same length")

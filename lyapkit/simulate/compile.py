@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -25,11 +26,29 @@ COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C fi
 
 
 def find_compiler():
-    """The C compiler: $CC, else cc, else gcc; None when there is none."""
+    """The C compiler command as a list: $CC (may carry flags), else cc, else gcc; None when there is none."""
     cc = os.environ.get("CC")
     if cc:
-        return shutil.which(cc)
-    return shutil.which("cc") or shutil.which("gcc")
+        parts = shlex.split(cc)
+        exe = shutil.which(parts[0]) if parts else None
+        return [exe, *parts[1:]] if exe else None
+    exe = shutil.which("cc") or shutil.which("gcc")
+    return [exe] if exe else None
+
+
+def _compiler_id(cc):
+    """The first line of ``cc --version`` (part of the cache key), cached per command."""
+    key = tuple(cc)
+    if key not in _IDS:
+        try:
+            out = subprocess.run([*cc, "--version"], capture_output=True, text=True, timeout=30, check=False)
+            _IDS[key] = (out.stdout.strip().splitlines() or [""])[0]
+        except (OSError, subprocess.SubprocessError):
+            _IDS[key] = ""
+    return _IDS[key]
+
+
+_IDS = {}
 
 
 def _cache_dir():
@@ -45,7 +64,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
     cc = find_compiler()
     if cc is None:
         return None, "no C compiler found: set CC"
-    key = hashlib.sha256("\n".join([ca.__version__, os.path.basename(cc), *flags, *libs, key_extra, code])
+    key = hashlib.sha256("\n".join([ca.__version__, *cc, _compiler_id(cc), *flags, *libs, key_extra, code])
                          .encode()).hexdigest()[:24]
     cache = _cache_dir()
     path = cache / f"{name}-{key}.so"
@@ -58,7 +77,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
             with open(src, "w") as fh:
                 fh.write(code)
             out = os.path.join(tmp, f"{name}.so")
-            res = subprocess.run([cc, *flags, "-o", out, src, *libs], capture_output=True, text=True,
+            res = subprocess.run([*cc, *flags, "-o", out, src, *libs], capture_output=True, text=True,
                                  timeout=COMPILE_TIMEOUT, check=False)
             if res.returncode != 0:
                 first = (res.stderr.strip().splitlines() or ["unknown error"])[0]
@@ -66,7 +85,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
             os.replace(out, path)
     except (OSError, subprocess.SubprocessError) as exc:
         return None, f"could not compile: {exc}"
-    return path, f"{path.name}, {os.path.basename(cc)} {' '.join(flags)}"
+    return path, f"{path.name}, {os.path.basename(cc[0])} {' '.join(flags)}"
 
 
 def compiled(fn, *, jacobian=False, openmp=False, enabled=True, fd=False):

@@ -73,6 +73,11 @@ def kernel_source(fn, nx, n_p, bound):
     """C source of ``lk_run`` from the CasADi code of the step function ``fn`` (raises UnsupportedBody)."""
     import casadi as ca
 
+    for i in range(fn.n_in()):
+        if not fn.sparsity_in(i).is_dense():
+            raise UnsupportedBody(f"input {fn.name_in(i)} is not dense")
+    if fn.n_out() != 1 or not fn.sparsity_out(0).is_dense() or fn.size1_out(0) != nx:
+        raise UnsupportedBody("the step must have one dense output of the state's size")
     cg = ca.CodeGenerator("lkstep.c", {"with_header": False})
     cg.add(fn)
     code = cg.dump()
@@ -103,6 +108,9 @@ def kernel_source(fn, nx, n_p, bound):
             if name not in _ALLOWED_CALLS:
                 raise UnsupportedBody(f"function '{name}' in the step")
         stmts.append("          " + line)
+    written = {int(m) for m in re.findall(r"xn\[(\d+)\]\[j\]=", "\n".join(stmts))}
+    if written != set(range(nx)):
+        raise UnsupportedBody("the step does not write every state")
     simd = "\n".join(f"#pragma omp declare simd notinbranch\ndouble {f}(double);" for f in _VECTOR_MATH)
     return f"""{preamble}
 #include <math.h>
@@ -114,7 +122,8 @@ def kernel_source(fn, nx, n_p, bound):
 
 /* Integrate blocks of LK_L members for M output intervals of `every` steps of size h from t0.
    P: LK_NP x B, X0: LK_NX x B, OUT: (M + 1) x LK_NX x B (row-major); B is a multiple of LK_L.
-   A block whose members are all non-finite or beyond LK_BOUND stops (the rest of its output is NaN). */
+   A block in which every member has a state component non-finite or beyond LK_BOUND stops
+   (the rest of its output is NaN). */
 CASADI_SYMBOL_EXPORT void lk_run(long B, long M, long every, double t0, double h, const double* P,
                                  const double* X0, double* OUT, int threads) {{
   #pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
@@ -137,11 +146,14 @@ CASADI_SYMBOL_EXPORT void lk_run(long B, long M, long every, double t0, double h
         for (int i = 0; i < LK_NX; i++) for (int j = 0; j < LK_L; j++) xs[i][j] = xn[i][j];
       }}
       double* o = OUT + (m + 1) * LK_NX * B;
-      int alive = 0;
+      int ok[LK_L];
+      for (int j = 0; j < LK_L; j++) ok[j] = 1;
       for (int i = 0; i < LK_NX; i++) for (int j = 0; j < LK_L; j++) {{
         o[i * B + b0 + j] = xs[i][j];
-        alive |= fabs(xs[i][j]) <= LK_BOUND;
+        ok[j] &= fabs(xs[i][j]) <= LK_BOUND;  /* false for NaN */
       }}
+      int alive = 0;
+      for (int j = 0; j < LK_L; j++) alive |= ok[j];
       if (!alive) {{ m++; break; }}
     }}
     for (; m < M; m++) {{

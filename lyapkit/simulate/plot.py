@@ -30,7 +30,10 @@ def write_atomic(path, data: bytes):
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
         raise InputError(f"{path}: directory {d} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".lyapkit-", dir=d)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".lyapkit-", dir=d)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -48,6 +51,11 @@ def write_atomic(path, data: bytes):
 
 def plot_trajectories(path, runs):
     """One figure: tracking error per joint, V(t) on a log scale with the certified envelope, torques."""
+    write_atomic(path, figure_bytes(path, runs))
+
+
+def figure_bytes(path, runs):
+    """The figure of :func:`plot_trajectories` as bytes in the format of ``path``'s extension."""
     fmt = plot_format(path)
     import matplotlib
 
@@ -70,8 +78,9 @@ def plot_trajectories(path, runs):
         V = np.where(run.V[idx] > 0, run.V[idx], np.nan)
         axes[1].semilogy(t, V, ls, color=f"C{run.n + r}", label=f"{label}: V ({run.candidate})")
         if r == 0 and run.V[0] > 0:
-            axes[1].axhline(V_ATOL * run.V[0], color="0.7", lw=0.8, ls=":",
-                            label="integration noise floor (checks ignore V below it)")
+            noise = V_ATOL * run.V[0] + (0 if run.V_slack is None else run.V_slack[idx])
+            axes[1].semilogy(t, noise * np.ones_like(t), ":", color="0.6", lw=0.8,
+                             label="integration-noise allowance of the checks")
         cert = run.certificate or {}
         if cert.get("rate") is not None and run.V[0] > 0:
             env = run.V[0] * np.exp(-cert["rate"] * t)
@@ -91,4 +100,4 @@ def plot_trajectories(path, runs):
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)
     plt.close(fig)
-    write_atomic(path, buf.getvalue())
+    return buf.getvalue()

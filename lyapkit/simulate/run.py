@@ -41,6 +41,7 @@ __all__ = ["Simulator", "RawRun", "DIVERGENCE_BOUND"]
 
 DIVERGENCE_BOUND = 1e3  # |q_i| or |qd_i| beyond this (rad, m, per second: no real arm moves so) is divergence
 _CVODES_SEGMENTS = 20
+MAX_OUTPUT_VALUES = 20_000_000  # states kept in memory (160 MB); outputs u, V, ... add about as much again
 
 
 class RawRun:
@@ -85,6 +86,10 @@ class Simulator:
             raise InputError("--step: with --rate the step is the control period")
         if step is not None and not (math.isfinite(step) and 0 < step <= 1):
             raise InputError("--step: expected a step in seconds between 0 and 1")
+        if output_step is not None and not (math.isfinite(output_step) and 0 < output_step <= 3600):
+            raise InputError("--output-step: expected a positive number of seconds")
+        if step is not None and integrator != "rk4":
+            raise InputError("--step: the RK4 step; CVODES chooses its own steps (give --integrator rk4)")
         if not (isinstance(substeps, int) and 1 <= substeps <= 1000):
             raise InputError("--substeps: expected an integer from 1 to 1000")
         self.system, self.integrator, self.rate, self.batch = system, integrator, rate, int(batch)
@@ -97,6 +102,8 @@ class Simulator:
             self.h = 1.0 / rate if rate else (step or 1e-3)
             out = output_step or self.h
             self.every = max(1, int(round(out / self.h)))
+            if abs(self.every * self.h - out) > 1e-9 * out:
+                raise InputError(f"--output-step: {out:g} s is not a whole number of steps of {self.h:g} s")
             if self.every > 1000:
                 raise InputError("--output-step: at most 1000 integration steps per output sample")
             self.dt_out = self.every * self.h
@@ -184,17 +191,28 @@ class Simulator:
         return ca.Function("dae", [tau, x, z, pp, u], [xdot, empty, empty, empty],
                            ["t", "x", "z", "p", "u"], ["ode", "alg", "quad", "zero"])
 
-    def _integrator(self, m):
+    def _integrator(self, m, members=1):
+        """CVODES over m output intervals from local time 0, mapped over ``members`` (cached)."""
         import casadi as ca
 
-        if m not in self._integrators:
+        key = (m, members)
+        if key not in self._integrators:
             grid = [self.dt_out * (i + 1) for i in range(m)]
-            opts = {"reltol": self.reltol, "abstol": self.abstol, "max_num_steps": 100000}
+            opts = {"reltol": self.reltol, "abstol": self.abstol, "max_num_steps": 100000,
+                    "disable_internal_warnings": True, "show_eval_warnings": False}
             f = ca.integrator(f"cvodes_{m}", "cvodes", self.dae, 0.0, grid, opts)
-            if self.batch > 1:
-                f = f.map(self.batch, "thread", self.threads)
-            self._integrators[m] = f
-        return self._integrators[m]
+            if members > 1:
+                f = f.map(members, "thread", self.threads)
+            self._integrators[key] = f
+        return self._integrators[key]
+
+    def _segment(self, x0, p, k, m):
+        """States after each of m output intervals from sample k, for members x0 (B', nx): (m, B', nx)."""
+        B = x0.shape[0]
+        pp = np.hstack([p, np.full((B, 1), k * self.dt_out)])
+        res = self._integrator(m, B)(x0=x0.T, p=pp.T)
+        xf = np.array(res["xf"])  # (nx, B * m): members side by side, m columns each
+        return xf.reshape(self.nx, B, m).transpose(2, 1, 0)
 
     # -- running ------------------------------------------------------------------
     def run(self, x0, p, duration):
@@ -207,18 +225,19 @@ class Simulator:
         if M < 1 or abs(M * self.dt_out - duration) > 1e-9 * max(1.0, duration):
             raise InputError(f"--duration: {duration:g} s is not a whole number of output steps "
                              f"({self.dt_out:g} s)")
-        if M > 2_000_000:
-            raise InputError("--duration: more than 2,000,000 output samples; give a larger --output-step")
+        if (M + 1) * self.batch * self.nx > MAX_OUTPUT_VALUES:
+            raise InputError(f"--duration: {M + 1} output samples of {self.batch * self.nx} states exceed "
+                             f"{MAX_OUTPUT_VALUES:,} values; give a larger --output-step")
         X = np.full((M + 1, self.batch, self.nx), np.nan)
         X[0] = x0
         diverged = [None] * self.batch
+        fails = [None] * self.batch
         if self.kernel is not None:
             X[:] = self.kernel.run(x0, p, self.h, M, self.every, self.threads)
-            last = None
         elif self.integrator == "rk4":
-            last = self._run_rk4(X, p, M)
+            self._run_rk4(X, p, M)
         else:
-            last = self._run_cvodes(X, p, M)
+            fails = self._run_cvodes(X, p, M)
         t = np.arange(M + 1) * self.dt_out
         for b in range(self.batch):
             bad = ~np.all(np.isfinite(X[:, b]) & (np.abs(X[:, b]) <= DIVERGENCE_BOUND), axis=1)
@@ -228,10 +247,9 @@ class Simulator:
                                "reason": ("not finite" if not np.all(np.isfinite(X[k, b])) else
                                           f"|x| > {DIVERGENCE_BOUND:g}")}
                 X[k + 1:, b] = np.nan
-        if last is not None:
-            for b in range(self.batch):
-                if diverged[b] is None:
-                    diverged[b] = last
+        for b in range(self.batch):
+            if fails[b] is not None:
+                diverged[b] = fails[b]
         return RawRun(t, X, diverged)
 
     def _run_rk4(self, X, p, M):
@@ -248,26 +266,45 @@ class Simulator:
             if k % check == 0 and not np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND):
                 good = np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND, axis=1)
                 if not good.any():
-                    return None  # every member diverged; the scan in run() dates it
-        return None
+                    return  # every member diverged; the scan in run() dates it
 
     def _run_cvodes(self, X, p, M):
+        """Fill X by segments; a member that diverges or makes CVODES fail stops alone. Returns failures."""
+        B = self.batch
+        fails = [None] * B
+        alive = np.ones(B, bool)
         seg = max(1, -(-M // _CVODES_SEGMENTS))
         k = 0
-        while k < M:
+        while k < M and alive.any():
             m = min(seg, M - k)
-            f = self._integrator(m)
-            pp = np.hstack([p, np.full((self.batch, 1), k * self.dt_out)])
+            idx = np.flatnonzero(alive)
             try:
-                res = f(x0=X[k].T, p=pp.T)
-            except RuntimeError as exc:
-                msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "integrator failure"
-                return {"t": (k + 1) * self.dt_out, "t_last_good": k * self.dt_out,
-                        "reason": f"CVODES failed after t = {k * self.dt_out:g} s ({msg[:160]})"}
-            xf = np.array(res["xf"])  # (2n, B*m) for a batch: members side by side
-            X[k + 1:k + m + 1] = xf.reshape(self.nx, self.batch, m).transpose(2, 1, 0) if self.batch > 1 \
-                else xf.T[:, None, :]
+                X[k + 1:k + m + 1, idx] = self._segment(X[k, idx], p[idx], k, m)
+            except RuntimeError:
+                for b in idx:
+                    fails[b] = self._careful(X, p, b, k, m)
             k += m
-            if not np.all(np.isfinite(X[k]) & (np.abs(X[k]) <= DIVERGENCE_BOUND)):
+            alive &= np.all(np.isfinite(X[k]) & (np.abs(X[k]) <= DIVERGENCE_BOUND), axis=1)
+            alive &= np.array([f is None for f in fails])
+        return fails
+
+    def _careful(self, X, p, b, k, m):
+        """Member b alone over the m intervals after sample k, one interval at a time once it fails."""
+        try:
+            X[k + 1:k + m + 1, b] = self._segment(X[k, b][None, :], p[b][None, :], k, m)[:, 0]
+            return None
+        except RuntimeError:
+            pass
+        for j in range(k, k + m):
+            try:
+                X[j + 1, b] = self._segment(X[j, b][None, :], p[b][None, :], j, 1)[0, 0]
+            except RuntimeError as exc:
+                lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+                why = lines[-1].strip()[:160] if lines else "integrator failure"
+                X[j + 1:, b] = np.nan
+                return {"t": (j + 1) * self.dt_out, "t_last_good": j * self.dt_out,
+                        "reason": f"CVODES failed between t = {j * self.dt_out:.6g} and {(j + 1) * self.dt_out:.6g} s "
+                                  f"({why})"}
+            if not (np.all(np.isfinite(X[j + 1, b])) and np.all(np.abs(X[j + 1, b]) <= DIVERGENCE_BOUND)):
                 return None
         return None

@@ -21,7 +21,7 @@ Functions (all CasADi SX, inputs ``t`` (1), ``x = (q, qd)`` (2n), ``p``):
   symbolic inverse);
 * ``ode(t, x, p) -> xdot``: the two composed (continuous control);
 * ``sample(t, x, p) -> (u, xdot)``: both at once (a zero-order-hold sample);
-* ``outputs(t, x, p) -> (q_d, qd_d, u, u_raw, V, Vdot)``: Vdot by the chain
+* ``outputs(t, x, p) -> (q_d, qd_d, u, u_raw, V, Vdot, |dV/dx|)``: Vdot by the chain
   rule along the true closed loop, dV/dx xdot + dV/dt, independent of the
   derivation's algebra.
 """
@@ -67,6 +67,18 @@ class Reference:
     @property
     def n(self):
         return len(self.offset)
+
+    def validate(self):
+        """Refuse a reference a robot cannot follow within the divergence bound (an input error)."""
+        from .run import DIVERGENCE_BOUND
+
+        for o, a, f in zip(self.offset, self.amp, self.freq):
+            w = 2 * math.pi * f
+            vals = (abs(o) + abs(a), abs(a) * w, abs(a) * w * w)
+            if f < 0 or not all(math.isfinite(v) for v in vals) or max(vals[:2]) > DIVERGENCE_BOUND / 10:
+                raise InputError(f"--trajectory: q_d or its rate would exceed {DIVERGENCE_BOUND / 10:g} "
+                                 "(or a frequency is negative); give a smaller amplitude, frequency or offset")
+        return self
 
     def values(self):
         return [*self.offset, *self.amp, *self.freq]
@@ -191,8 +203,10 @@ class ClosedLoopSystem:
         self.loop, self.model, self.plant, self.n = loop, model, plant, n
         self.controller = loop.controller
         self.candidate = loop.controller.candidate(candidate)
-        self.reference = reference or (Reference.setpoint([0.5 if k == "revolute" else 0.1 for k in model.kinds])
-                                       if loop.setpoint else Reference.sine(n))
+        self.limits = [None if b.kind == "revolute" or b.limits is None else (float(b.limits[0]), float(b.limits[1]))
+                       for b in model.chain.bodies]
+        self.reference = reference or self._default_reference(loop.setpoint)
+        self.reference.validate()
         if loop.setpoint and self.reference.kind != "setpoint":
             raise InputError(f"--trajectory: {loop.controller.name} regulates to a setpoint; "
                              "give --trajectory setpoint:q=...")
@@ -248,15 +262,52 @@ class ClosedLoopSystem:
         self.sample = ca.Function("sample", [t, x, p], ca.cse([u, xdot]), ["t", "x", "p"], ["u", "xdot"])
         Vv = evaluate(self.candidate.V, SXValues(n, {**truth, **signals, **gains}))[0][0]
         Vdot = ca.jtimes(Vv, x, xdot) + ca.jacobian(Vv, t)
-        outs = ca.cse([q_d, qd_d, u, u_raw, Vv, Vdot])
+        dV = ca.norm_2(ca.jacobian(Vv, x))
+        outs = ca.cse([q_d, qd_d, u, u_raw, Vv, Vdot, dV])
         self.outputs = ca.Function("outputs", [t, x, p], outs, ["t", "x", "p"],
-                                   ["q_d", "qd_d", "u", "u_raw", "V", "Vdot"])
+                                   ["q_d", "qd_d", "u", "u_raw", "V", "Vdot", "dV"])
         self.n_p = n_p
+
+    def _default_reference(self, setpoint):
+        """0.5 rad sine or step per revolute joint; prismatic joints with limits move about the middle."""
+        off, amp = [], []
+        for kind, lim in zip(self.model.kinds, self.limits):
+            if lim is None:
+                off.append(0.0)
+                amp.append(0.5 if kind == "revolute" else 0.1)
+            else:
+                mid, quarter = (lim[0] + lim[1]) / 2, (lim[1] - lim[0]) / 4
+                off.append(mid)
+                amp.append(min(0.1, quarter))
+        if setpoint:
+            return Reference.setpoint([o + a for o, a in zip(off, amp)])
+        return Reference.sine(self.n, amp=amp, offset=off)
+
+    def default_x0(self):
+        """At rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0."""
+        q = [0.0 if lim is None or lim[0] <= 0 <= lim[1] else (lim[0] + lim[1]) / 2 for lim in self.limits]
+        return np.array(q + [0.0] * self.n)
+
+    def outside_limits(self, q):
+        """Joints whose (prismatic) limits the samples q (N, n) leave: [(index, limits)]."""
+        out = []
+        for i, lim in enumerate(self.limits):
+            if lim is not None and (np.nanmin(q[:, i]) < lim[0] or np.nanmax(q[:, i]) > lim[1]):
+                out.append((i, lim))
+        return out
 
     @property
     def mismatch(self):
-        """Whether the plant's parameters differ from the controller's."""
-        return self.plant is not self.model and dict(self.plant.params) != dict(self.model.params)
+        """Whether the plant's model differs from the controller's (exact comparison of the polynomials)."""
+        if self.plant is self.model:
+            return False
+
+        def form(r):
+            sub = lambda P: str(r.ring.subs_params(P, r.params))  # noqa: E731
+            return ([sub(P) for row in r.D_poly for P in row], [sub(P) for row in r.C_poly for P in row],
+                    [sub(P) for P in r.g_poly], [sub(P) for P in r.B_poly])
+
+        return form(self.plant) != form(self.model)
 
     def param_vector(self, gains=None, reference=None):
         """The input p for a gain set (default: the loop's) and a reference (default: the system's)."""

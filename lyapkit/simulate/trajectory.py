@@ -20,34 +20,60 @@ from ..verdict import FAILS, HOLDS
 
 __all__ = ["Trajectory", "check_monotone", "check_envelope", "V_RTOL", "V_ATOL"]
 
-V_RTOL = 1e-6  # allowed relative increase of V between samples (integration error)
-V_ATOL = 1e-10  # ... and absolute, as a fraction of V(0): below it V is at integration-noise level
+V_RTOL = 1e-6  # allowed relative increase of V over its running minimum (integration error)
+V_ATOL = 1e-10  # ... and absolute, as a fraction of V(0)
+NOISE = 1e3  # the state's error is taken as NOISE x (reltol |x| + abstol): CVODES' global error, with margin
 
 
-def check_monotone(V, rtol=V_RTOL, atol=V_ATOL):
-    """V non-increasing on the samples: V[k+1] <= V[k] + rtol |V[k]| + atol V[0]. Returns a dict."""
+def _slack(V, slack, rtol, atol):
+    V = np.asarray(V, float)
+    extra = np.zeros_like(V) if slack is None else np.asarray(slack, float)
+    return rtol * np.abs(V) + atol * abs(V[0]) + extra
+
+
+def check_monotone(V, slack=None, rtol=V_RTOL, atol=V_ATOL):
+    """V non-increasing on the samples: V[k] <= min(V[:k]) (1 + rtol) + atol V[0] + slack[k].
+
+    ``slack`` is a per-sample allowance for integration error (e.g. |dV/dx| times
+    the state's error). Against the running minimum, so small increases cannot
+    add up to a large one. Returns a dict with the verdict and the worst excess.
+    """
     V = np.asarray(V, float)
     if V.size < 2:
         return {"verdict": HOLDS, "worst_increase": 0.0, "at_index": None}
-    slack = rtol * np.abs(V[:-1]) + atol * abs(V[0])
-    excess = np.diff(V) - slack
-    k = int(np.argmax(excess))
-    ok = bool(excess[k] <= 0)
-    return {"verdict": HOLDS if ok else FAILS, "worst_increase": float(np.diff(V)[k]), "at_index": None if ok else k}
+    runmin = np.minimum.accumulate(V)[:-1]
+    allowed = _slack(runmin, None, rtol, 0.0) + _slack(V, slack, 0.0, atol)[1:]
+    rise = V[1:] - runmin
+    k = int(np.argmax(rise - allowed))
+    ok = bool(rise[k] <= allowed[k])
+    return {"verdict": HOLDS if ok else FAILS, "worst_increase": float(max(rise.max(), 0.0)),
+            "at_index": None if ok else k}
 
 
-def check_envelope(t, V, rate, rtol=V_RTOL, atol=V_ATOL):
-    """V(t) <= V(0) exp(-rate t) (1 + rtol) + atol V(0) on the samples. Returns a dict."""
+def check_envelope(t, V, rate, slack=None, rtol=V_RTOL, atol=V_ATOL):
+    """V(t) <= V(0) exp(-rate t) (1 + rtol) + atol V(0) + slack on the samples. Returns a dict."""
     t, V = np.asarray(t, float), np.asarray(V, float)
-    bound = V[0] * np.exp(-rate * t) * (1 + rtol) + atol * abs(V[0])
+    env = V[0] * np.exp(-rate * t)
+    allow = _slack(V, slack, 0.0, atol)
+    bound = env * (1 + rtol) + allow
     excess = V - bound
     k = int(np.argmax(excess))
     ok = bool(excess[k] <= 0)
-    env = V[0] * np.exp(-rate * t)
-    above = env > atol * abs(V[0])  # the ratio means something only above the noise floor
+    above = env > allow  # the ratio means something only above the noise level
     above[0] = False
     ratio = float(np.max(V[above] / env[above])) if above.any() else None
     return {"verdict": HOLDS if ok else FAILS, "max_ratio": ratio, "at_t": None if ok else float(t[k])}
+
+
+def _finite(v):
+    """JSON-safe: NaN and infinities become None, recursively."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, list):
+        return [_finite(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    return v
 
 
 @dataclass
@@ -82,6 +108,7 @@ class Trajectory:
     applicable: str | None = None
     gains: dict = field(default_factory=dict)
     reference_obj: object = None
+    V_slack: np.ndarray | None = None
 
     @property
     def e(self):
@@ -102,7 +129,7 @@ class Trajectory:
 
     @property
     def saturated(self):
-        """Fraction of samples at which some torque was clipped."""
+        """Fraction of the output samples at which some torque was clipped (between samples is not seen)."""
         if self.torque_limit is None:
             return 0.0
         lim = np.asarray(self.torque_limit)[None, :]
@@ -120,11 +147,12 @@ class Trajectory:
         en = np.linalg.norm(e, axis=1)
         u = self.u[ok]
         V, Vdot, t = self.V[ok], self.Vdot[ok], self.t[ok]
-        mono = check_monotone(V)
+        slack = None if self.V_slack is None else self.V_slack[ok]
+        mono = check_monotone(V, slack)
         cert = self.certificate or {}
         rate = cert.get("rate")
-        env = check_envelope(t, V, rate) if rate is not None and V[0] > 0 else None
-        enforced = self.applicable is None and cert.get("certified")
+        env = check_envelope(t, V, rate, slack) if rate is not None and V[0] > 0 else None
+        enforced = self.applicable is None and bool(cert.get("certified"))
         out = {
             "controller": self.controller, "robot": self.robot, "duration": self.duration,
             "reference": self.reference, "candidate": self.candidate,
@@ -138,7 +166,7 @@ class Trajectory:
             "V_monotone": mono["verdict"] == HOLDS, "V_worst_increase": mono["worst_increase"],
             "envelope_held": None if env is None else env["verdict"] == HOLDS,
             "envelope_max_ratio": None if env is None else env["max_ratio"],
-            "certified": bool(cert.get("certified")), "rate": rate,
+            "certified": None if self.certificate is None else bool(cert.get("certified")), "rate": rate,
             "checks_enforced": bool(enforced),
             "not_applicable": self.applicable,
             "diverged": self.diverged is not None,
@@ -152,7 +180,7 @@ class Trajectory:
         elif enforced and (mono["verdict"] == FAILS or (env is not None and env["verdict"] == FAILS)):
             verdict = FAILS
         out["verdict"] = verdict
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        return _finite(out)
 
     # -- output ---------------------------------------------------------------
     def columns(self):
@@ -182,7 +210,7 @@ class Trajectory:
         """Summary and (optionally) the samples as lists."""
         d = self.summary()
         if samples:
-            d["samples_data"] = {c: [None if not math.isfinite(v) else float(v) for v in a] for c, a in self.columns()}
+            d["samples_data"] = {c: _finite([float(v) for v in a]) for c, a in self.columns()}
         return d
 
     def plot(self, path, compare=None):
