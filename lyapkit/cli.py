@@ -60,6 +60,16 @@ def _param_option(f):
                         help="Override a robot parameter (exact: 0.1 is 1/10). Repeatable.")(f)
 
 
+def _numeric_loop_options(f):
+    """CONTROLLER, --robot, --gain and --gains: a controller with numeric gains on a robot."""
+    f = click.option("--gains", "gains_file", type=click.Path(dir_okay=False), default=None,
+                     help="A TOML file of gains: Kd = 100, Lambda = \"diag(20, 10)\", ...")(f)
+    f = click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE",
+                     help="A numeric gain (all are required).")(f)
+    f = click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")(f)
+    return click.argument("controller")(f)
+
+
 def _parse_params(items):
     from .parse import parse_number
 
@@ -179,11 +189,7 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
 
 
 @main.command()
-@click.argument("controller")
-@click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")
-@click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE", help="A numeric gain (all are required).")
-@click.option("--gains", "gains_file", type=click.Path(dir_okay=False), default=None,
-              help="A TOML file of gains: Kd = 100, Lambda = \"diag(20, 10)\", ...")
+@_numeric_loop_options
 @click.option("--trajectory", type=click.Choice(["setpoint", "tracking"]), default=None)
 @click.option("--candidate", default=None, help="Lyapunov candidate (li-slotine: lecture or r-only).")
 @click.option("--solver", type=click.Choice(["numpy", "CLARABEL", "SCS"]), default="numpy", show_default=True,
@@ -216,11 +222,7 @@ def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, 
 
 
 @main.command()
-@click.argument("controller")
-@click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")
-@click.option("--gain", "gains", multiple=True, metavar="NAME=VALUE", help="A numeric gain (all are required).")
-@click.option("--gains", "gains_file", type=click.Path(dir_okay=False), default=None,
-              help="A TOML file of gains.")
+@_numeric_loop_options
 @click.option("--trajectory", "trajectory", default=None, metavar="SPEC",
               help="setpoint:q=0.5,0.3 or sine:amp=0.5,freq=0.25[,offset=...] (per joint or one for all). "
                    "Default: sine (tracking controllers) or a 0.5 rad step (setpoint controllers).")

@@ -39,23 +39,7 @@ def step_function(system, h, rate_mode, substeps=1):
     import casadi as ca
 
     x, t, p = ca.SX.sym("x", 2 * system.n), ca.SX.sym("t"), ca.SX.sym("p", system.n_p)
-    if rate_mode:
-        u, k1 = system.sample(t, x, p)
-        hs = h / substeps
-        y = x
-        for j in range(substeps):
-            if j:
-                k1 = system.plant_fn(y, u)
-            k2 = system.plant_fn(y + hs / 2 * k1, u)
-            k3 = system.plant_fn(y + hs / 2 * k2, u)
-            k4 = system.plant_fn(y + hs * k3, u)
-            y = y + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    else:
-        k1 = system.ode(t, x, p)
-        k2 = system.ode(t + h / 2, x + h / 2 * k1, p)
-        k3 = system.ode(t + h / 2, x + h / 2 * k2, p)
-        k4 = system.ode(t + h, x + h * k3, p)
-        y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    y = system.rk4_step(x, t, p, h, rate_mode, substeps)
     return ca.Function("lkstep", [x, t, p], [ca.cse(y)], ["x", "t", "p"], ["x_next"])
 
 

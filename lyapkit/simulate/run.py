@@ -142,24 +142,7 @@ class Simulator:
 
     # -- building -------------------------------------------------------------
     def _rk4_step(self, x, t, p):
-        s = self.system
-        h = self.h
-        if self.rate:
-            u, k1 = s.sample(t, x, p)
-            hs = h / self.substeps
-            for j in range(self.substeps):
-                if j:
-                    k1 = s.plant_fn(x, u)
-                k2 = s.plant_fn(x + hs / 2 * k1, u)
-                k3 = s.plant_fn(x + hs / 2 * k2, u)
-                k4 = s.plant_fn(x + hs * k3, u)
-                x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            return x
-        k1 = s.ode(t, x, p)
-        k2 = s.ode(t + h / 2, x + h / 2 * k1, p)
-        k3 = s.ode(t + h / 2, x + h / 2 * k2, p)
-        k4 = s.ode(t + h, x + h * k3, p)
-        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return self.system.rk4_step(x, t, p, self.h, bool(self.rate), self.substeps)
 
     def _rk4_single(self):
         import casadi as ca

@@ -283,6 +283,30 @@ class ClosedLoopSystem:
             return Reference.setpoint([o + a for o, a in zip(off, amp)])
         return Reference.sine(self.n, amp=amp, offset=off)
 
+    def rk4_step(self, x, t, p, h, sampled, substeps=1):
+        """One classical RK4 step of length h from (t, x), on SX or MX values.
+
+        ``sampled``: zero-order hold, the law evaluated once at t and held while
+        the plant is integrated (in ``substeps`` RK4 steps); otherwise the law is
+        evaluated at every stage.
+        """
+        if sampled:
+            u, k1 = self.sample(t, x, p)
+            hs = h / substeps
+            for j in range(substeps):
+                if j:
+                    k1 = self.plant_fn(x, u)
+                k2 = self.plant_fn(x + hs / 2 * k1, u)
+                k3 = self.plant_fn(x + hs / 2 * k2, u)
+                k4 = self.plant_fn(x + hs * k3, u)
+                x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return x
+        k1 = self.ode(t, x, p)
+        k2 = self.ode(t + h / 2, x + h / 2 * k1, p)
+        k3 = self.ode(t + h / 2, x + h / 2 * k2, p)
+        k4 = self.ode(t + h, x + h * k3, p)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
     def default_x0(self):
         """At rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0."""
         q = [0.0 if lim is None or lim[0] <= 0 <= lim[1] else (lim[0] + lim[1]) / 2 for lim in self.limits]
