@@ -57,14 +57,14 @@ def plot_trajectories(path, runs):
 def figure_bytes(path, runs):
     """The figure of :func:`plot_trajectories` as bytes in the format of ``path``'s extension."""
     fmt = plot_format(path)
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global state, faster import
 
     from .trajectory import V_ATOL
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    fig = Figure(figsize=(8, 9))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 1, sharex=True)
     styles = ["-", "--", ":"]
     for r, run in enumerate(runs):
         ls = styles[r % len(styles)]
@@ -96,8 +96,7 @@ def figure_bytes(path, runs):
         ax.legend(fontsize=7, loc="upper right")
     title = " vs ".join(f"{run.controller}" for run in runs)
     fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference}", fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.95, bottom=0.06, hspace=0.12)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)
-    plt.close(fig)
     return buf.getvalue()
