@@ -84,8 +84,8 @@ def figure_bytes(path, runs):
         cert = run.certificate or {}
         if cert.get("rate") is not None and run.V[0] > 0:
             env = run.V[0] * np.exp(-cert["rate"] * t)
-            note = "" if run.applicable is None else " (not applicable: " + run.applicable + ")"
-            axes[1].semilogy(t, env, ls, color="0.4", lw=1,
+            note = "" if run.applicable is None else " (not applicable to this run)"
+            axes[1].semilogy(t, env, ls, color="0.4" if run.applicable is None else "0.75", lw=1,
                              label=f"{label}: certified V(0) exp(-{cert['rate']:.3g} t){note}")
     axes[0].set_ylabel("tracking error e = q - q_d")
     axes[1].set_ylabel("V(t)")
@@ -93,7 +93,7 @@ def figure_bytes(path, runs):
     axes[2].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best", framealpha=0.8)
     title = " vs ".join(f"{run.controller}" for run in runs)
     fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference}", fontsize=10)
     fig.subplots_adjust(left=0.11, right=0.97, top=0.95, bottom=0.06, hspace=0.12)
