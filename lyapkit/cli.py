@@ -294,8 +294,11 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         if ctrl2.setpoint_only and not loop.setpoint:
             raise InputError(f"--compare {compare}: a setpoint controller cannot track {controller}'s reference; "
                              "give --trajectory setpoint:q=... to compare them on a setpoint")
-        loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"),
-                           trajectory="setpoint" if loop.setpoint else "tracking")
+        try:
+            loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"),
+                               trajectory="setpoint" if loop.setpoint else "tracking")
+        except InputError as exc:
+            raise InputError(str(exc).replace("--gain ", "--gain2 ")) from None
         missing = [g for g, G in loop2.gains.items() if not G.numeric]
         if missing:
             from .control.gains import gain_symbol_name
@@ -327,28 +330,22 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         from .report.simulate import simulate_document
 
         _emit(render(simulate_document(summaries), "text"))
-    diverged = [s for s in summaries if s["diverged"]]
-    if diverged:
-        s = diverged[0]
+    stopped = [s for s in summaries if s["stopped_at"] is not None]
+    if stopped:
+        s = stopped[0]
+        what = "diverged" if s["diverged"] else "stopped (inconclusive)"
         unwritten = "; no --plot or --csv written" if (plot or csv_path) else ""
-        click.echo(f"lyapkit: {s['controller']} diverged at t = {s['diverged_at']:.6g} s{unwritten}", err=True)
-        sys.exit(1)
-    from .simulate.plot import figure_bytes, write_atomic
+        click.echo(f"lyapkit: {s['controller']} {what} at t = {s['stopped_at']:.6g} s: {s['stop_reason']}{unwritten}",
+                   err=True)
+        sys.exit(1 if any(x["verdict"] == "fails" for x in summaries) else 3)
+    from .simulate.plot import figure_bytes, write_together
 
     data = []
     if csv_path:
-        data.append((csv_path, runs[0].to_csv().encode()))
+        data.append(("--csv", csv_path, runs[0].to_csv().encode()))
     if plot:
-        data.append((plot, figure_bytes(plot, runs)))
-    written = []
-    try:
-        for path, blob in data:
-            write_atomic(path, blob)
-            written.append(path)
-    except InputError:
-        for path in written:
-            os.unlink(path)
-        raise
+        data.append(("--plot", plot, figure_bytes(plot, runs)))
+    write_together(data)
     sys.exit(1 if bad else 0)
 
 

@@ -91,6 +91,9 @@ def test_unstable_gains_exit_1_and_write_nothing(tmp_path):
     (["--compare", "computed-torque", "--gain2", "Kp=100"], "--gain2: give --gain2 Kv=..."),
     (["--compare", "pd-gravity", "--gain2", "Kp=1", "--gain2", "Kd=1"], "--compare pd-gravity: a setpoint"),
     (["--plant-param", "m2=-1"], "--plant-param"),
+    (["--compare", "pd", "--trajectory", "setpoint:q=0.5", "--gain2", "Kp=1", "--gain2", "Kd=1", "--gain2", "Foo=2"],
+     "--gain2 Foo: pd has no gain 'Foo'"),
+    (["--output-step", "1e-300"], "--output-step: expected seconds between 1e-6 and 3600"),
 ])
 def test_bad_input_one_line_exit_2(args, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -98,6 +101,53 @@ def test_bad_input_one_line_exit_2(args, message, tmp_path, monkeypatch):
     assert r.code == 2, (r.stdout, r.stderr)
     assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_astronomical_gains_are_refused_before_the_run():
+    """CVODES would take a zero-length step and return x0 unchanged; the start is refused instead."""
+    r = run_inprocess(["simulate", "pd-gravity", "--robot", "planar2", "--gain", "Kp=1e300", "--gain", "Kd=20",
+                       "--duration", "0.2"])
+    assert r.code == 2 and "--gain: the closed loop's state derivative at t = 0" in r.stderr
+
+
+def test_certified_fast_transient_is_inconclusive_not_divergence():
+    """A certified loop whose transient passes 1000 rad/s while V falls is cut short: exit 3, not 1."""
+    r = run_inprocess(["simulate", "pd-gravity", "--robot", "planar2", "--gain", "Kp=1e7", "--gain", "Kd=2000",
+                       "--duration", "1", "--output-step", "0.0001", "--format", "json"])
+    assert r.code == 3, r.stderr
+    d = json.loads(r.stdout)
+    assert d["verdict"] == "inconclusive" and not d["diverged"] and d["stopped_at"] > 0
+    assert "stopped (inconclusive)" in r.stderr
+
+
+def test_a_failed_write_leaves_existing_files_alone(tmp_path, monkeypatch):
+    import lyapkit.simulate.plot as plot
+
+    old = tmp_path / "old.csv"
+    old.write_text("keep me")
+    real = plot.tempfile.mkstemp
+
+    def fail_for_png(*a, **kw):
+        if plot.tempfile.mkstemp.calls:
+            raise PermissionError(13, "Permission denied")
+        plot.tempfile.mkstemp.calls += 1
+        return real(*a, **kw)
+
+    fail_for_png.calls = 0
+    monkeypatch.setattr(plot.tempfile, "mkstemp", fail_for_png)
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "1",
+                       "--csv", str(old), "--plot", str(tmp_path / "fig.png")])
+    assert r.code == 2 and "--plot" in r.stderr and "Permission denied" in r.stderr
+    assert old.read_text() == "keep me" and sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
+
+
+def test_unparsable_cc_falls_back(monkeypatch):
+    monkeypatch.setenv("CC", 'gcc "')
+    r = run_inprocess(["simulate", "li-slotine", "--robot", "planar2", *LS, "--duration", "1", "--rate", "1000",
+                       "--format", "json"])
+    assert r.code == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["compiled"] is False and "no C compiler" in d["compilation"]
 
 
 def test_no_certify_is_not_reported_as_uncertified():

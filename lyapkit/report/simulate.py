@@ -19,7 +19,12 @@ def _checks(s):
     """Enforced checks as Check nodes, and observations that are not checks (with the reason) as text."""
     checks, observed = [], []
     if s["diverged"]:
-        checks.append(Check("run stays bounded", "fails", f"diverged at t = {s['diverged_at']:.6g} s"))
+        checks.append(Check("run stays bounded", "fails",
+                            f"diverged at t = {s['diverged_at']:.6g} s ({s['stop_reason']})"))
+    elif s["stopped_at"] is not None:
+        checks.append(Check("run stays bounded", "inconclusive",
+                            f"stopped at t = {s['stopped_at']:.6g} s ({s['stop_reason']}); not divergence: the loop is "
+                            "certified and V did not grow, or the integrator failed"))
     else:
         checks.append(Check("run stays bounded", "holds",
                             f"|q|, |qd| finite and within the bound up to t = {s['duration']:g} s"))
@@ -60,8 +65,9 @@ def simulate_document(summaries) -> Document:
                                          for s in summaries)),
         ("certified rate", *(_f(s["rate"]) for s in summaries)),
         ("envelope held", *(_yes(s["envelope_held"]) for s in summaries)),
-        ("diverged", *(("at t = " + _f(s["diverged_at"], ".6g") + " s") if s["diverged"] else "no"
-                       for s in summaries)),
+        ("diverged", *(("at t = " + _f(s["diverged_at"], ".6g") + " s") if s["diverged"] else
+                       ("stopped at t = " + _f(s["stopped_at"], ".6g") + " s") if s["stopped_at"] is not None
+                       else "no" for s in summaries)),
         ("integrator", *(s["integrator"] for s in summaries)),
         ("compiled", *(("C" if s["compiled"] else "interpreted") for s in summaries)),
     ]

@@ -46,11 +46,11 @@ def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applic
     out = system.outputs.map(N)(ca.DM(raw.t).T, ca.DM(X.T), ca.repmat(ca.DM(p), 1, N))
     q_d, qd_d, u, u_raw, V, Vdot, dV = (np.array(o).T for o in out)
     reasons = [] if applicable is None else [applicable]
-    slack = None
-    if sim.integrator == "cvodes":
-        from .trajectory import NOISE
+    from .trajectory import NOISE
 
-        slack = dV.ravel() * NOISE * (sim.reltol * np.max(np.abs(X), axis=1) + sim.abstol)
+    # the state's error: CVODES' tolerances; fixed-step RK4 (observations only) gets CVODES' defaults
+    rt, at = (sim.reltol, sim.abstol) if sim.integrator == "cvodes" else (1e-10, 1e-12)
+    slack = dV.ravel() * NOISE * (rt * np.max(np.abs(X), axis=1) + at)
     left = system.outside_limits(X[:, :n])
     if left:
         reasons.append("; ".join(f"q{i + 1} leaves its limits [{lo:g}, {hi:g}], the range the D(q) bounds are "
@@ -59,7 +59,7 @@ def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applic
         controller=system.controller.name, robot=system.plant.name, t=raw.t, q=X[:, :n], qd=X[:, n:],
         q_d=q_d, qd_d=qd_d, u=u, u_raw=u_raw, V=V.ravel(), Vdot=Vdot.ravel(), integrator=sim.description,
         compiled=sim.compiled, note=sim.note, reference=system.reference.describe(), candidate=system.candidate.name,
-        diverged=raw.diverged[b], torque_limit=system.torque_limit, certificate=certificate,
+        stopped=raw.diverged[b], torque_limit=system.torque_limit, certificate=certificate,
         reference_obj=system.reference, V_slack=slack, gains=x_gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
     if tr.saturated > 0:
         reasons.append("torques saturated")
@@ -114,7 +114,9 @@ def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=N
     sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step,
                     compile=compile, substeps=substeps)
     p = system.param_vector()
-    raw = sim.run(_x0(x0, system), p, duration)
+    start = _x0(x0, system)
+    system.check_start(start, p)
+    raw = sim.run(start, p, duration)
     cert = certificate_for(loop, candidate) if certify else None
     return _trajectory(system, sim, raw, 0, p, candidate, cert, _applicability(system, sim))
 
@@ -148,6 +150,8 @@ def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None
         raise InputError("simulate_batch: x0s and gain_sets must have the same length")
     X0 = np.broadcast_to(X0, (B, 2 * n))
     P = np.broadcast_to(P, (B, system.n_p))
+    for b in range(B):
+        system.check_start(X0[b], P[b])
     sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step, batch=B,
                     compile=compile, threads=threads)
     raw = sim.run(X0, P, duration)

@@ -27,9 +27,12 @@ COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C fi
 
 def find_compiler():
     """The C compiler command as a list: $CC (may carry flags), else cc, else gcc; None when there is none."""
-    cc = os.environ.get("CC")
+    cc = os.environ.get("CC", "").strip()
     if cc:
-        parts = shlex.split(cc)
+        try:
+            parts = shlex.split(cc)
+        except ValueError:
+            return None
         exe = shutil.which(parts[0]) if parts else None
         return [exe, *parts[1:]] if exe else None
     exe = shutil.which("cc") or shutil.which("gcc")
@@ -63,7 +66,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
 
     cc = find_compiler()
     if cc is None:
-        return None, "no C compiler found: set CC"
+        return None, "no C compiler found (or $CC is not a command): set CC"
     key = hashlib.sha256("\n".join([ca.__version__, *cc, _compiler_id(cc), *flags, *libs, key_extra, code])
                          .encode()).hexdigest()[:24]
     cache = _cache_dir()

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["plot_trajectories", "write_atomic", "PLOT_FORMATS"]
+__all__ = ["PLOT_FORMATS", "figure_bytes", "plot_trajectories", "write_atomic", "write_together"]
 
 MAX_POINTS = 2000
 PLOT_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
@@ -26,27 +26,39 @@ def plot_format(path):
 
 def write_atomic(path, data: bytes):
     """Write a file through a temporary in the same directory, renamed into place (never half-written)."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        raise InputError(f"{path}: directory {d} does not exist")
+    write_together([("", path, data)])
+
+
+def write_together(items):
+    """Write several outputs [(option, path, bytes)]: every temporary first, then all renamed into place.
+
+    If any temporary cannot be written, none of the files is touched (earlier
+    temporaries are removed) and the error names the option.
+    """
+    temps = []
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".lyapkit-", dir=d)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; an output file gets the usual mode
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        for opt, path, data in items:
+            path = os.fspath(path)
+            d = os.path.dirname(os.path.abspath(path))
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=".lyapkit-", dir=d)
+                temps.append((tmp, path))
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(data)
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(tmp, 0o666 & ~umask)
+            except OSError as exc:
+                raise InputError(f"{opt} {path}: cannot write ({exc.strerror or exc})".strip()) from None
+        for tmp, path in temps:
+            os.replace(tmp, path)
+        temps = []
+    finally:
+        for tmp, _ in temps:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def plot_trajectories(path, runs):

@@ -86,8 +86,8 @@ class Simulator:
             raise InputError("--step: with --rate the step is the control period")
         if step is not None and not (math.isfinite(step) and 0 < step <= 1):
             raise InputError("--step: expected a step in seconds between 0 and 1")
-        if output_step is not None and not (math.isfinite(output_step) and 0 < output_step <= 3600):
-            raise InputError("--output-step: expected a positive number of seconds")
+        if output_step is not None and not (math.isfinite(output_step) and 1e-6 <= output_step <= 3600):
+            raise InputError("--output-step: expected seconds between 1e-6 and 3600")
         if step is not None and integrator != "rk4":
             raise InputError("--step: the RK4 step; CVODES chooses its own steps (give --integrator rk4)")
         if not (isinstance(substeps, int) and 1 <= substeps <= 1000):
@@ -114,9 +114,11 @@ class Simulator:
                 self.compiled, self.note = True, knote
             else:
                 single = self._rk4_single()
-                fn = single if self.batch == 1 else self._rk4_batch(single, "openmp")
-                self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=compile)
-                if self.batch > 1 and not self.compiled:
+                want = compile and not os.environ.get("LYAPKIT_NO_COMPILE")
+                fn = single if self.batch == 1 else self._rk4_batch(single, "openmp" if want else "thread",
+                                                                      self.threads)
+                self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=want)
+                if self.batch > 1 and not self.compiled and want:
                     self.fn = self._rk4_batch(single, "thread", self.threads)
                 if compile:
                     self.note += f"; {knote}"
@@ -193,7 +195,12 @@ class Simulator:
         """States after each of m output intervals from sample k, for members x0 (B', nx): (m, B', nx)."""
         B = x0.shape[0]
         pp = np.hstack([p, np.full((B, 1), k * self.dt_out)])
-        res = self._integrator(m, B)(x0=x0.T, p=pp.T)
+        f = self._integrator(m, B)
+        res = f(x0=x0.T, p=pp.T)
+        if B == 1:
+            tcur = f.stats().get("tcur")
+            if tcur is not None and tcur < m * self.dt_out * (1 - 1e-9):
+                raise RuntimeError(f"CVODES stopped at local time {tcur:g} of {m * self.dt_out:g} s")
         xf = np.array(res["xf"])  # (nx, B * m): members side by side, m columns each
         return xf.reshape(self.nx, B, m).transpose(2, 1, 0)
 
@@ -226,9 +233,10 @@ class Simulator:
             bad = ~np.all(np.isfinite(X[:, b]) & (np.abs(X[:, b]) <= DIVERGENCE_BOUND), axis=1)
             if bad.any():
                 k = int(np.argmax(bad))
+                finite = bool(np.all(np.isfinite(X[k, b])))
                 diverged[b] = {"t": float(t[k]), "t_last_good": float(t[k - 1]) if k else 0.0,
-                               "reason": ("not finite" if not np.all(np.isfinite(X[k, b])) else
-                                          f"|x| > {DIVERGENCE_BOUND:g}")}
+                               "kind": "bound" if finite else "nonfinite",
+                               "reason": f"|q| or |qd| > {DIVERGENCE_BOUND:g}" if finite else "the state is not finite"}
                 X[k + 1:, b] = np.nan
         for b in range(self.batch):
             if fails[b] is not None:
@@ -285,7 +293,7 @@ class Simulator:
                 lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
                 why = lines[-1].strip()[:160] if lines else "integrator failure"
                 X[j + 1:, b] = np.nan
-                return {"t": (j + 1) * self.dt_out, "t_last_good": j * self.dt_out,
+                return {"t": (j + 1) * self.dt_out, "t_last_good": j * self.dt_out, "kind": "integrator",
                         "reason": f"CVODES failed between t = {j * self.dt_out:.6g} and {(j + 1) * self.dt_out:.6g} s "
                                   f"({why})"}
             if not (np.all(np.isfinite(X[j + 1, b])) and np.all(np.abs(X[j + 1, b]) <= DIVERGENCE_BOUND)):

@@ -307,6 +307,13 @@ class ClosedLoopSystem:
         k4 = self.ode(t + h, x + h * k3, p)
         return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
+    def check_start(self, x0, p):
+        """Refuse a start whose state derivative is not finite or astronomically large (gains, parameters)."""
+        xdot = np.array(self.ode(0.0, x0, p), dtype=float).ravel()
+        if not np.all(np.isfinite(xdot)) or np.abs(xdot).max() > 1e15:
+            raise InputError("--gain: the closed loop's state derivative at t = 0 is not finite or above 1e15; "
+                             "the gains or parameters are out of the range a simulation can follow")
+
     def default_x0(self):
         """At rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0."""
         q = [0.0 if lim is None or lim[0] <= 0 <= lim[1] else (lim[0] + lim[1]) / 2 for lim in self.limits]

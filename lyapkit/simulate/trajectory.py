@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..verdict import FAILS, HOLDS
+from ..verdict import FAILS, HOLDS, INCONCLUSIVE
 
 __all__ = ["Trajectory", "check_monotone", "check_envelope", "V_RTOL", "V_ATOL"]
 
-V_RTOL = 1e-6  # allowed relative increase of V over its running minimum (integration error)
-V_ATOL = 1e-10  # ... and absolute, as a fraction of V(0)
+V_RTOL = 1e-12  # allowed relative increase of V over its running minimum: round-off; integration error is
+V_ATOL = 1e-16  # ... the per-sample slack |dV/dx| NOISE (reltol |x| + abstol); absolute: V(0) times this
 NOISE = 1e3  # the state's error is taken as NOISE x (reltol |x| + abstol): CVODES' global error, with margin
 
 
@@ -102,13 +102,34 @@ class Trajectory:
     note: str = ""
     reference: str = ""
     candidate: str = ""
-    diverged: dict | None = None
+    stopped: dict | None = None
     torque_limit: tuple | None = None
     certificate: dict | None = None
     applicable: str | None = None
     gains: dict = field(default_factory=dict)
     reference_obj: object = None
     V_slack: np.ndarray | None = None
+
+    @property
+    def diverged(self):
+        """Where the run diverged (a dict with t and the reason), or None.
+
+        The integration stops when the state is not finite, leaves |q|, |qd| <=
+        DIVERGENCE_BOUND or CVODES fails. Not finite is divergence. Leaving the
+        bound is divergence, except on a loop certified by ``verify`` (V positive
+        definite) while V did not grow: a fast but decaying transient, so the run
+        is only cut short (inconclusive). A CVODES failure is inconclusive.
+        """
+        st = self.stopped
+        if st is None or st.get("kind") == "integrator":
+            return None
+        if st.get("kind") == "nonfinite" or not (self.certificate or {}).get("certified"):
+            return st
+        ok = self._ok()
+        V = self.V[ok]
+        slack = None if self.V_slack is None else self.V_slack[ok]
+        grew = V.size and (V[-1] > V[0] * (1 + 1e-6) or check_monotone(V, slack)["verdict"] == FAILS)
+        return st if grew else None
 
     @property
     def e(self):
@@ -171,14 +192,18 @@ class Trajectory:
             "not_applicable": self.applicable,
             "diverged": self.diverged is not None,
             "diverged_at": None if self.diverged is None else self.diverged["t"],
+            "stopped_at": None if self.stopped is None else self.stopped["t"],
+            "stop_reason": None if self.stopped is None else self.stopped["reason"],
             "integrator": self.integrator, "compiled": self.compiled, "compilation": self.note,
-            "samples": int(len(self.t)),
+            "samples": int(ok.sum()),
         }
         verdict = HOLDS
         if self.diverged is not None:
             verdict = FAILS
         elif enforced and (mono["verdict"] == FAILS or (env is not None and env["verdict"] == FAILS)):
             verdict = FAILS
+        elif self.stopped is not None:
+            verdict = INCONCLUSIVE  # cut short: a CVODES failure, or a certified loop leaving the range
         out["verdict"] = verdict
         return _finite(out)
 
