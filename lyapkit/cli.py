@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 
 import click
@@ -260,6 +259,7 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
     from .control import close_loop, get_controller
     from .models import load_robot
     from .simulate import simulate as run_simulation
+    from .simulate.options import check_writable, float_vector, parse_trajectory, parse_x0
     from .simulate.plot import plot_format
 
     ctrl = get_controller(controller)
@@ -285,7 +285,7 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         except LyapkitError as exc:
             raise InputError(str(exc).replace("--param", "--plant-param")) from None
     n = model.n
-    ref = _parse_trajectory(trajectory, model) if trajectory else None
+    ref = parse_trajectory(trajectory, model) if trajectory else None
     mode = None if ref is None else ("setpoint" if ref.kind == "setpoint" else "tracking")
     loop = close_loop(model, ctrl, _gain_values(gains, gains_file), trajectory=mode)
     loop2 = None
@@ -306,11 +306,11 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
             raise InputError(f"--gain2: give --gain2 {gain_symbol_name(missing[0])}=... for {compare}")
     limit = None
     if torque_limit is not None:
-        limit = _float_vector(torque_limit, n, "--torque-limit")
-    state = _parse_x0(x0, n)
+        limit = float_vector(torque_limit, n, "--torque-limit")
+    state = parse_x0(x0, n)
     outputs = [(opt, path) for opt, path in (("--csv", csv_path), ("--plot", plot)) if path]
     for opt, path in outputs:
-        _check_writable(opt, path)
+        check_writable(opt, path)
     opts = {"plant": plant, "reference": ref, "duration": duration, "x0": state, "rate": rate,
             "integrator": integrator, "step": step, "output_step": output_step, "torque_limit": limit,
             "compile": compile_, "certify": certify}
@@ -347,100 +347,6 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         data.append(("--plot", plot, figure_bytes(plot, runs)))
     write_together(data)
     sys.exit(1 if bad else 0)
-
-
-def _check_writable(opt, path):
-    """An output file's directory must exist and be writable, checked before any work is done."""
-    d = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise InputError(f"{opt} {path}: is a directory")
-    if not os.path.isdir(d):
-        raise InputError(f"{opt} {path}: directory {d} does not exist")
-    if not os.access(d, os.W_OK):
-        raise InputError(f"{opt} {path}: directory {d} is not writable")
-
-
-def _spec_items(text, what):
-    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: a comma-separated item without '=' continues the value."""
-    items, depth, cur = [], 0, ""
-    for ch in text:
-        if ch in "([":
-            depth += 1
-        elif ch in ")]":
-            depth -= 1
-        if ch == "," and depth == 0:
-            items.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    items.append(cur)
-    out, last = {}, None
-    for item in items:
-        name, sep, value = item.partition("=")
-        if sep and name.strip().isidentifier():
-            last = name.strip()
-            if last in out:
-                raise InputError(f"{what}: {last} given twice")
-            out[last] = value.strip()
-        elif last is None:
-            raise InputError(f"{what}: expected NAME=VALUE items, got '{item.strip()}'")
-        else:
-            out[last] += "," + item.strip()
-    return out
-
-
-def _float_vector(text, n, what):
-    """One value (for every joint) or n values, each a finite real number (safe parser)."""
-    from .parse import parse_vector
-
-    vals = []
-    for v in parse_vector(text, None, what=what):
-        x = complex(v.evalf()) if v.is_number else None
-        if x is None or x.imag != 0 or not math.isfinite(x.real):
-            raise InputError(f"{what}: {v} is not a finite real number")
-        vals.append(x.real)
-    if len(vals) == 1:
-        vals = vals * n
-    if len(vals) != n:
-        raise InputError(f"{what}: expected 1 or {n} values, got {len(vals)}")
-    return vals
-
-
-def _parse_trajectory(spec, model):
-    """--trajectory setpoint:q=... | sine:amp=...,freq=...[,offset=...]."""
-    from .simulate import Reference
-
-    kind, sep, rest = spec.partition(":")
-    kind = kind.strip()
-    if kind not in ("setpoint", "sine"):
-        raise InputError(f"--trajectory: expected setpoint:q=... or sine:amp=...,freq=..., got '{spec}'")
-    items = _spec_items(rest, "--trajectory") if rest.strip() else {}
-    n = model.n
-    allowed = {"setpoint": ("q",), "sine": ("amp", "freq", "offset")}[kind]
-    for k in items:
-        if k not in allowed:
-            raise InputError(f"--trajectory {kind}: unknown key '{k}' (expected {', '.join(allowed)})")
-    vals = {k: _float_vector(v, n, f"--trajectory {k}") for k, v in items.items()}
-    if kind == "setpoint":
-        if "q" not in vals:
-            raise InputError("--trajectory setpoint: give q=... (one value or one per joint)")
-        return Reference.setpoint(vals["q"])
-    if any(f < 0 for f in vals.get("freq", [])):
-        raise InputError("--trajectory freq: expected non-negative frequencies")
-    return Reference.sine(n, vals.get("amp"), vals.get("freq"), vals.get("offset"))
-
-
-def _parse_x0(text, n):
-    """--x0 q=...,qd=... (qd defaults to zero) as a state vector."""
-    if text is None:
-        return None
-    items = _spec_items(text, "--x0")
-    for k in items:
-        if k not in ("q", "qd"):
-            raise InputError(f"--x0: unknown key '{k}' (expected q=... and qd=...)")
-    q = _float_vector(items["q"], n, "--x0 q") if "q" in items else [0.0] * n
-    qd = _float_vector(items["qd"], n, "--x0 qd") if "qd" in items else [0.0] * n
-    return q + qd
 
 
 def _assignments(items, option, values=None):

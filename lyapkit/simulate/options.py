@@ -1,0 +1,108 @@
+"""Parsing the ``simulate`` command's options: trajectory specs, states, per-joint values, output paths.
+
+All user text goes through the safe parser (:mod:`lyapkit.parse`); every error
+is one :class:`~lyapkit.errors.InputError` line naming the option.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from ..errors import InputError
+
+__all__ = ["check_writable", "float_vector", "parse_trajectory", "parse_x0", "spec_items"]
+
+
+def check_writable(opt, path):
+    """An output file's directory must exist and be writable, checked before any work is done."""
+    d = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise InputError(f"{opt} {path}: is a directory")
+    if not os.path.isdir(d):
+        raise InputError(f"{opt} {path}: directory {d} does not exist")
+    if not os.access(d, os.W_OK):
+        raise InputError(f"{opt} {path}: directory {d} is not writable")
+
+
+def spec_items(text, what):
+    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: a comma-separated item without '=' continues the value."""
+    items, depth, cur = [], 0, ""
+    for ch in text:
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur)
+    out, last = {}, None
+    for item in items:
+        name, sep, value = item.partition("=")
+        if sep and name.strip().isidentifier():
+            last = name.strip()
+            if last in out:
+                raise InputError(f"{what}: {last} given twice")
+            out[last] = value.strip()
+        elif last is None:
+            raise InputError(f"{what}: expected NAME=VALUE items, got '{item.strip()}'")
+        else:
+            out[last] += "," + item.strip()
+    return out
+
+
+def float_vector(text, n, what):
+    """One value (for every joint) or n values, each a finite real number (safe parser)."""
+    from ..parse import parse_vector
+
+    vals = []
+    for v in parse_vector(text, None, what=what):
+        x = complex(v.evalf()) if v.is_number else None
+        if x is None or x.imag != 0 or not math.isfinite(x.real):
+            raise InputError(f"{what}: {v} is not a finite real number")
+        vals.append(x.real)
+    if len(vals) == 1:
+        vals = vals * n
+    if len(vals) != n:
+        raise InputError(f"{what}: expected 1 or {n} values, got {len(vals)}")
+    return vals
+
+
+def parse_trajectory(spec, model):
+    """--trajectory setpoint:q=... | sine:amp=...,freq=...[,offset=...]."""
+    from .system import Reference
+
+    kind, sep, rest = spec.partition(":")
+    kind = kind.strip()
+    if kind not in ("setpoint", "sine"):
+        raise InputError(f"--trajectory: expected setpoint:q=... or sine:amp=...,freq=..., got '{spec}'")
+    items = spec_items(rest, "--trajectory") if rest.strip() else {}
+    n = model.n
+    allowed = {"setpoint": ("q",), "sine": ("amp", "freq", "offset")}[kind]
+    for k in items:
+        if k not in allowed:
+            raise InputError(f"--trajectory {kind}: unknown key '{k}' (expected {', '.join(allowed)})")
+    vals = {k: float_vector(v, n, f"--trajectory {k}") for k, v in items.items()}
+    if kind == "setpoint":
+        if "q" not in vals:
+            raise InputError("--trajectory setpoint: give q=... (one value or one per joint)")
+        return Reference.setpoint(vals["q"])
+    if any(f < 0 for f in vals.get("freq", [])):
+        raise InputError("--trajectory freq: expected non-negative frequencies")
+    return Reference.sine(n, vals.get("amp"), vals.get("freq"), vals.get("offset"))
+
+
+def parse_x0(text, n):
+    """--x0 q=...,qd=... (qd defaults to zero) as a state vector."""
+    if text is None:
+        return None
+    items = spec_items(text, "--x0")
+    for k in items:
+        if k not in ("q", "qd"):
+            raise InputError(f"--x0: unknown key '{k}' (expected q=... and qd=...)")
+    q = float_vector(items["q"], n, "--x0 q") if "q" in items else [0.0] * n
+    qd = float_vector(items["qd"], n, "--x0 qd") if "qd" in items else [0.0] * n
+    return q + qd
