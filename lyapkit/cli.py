@@ -10,7 +10,6 @@ stderr and exit code 2; a traceback is a bug.
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import click
@@ -256,7 +255,7 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
     Exit code 0 when the run is bounded and every enforced check holds, 1 when
     it diverges or V(t) / the certified envelope is violated on a certified loop.
     """
-    from .control import close_loop, get_controller
+    from .control import get_controller
     from .models import load_robot
     from .simulate import simulate as run_simulation
     from .simulate.options import check_writable, float_vector, parse_trajectory, parse_x0
@@ -287,23 +286,15 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
     n = model.n
     ref = parse_trajectory(trajectory, model) if trajectory else None
     mode = None if ref is None else ("setpoint" if ref.kind == "setpoint" else "tracking")
-    loop = close_loop(model, ctrl, _gain_values(gains, gains_file), trajectory=mode)
+    loop = _numeric_loop(model, ctrl, _gain_values(gains, gains_file), mode, "--gain")
     loop2 = None
     if compare:
         ctrl2 = get_controller(compare)
         if ctrl2.setpoint_only and not loop.setpoint:
             raise InputError(f"--compare {compare}: a setpoint controller cannot track {controller}'s reference; "
                              "give --trajectory setpoint:q=... to compare them on a setpoint")
-        try:
-            loop2 = close_loop(model, ctrl2, _assignments(gains2, "--gain2"),
-                               trajectory="setpoint" if loop.setpoint else "tracking")
-        except InputError as exc:
-            raise InputError(str(exc).replace("--gain ", "--gain2 ")) from None
-        missing = [g for g, G in loop2.gains.items() if not G.numeric]
-        if missing:
-            from .control.gains import gain_symbol_name
-
-            raise InputError(f"--gain2: give --gain2 {gain_symbol_name(missing[0])}=... for {compare}")
+        loop2 = _numeric_loop(model, ctrl2, _assignments(gains2, "--gain2"),
+                              "setpoint" if loop.setpoint else "tracking", "--gain2")
     limit = None
     if torque_limit is not None:
         limit = float_vector(torque_limit, n, "--torque-limit")
@@ -316,7 +307,7 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
             "compile": compile_, "certify": certify}
     runs = [run_simulation(loop, candidate=candidate, **opts)]
     if loop2 is not None:
-        opts["reference"] = runs[0].reference_obj
+        opts["reference"] = runs[0].reference
         runs.append(run_simulation(loop2, **opts))
     summaries = [r.summary() for r in runs]
     bad = [s for s in summaries if s["verdict"] != "holds"]
@@ -347,6 +338,21 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
         data.append(("--plot", plot, figure_bytes(plot, runs)))
     write_together(data)
     sys.exit(1 if bad else 0)
+
+
+def _numeric_loop(model, ctrl, values, trajectory, option):
+    """close_loop with every gain given as a number; errors name ``option`` (--gain or --gain2)."""
+    from .control import close_loop
+    from .control.gains import gain_symbol_name
+
+    try:
+        loop = close_loop(model, ctrl, values, trajectory=trajectory)
+    except InputError as exc:
+        raise InputError(str(exc).replace("--gain ", f"{option} ")) from None
+    missing = [g for g, G in loop.gains.items() if not G.numeric]
+    if missing:
+        raise InputError(f"{option}: give {option} {gain_symbol_name(missing[0])}=... for {ctrl.name}")
+    return loop
 
 
 def _assignments(items, option, values=None):
@@ -397,7 +403,7 @@ def _parse_coriolis(text, model):
 
 def _parse_state(items, n):
     """--at q=... / --at qd=... into float lists (qd defaults to zero)."""
-    from .parse import parse_assignment, parse_vector
+    from .parse import parse_assignment, parse_reals
 
     if not items:
         return None
@@ -408,13 +414,7 @@ def _parse_state(items, n):
             raise InputError(f"--at {name}: expected q=... or qd=...")
         if name in state:
             raise InputError(f"--at {name}: given twice")
-        vals = []
-        for v in parse_vector(value, n, what=f"--at {name}"):
-            x = complex(v.evalf()) if v.is_number else None
-            if x is None or x.imag != 0 or not math.isfinite(x.real):
-                raise InputError(f"--at {name}: {v} is not a finite real number")
-            vals.append(x.real)
-        state[name] = vals
+        state[name] = parse_reals(value, n, what=f"--at {name}")
     if "q" not in state:
         raise InputError("--at: q=... is required when evaluating at a state")
     state.setdefault("qd", [0.0] * n)

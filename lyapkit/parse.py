@@ -20,7 +20,7 @@ from sympy.matrices import MatrixBase
 
 from .errors import InputError
 
-__all__ = ["parse_expr", "parse_number", "parse_vector", "parse_matrix", "parse_assignment"]
+__all__ = ["parse_expr", "parse_number", "parse_vector", "parse_reals", "parse_matrix", "parse_assignment"]
 
 MAX_TEXT, MAX_DEPTH, MAX_NODES, MAX_DIM, MAX_CALLS = 10_000, 60, 5_000, 100, 200
 MAX_DIGITS, MAX_EXP10, MAX_BITS, ROOT_BITS = 400, 400, 10_000, 256
@@ -500,6 +500,23 @@ def parse_vector(text, n=None, *, what="vector"):
     if n is not None and len(values) != n:
         raise _fail(what, f"expected {n} values, got {len(values)}")
     return values
+
+
+def parse_reals(text, n=None, *, what="vector"):
+    """:func:`parse_vector`, then each value as a float that must be a finite real number.
+
+    Examples
+    --------
+    >>> parse_reals("pi/2, 1")
+    [1.5707963267948966, 1.0]
+    """
+    vals = []
+    for v in parse_vector(text, n, what=what):
+        x = complex(v.evalf()) if v.is_number else None
+        if x is None or x.imag != 0 or not math.isfinite(x.real):
+            raise InputError(f"{what}: {v} is not a finite real number")
+        vals.append(x.real)
+    return vals
 
 
 def parse_assignment(text, *, what="assignment"):

@@ -29,10 +29,8 @@ def _checks(s):
         checks.append(Check("run stays bounded", "holds",
                             f"|q|, |qd| finite and within the bound up to t = {s['duration']:g} s"))
     mono = (f"V(t) non-increasing on the {s['samples']} samples", s["V_monotone"],
-            f"worst increase over the running minimum {s['V_worst_increase']:.3g}, within the integration-noise "
-            "allowance" if s["V_monotone"] else
-            f"worst increase over the running minimum {s['V_worst_increase']:.3g}, beyond the integration-noise "
-            "allowance")
+            f"worst increase over the running minimum {s['V_worst_increase']:.3g}, "
+            f"{'within' if s['V_monotone'] else 'beyond'} the integration-noise allowance")
     env = None
     if s["rate"] is not None and s["envelope_held"] is not None:
         env = (f"V(t) <= V(0) exp(-{s['rate']:.4g} t), the certified envelope, on the {s['samples']} samples",

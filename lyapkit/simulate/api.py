@@ -6,9 +6,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..verdict import HOLDS
-from .run import Simulator
+from .run import DIVERGENCE_BOUND, Simulator
 from .system import ClosedLoopSystem
-from .trajectory import Trajectory
+from .trajectory import NOISE, Trajectory
 
 __all__ = ["simulate", "simulate_batch", "certificate_for"]
 
@@ -23,8 +23,6 @@ def certificate_for(loop, candidate=None):
 
 
 def _x0(x0, system):
-    from .run import DIVERGENCE_BOUND
-
     n = system.n
     if x0 is None:
         return system.default_x0()
@@ -37,7 +35,8 @@ def _x0(x0, system):
     return x0
 
 
-def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applicable=None, x_gains=None):
+def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
+    """Member b of a raw run as a :class:`Trajectory`, with its outputs, noise allowance and applicability."""
     import casadi as ca
 
     n = system.n
@@ -45,38 +44,34 @@ def _trajectory(system, sim, raw, b, p, candidate_name, certificate=None, applic
     N = X.shape[0]
     out = system.outputs.map(N)(ca.DM(raw.t).T, ca.DM(X.T), ca.repmat(ca.DM(p), 1, N))
     q_d, qd_d, u, u_raw, V, Vdot, dV = (np.array(o).T for o in out)
-    reasons = [] if applicable is None else [applicable]
-    from .trajectory import NOISE
-
     # the state's error: CVODES' tolerances; fixed-step RK4 (observations only) gets CVODES' defaults
     rt, at = (sim.reltol, sim.abstol) if sim.integrator == "cvodes" else (1e-10, 1e-12)
     slack = dV.ravel() * NOISE * (rt * np.max(np.abs(X), axis=1) + at)
-    left = system.outside_limits(X[:, :n])
-    if left:
-        reasons.append("; ".join(f"q{i + 1} leaves its limits [{lo:g}, {hi:g}], the range the D(q) bounds are "
-                                 "certified on" for i, (lo, hi) in left))
     tr = Trajectory(
         controller=system.controller.name, robot=system.plant.name, t=raw.t, q=X[:, :n], qd=X[:, n:],
         q_d=q_d, qd_d=qd_d, u=u, u_raw=u_raw, V=V.ravel(), Vdot=Vdot.ravel(), integrator=sim.description,
-        compiled=sim.compiled, note=sim.note, reference=system.reference.describe(), candidate=system.candidate.name,
-        stopped=raw.diverged[b], torque_limit=system.torque_limit, certificate=certificate,
-        reference_obj=system.reference, V_slack=slack, gains=x_gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
-    if tr.saturated > 0:
-        reasons.append("torques saturated")
-    elif system.torque_limit is not None:
-        reasons.append("a torque limit is set (saturation between samples would not be seen)")
-    tr.applicable = "; ".join(reasons) or None
+        compiled=sim.compiled, note=sim.note, reference=system.reference, candidate=system.candidate.name,
+        stopped=raw.stops[b], torque_limit=system.torque_limit, certificate=certificate, V_slack=slack,
+        gains=gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
+    tr.applicable = _not_applicable(system, sim, tr)
     return tr
 
 
-def _applicability(system, sim):
+def _not_applicable(system, sim, tr):
+    """Why the certificate does not speak about this run (None when it does)."""
     reasons = []
     if system.mismatch:
-        reasons.append("model mismatch (the plant's parameters differ)")
+        reasons.append("model mismatch (the plant's model differs from the controller's)")
     if sim.rate:
         reasons.append("sampled control (zero-order hold); the certificate is for continuous control")
     elif sim.integrator == "rk4":
         reasons.append("fixed-step RK4 (its error is not controlled; use cvodes for the checks)")
+    for i, (lo, hi) in system.outside_limits(tr.q):
+        reasons.append(f"q{i + 1} leaves its limits [{lo:g}, {hi:g}], the range the D(q) bounds are certified on")
+    if tr.saturated > 0:
+        reasons.append("torques saturated")
+    elif system.torque_limit is not None:
+        reasons.append("a torque limit is set (saturation between samples would not be seen)")
     return "; ".join(reasons) or None
 
 
@@ -95,7 +90,7 @@ def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=N
     duration : float
         Seconds.
     x0 : array, optional
-        (q, qd) at t = 0 (default zero: at rest at the zero configuration).
+        (q, qd) at t = 0 (default: at rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0).
     rate : float, optional
         Control rate in Hz (zero-order hold, RK4).
     certify : bool
@@ -118,17 +113,18 @@ def simulate(loop, *, plant=None, reference=None, duration=10.0, x0=None, rate=N
     system.check_start(start, p)
     raw = sim.run(start, p, duration)
     cert = certificate_for(loop, candidate) if certify else None
-    return _trajectory(system, sim, raw, 0, p, candidate, cert, _applicability(system, sim))
+    return _trajectory(system, sim, raw, 0, p, cert)
 
 
 def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None, duration=10.0, rate=None,
                    integrator=None, step=None, output_step=None, torque_limit=None, candidate=None, compile=True,
                    threads=None):
-    """Many initial states and/or gain sets at once (one CasADi ``map``); a list of :class:`Trajectory`.
+    """Many initial states and/or gain sets at once; a list of :class:`Trajectory`.
 
     ``x0s`` is (B, 2n); ``gain_sets`` a list of B gain dicts as for
     :func:`lyapkit.close_loop`. Either may be None (then the other sets B).
-    The members are integrated by the same compiled code as single runs.
+    The members are integrated together by the same compiled code as single
+    runs (the SIMD kernel for RK4, CasADi ``map`` of CVODES).
     """
     from ..control import close_loop
 
@@ -155,7 +151,6 @@ def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None
     sim = Simulator(system, integrator=integrator, rate=rate, step=step, output_step=output_step, batch=B,
                     compile=compile, threads=threads)
     raw = sim.run(X0, P, duration)
-    app = _applicability(system, sim)
-    return [_trajectory(system, sim, raw, b, P[b], candidate, None, app,
+    return [_trajectory(system, sim, raw, b, P[b], None,
                         None if loops is None else {k: str(G.matrix.tolist()) for k, G in loops[b].gains.items()})
             for b in range(B)]

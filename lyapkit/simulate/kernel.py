@@ -20,7 +20,6 @@ returns None with the reason and the caller falls back to CasADi's code.
 from __future__ import annotations
 
 import ctypes
-import os
 import re
 
 import numpy as np
@@ -189,11 +188,12 @@ def _cpu_tag():
 
 def build_kernel(system, h, rate_mode, substeps=1, enabled=True):
     """(Kernel, note) for the system's RK4 step, or (None, reason)."""
-    from .compile import compile_source
+    from .compile import compile_source, switched_off
     from .run import DIVERGENCE_BOUND
 
-    if not enabled or os.environ.get("LYAPKIT_NO_COMPILE"):
-        return None, "compilation switched off"
+    off = switched_off(enabled)
+    if off:
+        return None, off
     fn = step_function(system, h, rate_mode, substeps)
     try:
         src = kernel_source(fn, 2 * system.n, system.n_p, DIVERGENCE_BOUND)

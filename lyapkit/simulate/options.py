@@ -6,7 +6,6 @@ is one :class:`~lyapkit.errors.InputError` line naming the option.
 
 from __future__ import annotations
 
-import math
 import os
 
 from ..errors import InputError
@@ -56,14 +55,9 @@ def spec_items(text, what):
 
 def float_vector(text, n, what):
     """One value (for every joint) or n values, each a finite real number (safe parser)."""
-    from ..parse import parse_vector
+    from ..parse import parse_reals
 
-    vals = []
-    for v in parse_vector(text, None, what=what):
-        x = complex(v.evalf()) if v.is_number else None
-        if x is None or x.imag != 0 or not math.isfinite(x.real):
-            raise InputError(f"{what}: {v} is not a finite real number")
-        vals.append(x.real)
+    vals = parse_reals(text, what=what)
     if len(vals) == 1:
         vals = vals * n
     if len(vals) != n:
@@ -90,8 +84,6 @@ def parse_trajectory(spec, model):
         if "q" not in vals:
             raise InputError("--trajectory setpoint: give q=... (one value or one per joint)")
         return Reference.setpoint(vals["q"])
-    if any(f < 0 for f in vals.get("freq", [])):
-        raise InputError("--trajectory freq: expected non-negative frequencies")
     return Reference.sine(n, vals.get("amp"), vals.get("freq"), vals.get("offset"))
 
 

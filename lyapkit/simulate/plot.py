@@ -107,7 +107,7 @@ def figure_bytes(path, runs):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best", framealpha=0.8)
     title = " vs ".join(f"{run.controller}" for run in runs)
-    fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference}", fontsize=10)
+    fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference.describe()}", fontsize=10)
     fig.subplots_adjust(left=0.11, right=0.97, top=0.95, bottom=0.06, hspace=0.12)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)

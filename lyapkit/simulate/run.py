@@ -2,7 +2,7 @@
 
 A :class:`Simulator` compiles what it integrates once and runs it for any
 initial state and parameter vector (gains and reference), one at a time or
-as a batch through CasADi ``map``:
+as a batch (the SIMD kernel for RK4, CasADi ``map`` otherwise):
 
 * ``rk4`` with a control rate: zero-order hold. At each sample t_k the law
   is evaluated once and u(t_k) is held over [t_k, t_k + 1/rate) while the
@@ -19,9 +19,10 @@ Fixed-step RK4 runs in the vectorised C kernel of :mod:`.kernel` when a
 compiler is there (the time loop in C, SIMD across batch members); the
 fallback is CasADi's generated code for one output interval per call.
 
-The fallback segment (``output_step`` worth of steps per call) is called
-through CasADi's zero-copy buffers: the arguments and results point straight
-into the trajectory array, so a call costs the C evaluation and ~0.2 us.
+The fallback segment (``output_step`` worth of steps per call, mapped over the
+members with threads) is called through CasADi's zero-copy buffers: the
+arguments and results point straight into the trajectory array, so a call
+costs the C evaluation and ~0.2 us.
 
 Divergence: a state that is not finite or exceeds :data:`DIVERGENCE_BOUND`
 in absolute value stops the run and is reported with the time it happened.
@@ -44,11 +45,16 @@ _CVODES_SEGMENTS = 20
 MAX_OUTPUT_VALUES = 20_000_000  # states kept in memory (160 MB); outputs u, V, ... add about as much again
 
 
-class RawRun:
-    """States on the output grid for a batch: ``t`` (N,), ``x`` (N, B, 2n), and where members diverged."""
+def _in_range(x):
+    """Whether states (..., nx) are within |x_i| <= DIVERGENCE_BOUND (False for NaN), over the last axis."""
+    return np.all(np.abs(x) <= DIVERGENCE_BOUND, axis=-1)
 
-    def __init__(self, t, x, diverged):
-        self.t, self.x, self.diverged = t, x, diverged
+
+class RawRun:
+    """States on the output grid for a batch: ``t`` (N,), ``x`` (N, B, 2n), and where members stopped."""
+
+    def __init__(self, t, x, stops):
+        self.t, self.x, self.stops = t, x, stops
 
 
 class Simulator:
@@ -66,7 +72,9 @@ class Simulator:
     output_step : float, optional
         Output sampling (default: the control period or RK4 step, 1 ms for cvodes).
     batch : int
-        Members integrated together (CasADi ``map``).
+        Members integrated together.
+    substeps : int
+        RK4 steps per control period with a rate (the torque held over all of them).
     compile : bool
         Generate and compile C (cached); the interpreted function otherwise.
     reltol, abstol : float
@@ -113,13 +121,9 @@ class Simulator:
             if self.kernel is not None:
                 self.compiled, self.note = True, knote
             else:
-                single = self._rk4_single()
-                want = compile and not os.environ.get("LYAPKIT_NO_COMPILE")
-                fn = single if self.batch == 1 else self._rk4_batch(single, "openmp" if want else "thread",
-                                                                      self.threads)
-                self.fn, self.compiled, self.note = compiled(fn, openmp=self.batch > 1, enabled=want)
-                if self.batch > 1 and not self.compiled and want:
-                    self.fn = self._rk4_batch(single, "thread", self.threads)
+                self.fn, self.compiled, self.note = compiled(self._rk4_single(), enabled=compile)
+                if self.batch > 1:
+                    self.fn = self._rk4_batch(self.fn)
                 if compile:
                     self.note += f"; {knote}"
         else:
@@ -130,8 +134,6 @@ class Simulator:
             self.dae, self.compiled, self.note = compiled(dae, enabled=compile, fd=True)
             self.reltol, self.abstol = reltol, abstol
             self._integrators = {}
-        if not (math.isfinite(self.dt_out) and self.dt_out > 0):
-            raise InputError("--output-step: expected a positive number of seconds")
 
     @property
     def description(self):
@@ -143,24 +145,23 @@ class Simulator:
         return f"rk4, step {self.h:g} s (continuous control)"
 
     # -- building -------------------------------------------------------------
-    def _rk4_step(self, x, t, p):
-        return self.system.rk4_step(x, t, p, self.h, bool(self.rate), self.substeps)
-
     def _rk4_single(self):
+        """One output interval (``every`` RK4 steps) of one member, as an MX function of (x, t0, p)."""
         import casadi as ca
 
         x0, t0, p = ca.MX.sym("x", self.nx), ca.MX.sym("t0"), ca.MX.sym("p", self.system.n_p)
         x = x0
         for i in range(self.every):
-            x = self._rk4_step(x, t0 + i * self.h, p)
+            x = self.system.rk4_step(x, t0 + i * self.h, p, self.h, bool(self.rate), self.substeps)
         return ca.Function("segment", [x0, t0, p], [x], ["x", "t0", "p"], ["x_next"])
 
-    def _rk4_batch(self, single, parallelization, threads=2):
+    def _rk4_batch(self, single):
+        """``single`` (compiled or not) mapped over the members on threads."""
         import casadi as ca
 
         B = self.batch
         X, t0, P = ca.MX.sym("x", self.nx, B), ca.MX.sym("t0"), ca.MX.sym("p", self.system.n_p, B)
-        mapped = single.map(B, parallelization, threads) if parallelization == "thread" else single.map(B, parallelization)
+        mapped = single.map(B, "thread", self.threads)
         return ca.Function("segment_batch", [X, t0, P], [mapped(X, ca.repmat(t0, 1, B), P)],
                            ["x", "t0", "p"], ["x_next"])
 
@@ -220,28 +221,24 @@ class Simulator:
                              f"{MAX_OUTPUT_VALUES:,} values; give a larger --output-step")
         X = np.full((M + 1, self.batch, self.nx), np.nan)
         X[0] = x0
-        diverged = [None] * self.batch
-        fails = [None] * self.batch
+        stops = [None] * self.batch
         if self.kernel is not None:
             X[:] = self.kernel.run(x0, p, self.h, M, self.every, self.threads)
         elif self.integrator == "rk4":
             self._run_rk4(X, p, M)
         else:
-            fails = self._run_cvodes(X, p, M)
+            stops = self._run_cvodes(X, p, M)
         t = np.arange(M + 1) * self.dt_out
         for b in range(self.batch):
-            bad = ~np.all(np.isfinite(X[:, b]) & (np.abs(X[:, b]) <= DIVERGENCE_BOUND), axis=1)
-            if bad.any():
+            bad = ~_in_range(X[:, b])
+            if stops[b] is None and bad.any():
                 k = int(np.argmax(bad))
                 finite = bool(np.all(np.isfinite(X[k, b])))
-                diverged[b] = {"t": float(t[k]), "t_last_good": float(t[k - 1]) if k else 0.0,
-                               "kind": "bound" if finite else "nonfinite",
-                               "reason": f"|q| or |qd| > {DIVERGENCE_BOUND:g}" if finite else "the state is not finite"}
+                stops[b] = {"t": float(t[k]), "t_last_good": float(t[k - 1]) if k else 0.0,
+                            "kind": "bound" if finite else "nonfinite",
+                            "reason": f"|q| or |qd| > {DIVERGENCE_BOUND:g}" if finite else "the state is not finite"}
                 X[k + 1:, b] = np.nan
-        for b in range(self.batch):
-            if fails[b] is not None:
-                diverged[b] = fails[b]
-        return RawRun(t, X, diverged)
+        return RawRun(t, X, stops)
 
     def _run_rk4(self, X, p, M):
         buf, trigger = self.fn.buffer()
@@ -254,10 +251,8 @@ class Simulator:
             buf.set_arg(0, memoryview(X[k]))
             buf.set_res(0, memoryview(X[k + 1]))
             trigger()
-            if k % check == 0 and not np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND):
-                good = np.all(np.abs(X[k + 1]) <= DIVERGENCE_BOUND, axis=1)
-                if not good.any():
-                    return  # every member diverged; the scan in run() dates it
+            if k % check == 0 and not _in_range(X[k + 1]).any():
+                return  # every member left the range; the scan in run() dates it
 
     def _run_cvodes(self, X, p, M):
         """Fill X by segments; a member that diverges or makes CVODES fail stops alone. Returns failures."""
@@ -275,8 +270,7 @@ class Simulator:
                 for b in idx:
                     fails[b] = self._careful(X, p, b, k, m)
             k += m
-            alive &= np.all(np.isfinite(X[k]) & (np.abs(X[k]) <= DIVERGENCE_BOUND), axis=1)
-            alive &= np.array([f is None for f in fails])
+            alive &= _in_range(X[k]) & np.array([f is None for f in fails])
         return fails
 
     def _careful(self, X, p, b, k, m):
@@ -296,6 +290,6 @@ class Simulator:
                 return {"t": (j + 1) * self.dt_out, "t_last_good": j * self.dt_out, "kind": "integrator",
                         "reason": f"CVODES failed between t = {j * self.dt_out:.6g} and {(j + 1) * self.dt_out:.6g} s "
                                   f"({why})"}
-            if not (np.all(np.isfinite(X[j + 1, b])) and np.all(np.abs(X[j + 1, b]) <= DIVERGENCE_BOUND)):
+            if not _in_range(X[j + 1, b]):
                 return None
         return None

@@ -15,7 +15,6 @@ member of a batch.
 
 Functions (all CasADi SX, inputs ``t`` (1), ``x = (q, qd)`` (2n), ``p``):
 
-* ``ctrl(t, x, p) -> (u, u_raw)``: the law, after and before saturation;
 * ``plant(x, u) -> xdot``: D qdd = u - C qd - B qd - g solved by an LDL^T
   factorisation inside the function (D is symmetric positive definite; no
   symbolic inverse);
@@ -30,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -73,11 +73,13 @@ class Reference:
         from .run import DIVERGENCE_BOUND
 
         for o, a, f in zip(self.offset, self.amp, self.freq):
+            if f < 0:
+                raise InputError("--trajectory freq: expected non-negative frequencies")
             w = 2 * math.pi * f
             vals = (abs(o) + abs(a), abs(a) * w, abs(a) * w * w)
-            if f < 0 or not all(math.isfinite(v) for v in vals) or max(vals[:2]) > DIVERGENCE_BOUND / 10:
-                raise InputError(f"--trajectory: q_d or its rate would exceed {DIVERGENCE_BOUND / 10:g} "
-                                 "(or a frequency is negative); give a smaller amplitude, frequency or offset")
+            if not all(math.isfinite(v) for v in vals) or max(vals[:2]) > DIVERGENCE_BOUND / 10:
+                raise InputError(f"--trajectory: q_d or its rate would exceed {DIVERGENCE_BOUND / 10:g}; "
+                                 "give a smaller amplitude, frequency or offset")
         return self
 
     def values(self):
@@ -114,8 +116,10 @@ def _ldl_solve(D, b):
     L = [[None] * n for _ in range(n)]
     d = [None] * n
     for j in range(n):
-        d[j] = D[j][j] - sum((L[j][k] * L[j][k] * d[k] for k in range(1, j)), L[j][0] * L[j][0] * d[0]) \
-            if j else D[0][0]
+        acc = D[j][j]
+        for k in range(j):
+            acc = acc - L[j][k] * L[j][k] * d[k]
+        d[j] = acc
         for i in range(j + 1, n):
             acc = D[i][j]
             for k in range(j):
@@ -257,7 +261,6 @@ class ClosedLoopSystem:
         self.plant_fn = ca.Function("plant", [x, uu], [ca.cse(plant_rhs)], ["x", "u"], ["xdot"])
         xdot = ca.substitute(plant_rhs, uu, u)
         self.ode = ca.Function("ode", [t, x, p], [ca.cse(xdot)], ["t", "x", "p"], ["xdot"])
-        self.ctrl = ca.Function("ctrl", [t, x, p], ca.cse([u, u_raw]), ["t", "x", "p"], ["u", "u_raw"])
         # the law and the plant at the same state share sin(q), cos(q): the first RK4 stage of a sample
         self.sample = ca.Function("sample", [t, x, p], ca.cse([u, xdot]), ["t", "x", "p"], ["u", "xdot"])
         Vv = evaluate(self.candidate.V, SXValues(n, {**truth, **signals, **gains}))[0][0]
@@ -327,7 +330,7 @@ class ClosedLoopSystem:
                 out.append((i, lim))
         return out
 
-    @property
+    @cached_property
     def mismatch(self):
         """Whether the plant's model differs from the controller's (exact comparison of the polynomials)."""
         if self.plant is self.model:

@@ -100,14 +100,13 @@ class Trajectory:
     integrator: str = ""
     compiled: bool = False
     note: str = ""
-    reference: str = ""
+    reference: object = None
     candidate: str = ""
     stopped: dict | None = None
     torque_limit: tuple | None = None
     certificate: dict | None = None
     applicable: str | None = None
     gains: dict = field(default_factory=dict)
-    reference_obj: object = None
     V_slack: np.ndarray | None = None
 
     @property
@@ -174,9 +173,11 @@ class Trajectory:
         rate = cert.get("rate")
         env = check_envelope(t, V, rate, slack) if rate is not None and V[0] > 0 else None
         enforced = self.applicable is None and bool(cert.get("certified"))
+        diverged = self.diverged
         out = {
             "controller": self.controller, "robot": self.robot, "duration": self.duration,
-            "reference": self.reference, "candidate": self.candidate,
+            "reference": self.reference.describe() if self.reference is not None else "",
+            "candidate": self.candidate,
             "rms_error": float(np.sqrt(np.mean(en ** 2))), "max_error": float(en.max()),
             "final_error": float(en[-1]),
             "rms_error_per_joint": [float(v) for v in np.sqrt(np.mean(e ** 2, axis=0))],
@@ -190,17 +191,16 @@ class Trajectory:
             "certified": None if self.certificate is None else bool(cert.get("certified")), "rate": rate,
             "checks_enforced": bool(enforced),
             "not_applicable": self.applicable,
-            "diverged": self.diverged is not None,
-            "diverged_at": None if self.diverged is None else self.diverged["t"],
+            "diverged": diverged is not None,
+            "diverged_at": None if diverged is None else diverged["t"],
             "stopped_at": None if self.stopped is None else self.stopped["t"],
             "stop_reason": None if self.stopped is None else self.stopped["reason"],
             "integrator": self.integrator, "compiled": self.compiled, "compilation": self.note,
             "samples": int(ok.sum()),
         }
         verdict = HOLDS
-        if self.diverged is not None:
-            verdict = FAILS
-        elif enforced and (mono["verdict"] == FAILS or (env is not None and env["verdict"] == FAILS)):
+        if diverged is not None or (enforced and (mono["verdict"] == FAILS
+                                                  or (env is not None and env["verdict"] == FAILS))):
             verdict = FAILS
         elif self.stopped is not None:
             verdict = INCONCLUSIVE  # cut short: a CVODES failure, or a certified loop leaving the range

@@ -7,12 +7,10 @@ powers, and a fixed set of functions (sin, cos, tan, exp, log, sqrt, Abs,
 tanh, sinh, cosh, asin, acos, atan, atan2). Anything else is a clear error
 naming it (DESIGN.md decision 7).
 
-:func:`closed_loop_rhs` builds the closed-loop right-hand side
-x' = f(t, x) with x = (q, qd) from a :class:`~lyapkit.control.ClosedLoop`
-with numeric gains: the control law is evaluated from the controller's matrix
-expression (the same data the derivation checks) with the robot's D, C, B, g,
-and the forward dynamics solve D qdd = u - C qd - B qd - g numerically inside
-the function (``casadi.solve``), never through a symbolic inverse.
+:class:`PolySX` evaluates the model's exact polynomials as SX, the form the
+compiled closed loop (:mod:`.system`) is built from. :func:`sympy_law` and
+:func:`closed_loop_rhs` give the same closed loop through the sympy matrices
+the report shows, the reference the compiled functions are tested against.
 """
 
 from __future__ import annotations
@@ -22,6 +20,7 @@ from fractions import Fraction
 import sympy as sp
 
 from ..errors import InputError
+from ..lyapunov.analysis import _Values
 
 __all__ = ["to_casadi", "PolySX", "SXValues", "closed_loop_rhs", "sine_trajectory", "sympy_law"]
 
@@ -134,8 +133,10 @@ class PolySX:
             else:
                 leaves.append(None)
         self._leaves = leaves
+        # the ring orders its generators s_i, c_i / p_i first (the configuration), then qd_i, qdd_i, parameters
         self._nconf = sum(1 for nm in names if nm[0] in "scp" and nm[1:].isdigit())
-        self._memo = {(0,) * len(names): ca.SX(1)}
+        self._one = (0,) * len(names)
+        self._memo = {self._one: ca.SX(1)}
 
     def _mono(self, exps):
         if exps in self._memo:
@@ -160,35 +161,24 @@ class PolySX:
             poly = self.ring.subs_params(poly, self.values)
         groups = {}
         nc = self._nconf
-        width = len(self._leaves)
+        pad_conf, pad_vel = (0,) * (len(self._one) - nc), (0,) * nc
         for monom, coeff in zip(poly.monoms(), poly.coeffs()):
-            conf = tuple(monom[:nc]) + (0,) * (width - nc)
-            vel = (0,) * nc + tuple(monom[nc:])
+            conf, vel = tuple(monom[:nc]) + pad_conf, pad_vel + tuple(monom[nc:])
             groups.setdefault(vel, []).append((conf, float(Fraction(int(coeff.p), int(coeff.q)))))
         total = ca.SX(0)
         for vel, terms in groups.items():
             part = ca.SX(0)
             for conf, c in terms:
-                m = self._mono(conf)
-                part = part + (c if conf == (0,) * width else c * m)
-            total = total + (part if vel == (0,) * width else self._mono(vel) * part)
+                part = part + (c if conf == self._one else c * self._mono(conf))
+            total = total + (part if vel == self._one else self._mono(vel) * part)
         return total
 
 
-class SXValues:
+class SXValues(_Values):
     """A backend for :func:`lyapkit.derivation.backends.evaluate` holding CasADi SX matrices."""
 
-    def __init__(self, n, mats):
-        self.n = n
-        self._mats = mats
-
     def const(self, x):
-        return float(x)
-
-    def base(self, name):
-        if name not in self._mats:
-            raise InputError(f"simulation: no value for '{name}' in the control law or Lyapunov candidate")
-        return self._mats[name]
+        return float(x)  # rational coefficients become floats next to SX values
 
 
 def sine_trajectory(n, amp=None, freq=None, offset=None):
@@ -208,7 +198,6 @@ def sympy_law(loop, traj):
     the sympy matrices the report shows, not through the polynomials).
     """
     from ..derivation.backends import evaluate
-    from ..lyapunov.analysis import _Values
 
     robot = loop.robot
     t, q_d, qdot_d, qddot_d = traj
