@@ -95,26 +95,33 @@ def _at_ones(expr):
     return {"at": {str(k): 1 for k in pt}, "value": str(expr.subs(pt))}
 
 
-def _matrix_conditions(name, M, robot, diagonal):
-    """Conditions for M > 0: exact LDL^T (numbers) or per-joint minors (decoupled symbols)."""
+def _decided(name, M):
+    """M > 0 decided exactly where it can be: not symmetric fails; numbers by LDL^T. None when symbolic."""
     from ..certify.exact import ldl
 
-    n2 = M.shape[0]
     if M != M.T:
-        i, j = next((i, j) for i in range(n2) for j in range(n2) if M[i, j] != M[j, i])
-        return [CheckResult(f"{name} > 0", FAILS, f"{name} is not symmetric (entry ({i + 1}, {j + 1}) = {M[i, j]}, "
-                            f"entry ({j + 1}, {i + 1}) = {M[j, i]}): the gains do not have the structure the "
-                            "quadratic form needs", "exact identity",
-                            counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]), "transposed": str(M[j, i])})]
-    if not M.free_symbols:
-        res = ldl(M)
-        if res.positive_definite:
-            return [CheckResult(f"{name} > 0", HOLDS, f"exact LDL^T, pivots {[str(p) for p in res.pivots]}",
-                                "exact LDL^T")]
-        k = res.failing_index
-        return [CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0; "
-                            f"z = {[str(x) for x in res.witness]} gives z^T {name} z <= 0", "exact LDL^T",
-                            counterexample={"z": [str(x) for x in res.witness]})]
+        i, j = next((i, j) for i in range(M.rows) for j in range(M.cols) if M[i, j] != M[j, i])
+        return CheckResult(f"{name} > 0", FAILS, f"{name} is not symmetric (entry ({i + 1}, {j + 1}) = {M[i, j]}, "
+                           f"entry ({j + 1}, {i + 1}) = {M[j, i]}): the gains do not have the structure the "
+                           "quadratic form needs", "exact identity",
+                           counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]), "transposed": str(M[j, i])})
+    if M.free_symbols:
+        return None
+    res = ldl(M)
+    if res.positive_definite:
+        return CheckResult(f"{name} > 0", HOLDS, f"exact LDL^T, pivots {[str(p) for p in res.pivots]}", "exact LDL^T")
+    k = res.failing_index
+    return CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0; "
+                       f"z = {[str(x) for x in res.witness]} gives z^T {name} z <= 0", "exact LDL^T",
+                       counterexample={"z": [str(x) for x in res.witness]})
+
+
+def _matrix_conditions(name, M, robot, diagonal):
+    """Conditions for M > 0: exact LDL^T (numbers) or per-joint minors (decoupled symbols)."""
+    n2 = M.shape[0]
+    decided = _decided(name, M)
+    if decided is not None:
+        return [decided]
     if not diagonal:
         return [CheckResult(f"{name} > 0", INCONCLUSIVE,
                             f"{name} couples the joints symbolically; give numeric gains to decide it exactly",
@@ -140,25 +147,12 @@ def _matrix_conditions(name, M, robot, diagonal):
 
 def _gain_condition(name, M, assumed_commuting=False):
     """M > 0 for a gain (product): exact LDL^T for numbers, entry signs for diagonal symbols."""
-    from ..certify.exact import ldl
-
-    if M != M.T:
-        if assumed_commuting:
-            return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic gains assumed to commute (then the product "
-                               "is symmetric); its definiteness is not decided symbolically", "assumed")
-        i, j = next((i, j) for i in range(M.rows) for j in range(M.cols) if M[i, j] != M[j, i])
-        return CheckResult(f"{name} > 0", FAILS, f"not symmetric (entry ({i + 1}, {j + 1}) "
-                           f"is {M[i, j]}, entry ({j + 1}, {i + 1}) is {M[j, i]})", "exact identity",
-                           counterexample={"entry": (i + 1, j + 1), "value": str(M[i, j]),
-                                           "transposed": str(M[j, i])})
-    if not M.free_symbols:
-        res = ldl(M)
-        if res.positive_definite:
-            return CheckResult(f"{name} > 0", HOLDS, f"exact LDL^T, pivots {[str(p) for p in res.pivots]}",
-                               "exact LDL^T")
-        k = res.failing_index
-        return CheckResult(f"{name} > 0", FAILS, f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0", "exact LDL^T",
-                           counterexample={"z": [str(x) for x in res.witness]})
+    if M != M.T and assumed_commuting:
+        return CheckResult(f"{name} > 0", INCONCLUSIVE, "symbolic gains assumed to commute (then the product "
+                           "is symmetric); its definiteness is not decided symbolically", "assumed")
+    decided = _decided(name, M)
+    if decided is not None:
+        return decided
     if M.is_diagonal():
         signs = [sp.sympify(x) for x in M.diagonal()]  # safe: sympy matrix entries
         if all(x.is_positive for x in signs):
