@@ -24,7 +24,12 @@ import sympy as sp
 
 from .errors import ModelError
 
-__all__ = ["TrigRing", "to_fmpq"]
+__all__ = ["TrigRing", "to_fmpq", "to_fraction"]
+
+
+def to_fraction(x) -> Fraction:
+    """An exact ``fmpq`` or sympy Rational as a ``fractions.Fraction``."""
+    return Fraction(int(x.p), int(x.q))
 
 
 def to_fmpq(x) -> flint.fmpq:

@@ -28,6 +28,7 @@ from fractions import Fraction
 import numpy as np
 import sympy as sp
 
+from .algebra import to_fraction
 from .certify.exact import ldl
 from .errors import InputError
 from .verdict import FAILS, HOLDS, CheckResult
@@ -97,7 +98,7 @@ def _find_nonzero(robot, polys, rng, tries=20, with_qdd=False):
             v = R.evaluate(p, pts, qd, qdd, robot.params)
             if v != 0:
                 ce = {"q": [round(a, 6) for a in angles], "qd": [str(x) for x in qd], "entry": idx,
-                      "value": float(Fraction(int(v.p), int(v.q)))}
+                      "value": float(to_fraction(v))}
                 if qdd is not None:
                     ce["qdd"] = [str(x) for x in qdd]
                 return ce
@@ -142,7 +143,7 @@ def check_positive_definite(robot, samples=64, seed=0, D=None) -> CheckResult:
                                f"pivot {k + 1} of LDL^T is {float(res.pivots[k]):.6g} <= 0 at q = "
                                f"{[round(a, 6) for a in angles]} (z = {z} gives z^T D z <= 0)",
                                "exact LDL^T", counterexample={"q": angles, "z": z, "pivot": str(res.pivots[k])})
-        ev = np.linalg.eigvalsh(np.array([[float(Fraction(int(x.p), int(x.q))) for x in row] for row in M]))
+        ev = np.linalg.eigvalsh(np.array([[float(to_fraction(x)) for x in row] for row in M]))
         lo, hi = min(lo, ev[0]), max(hi, ev[-1])
     where = " at the default parameter values" if robot.param_symbols else ""
     return CheckResult("D positive definite (sampled q)", HOLDS,

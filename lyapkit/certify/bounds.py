@@ -30,6 +30,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from ..algebra import to_fraction
 from ..errors import ModelError
 from .exact import ldl
 
@@ -49,7 +50,7 @@ def _abs_bound(robot, p, xmax):
     names = robot.ring.ctx.names()
     total = Fraction(0)
     for monom, coeff in zip(p.monoms(), p.coeffs()):
-        term = abs(Fraction(int(coeff.p), int(coeff.q)))
+        term = abs(to_fraction(coeff))
         for nm, e in zip(names, monom):
             if e and nm[0] == "p" and nm[1:].isdigit():
                 term *= xmax[int(nm[1:]) - 1] ** int(e)
@@ -219,13 +220,13 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=10.0):
         # the exact centre differs from the float centre: widen the box to keep covering it
         h = {k: half[k] + abs(actual[k] - center[k]) + 1e-12 for k in dims}
         D0 = [[R.evaluate(Dp[i][j], pts, None, None, robot.params) for j in range(n)] for i in range(n)]
-        D0 = [[Fraction(int(x.p), int(x.q)) for x in row] for row in D0]
+        D0 = [[to_fraction(x) for x in row] for row in D0]
         lo, hi, ev = _exact_eig_bounds(D0)
         hf = {k: Fraction(h[k]) for k in dims}
         Gs = []
         for k in dims:
             G = [[R.evaluate(grad[k][i][j], pts, None, None, robot.params) for j in range(n)] for i in range(n)]
-            Gs.append([[Fraction(int(x.p), int(x.q)) for x in row] for row in G])
+            Gs.append([[to_fraction(x) for x in row] for row in G])
         rem_m = [[Fraction(0)] * n for _ in range(n)]
         for (k, m), M in hess.items():
             w = hf[k] * hf[m] * (Fraction(1, 2) if k == m else 1)
@@ -253,7 +254,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=10.0):
     # (Weyl); and lambda_max(D) <= min(trace D, max row sum of |D_ij|), each bounded over the torus by
     # the sum of absolute coefficients.
     Jd = [_numeric_polys(robot, [p])[0] for p in robot.J_poly]
-    lo_struct = min((Fraction(int(p.leading_coefficient().p), int(p.leading_coefficient().q))
+    lo_struct = min((to_fraction(p.leading_coefficient())
                      if not p.is_zero() else Fraction(0)) for p in Jd)
     trace = Dp[0][0]
     for i in range(1, n):
@@ -273,7 +274,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=3000, time_budget=10.0):
     rng = random.Random(0)
     for _ in range(min(200, max_boxes)):
         pts, _ = _point(robot, {k: rng.uniform(a, b) for k, (a, b) in ranges.items()})
-        ev = np.linalg.eigvalsh(np.array([[float(Fraction(int(x.p), int(x.q))) for x in
+        ev = np.linalg.eigvalsh(np.array([[float(to_fraction(x)) for x in
                                            (R.evaluate(Dp[i][j], pts, None, None, robot.params) for j in range(n))]
                                           for i in range(n)]))
         seen[0], seen[1] = min(seen[0], ev[0]), max(seen[1], ev[-1])

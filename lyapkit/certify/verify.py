@@ -31,6 +31,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from ..algebra import to_fraction
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .certificate import Certificate
@@ -76,7 +77,7 @@ def _num(M, robot):
     M = sp.Matrix(M).subs(robot.params)
     if M.free_symbols:
         raise InputError(f"verify: the matrix still has symbols {sorted(map(str, M.free_symbols))}")
-    return [[Fraction(int(x.p), int(x.q)) for x in row] for row in M.tolist()]
+    return [[to_fraction(x) for x in row] for row in M.tolist()]
 
 
 def _upper_eig(P):
@@ -137,8 +138,7 @@ def verify(loop, candidate=None, *, max_boxes=3000, solver="numpy") -> dict:
         if q_claim.verdict == FAILS and counterexample is None:
             counterexample = {"z": q_claim.data.get("witness"), "meaning": "z^T Q z <= 0: Vdot >= 0 there"}
         if d_min > 0:
-            L = [[Fraction(int(x.p), int(x.q)) for x in row] for row in loop.gains["Lambda"].matrix.tolist()]
-            K = [[Fraction(int(x.p), int(x.q)) for x in row] for row in loop.gains["K_d"].matrix.tolist()]
+            L, K = _num(loop.gains["Lambda"].matrix, robot), _num(loop.gains["K_d"].matrix, robot)
             n = robot.n
 
             def P(d):

@@ -25,6 +25,7 @@ from fractions import Fraction
 
 import sympy as sp
 
+from ..algebra import to_fraction
 from .symbols import DEFINITIONS
 
 __all__ = ["evaluate", "SymbolicBackend", "ProbeBackend", "RobotBackend", "gain_commutes_by_structure"]
@@ -491,5 +492,5 @@ class RobotBackend:
                      for p in pts]
                 point = {"q": q, "qd": [str(a) for a in qd], "qdd": [str(a) for a in qdd],
                          "other": {str(s): str(vals[s]) for s in R.extra if s not in self.robot.q}}
-                return {"instance": self.describe(), "value": float(Fraction(int(v.p), int(v.q))), "point": point}
+                return {"instance": self.describe(), "value": float(to_fraction(v)), "point": point}
         return {"instance": self.describe()}

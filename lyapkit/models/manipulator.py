@@ -16,6 +16,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
+from ..algebra import to_fraction
 from ..errors import InputError
 
 __all__ = ["Manipulator"]
@@ -200,7 +201,7 @@ class Manipulator:
         vals = self.params
         out = [[R.evaluate(p, pts, qd, qdd, vals) for p in row] for row in polys]
         if as_float:
-            return np.array([[float(Fraction(int(x.p), int(x.q))) for x in row] for row in out])
+            return np.array([[float(to_fraction(x)) for x in row] for row in out])
         return out
 
     def evaluate(self, q, qd=None, qdd=None) -> dict:

@@ -15,10 +15,9 @@ the report shows, the reference the compiled functions are tested against.
 
 from __future__ import annotations
 
-from fractions import Fraction
-
 import sympy as sp
 
+from ..algebra import to_fraction
 from ..errors import InputError
 from ..lyapunov.analysis import _Values
 
@@ -164,7 +163,7 @@ class PolySX:
         pad_conf, pad_vel = (0,) * (len(self._one) - nc), (0,) * nc
         for monom, coeff in zip(poly.monoms(), poly.coeffs()):
             conf, vel = tuple(monom[:nc]) + pad_conf, pad_vel + tuple(monom[nc:])
-            groups.setdefault(vel, []).append((conf, float(Fraction(int(coeff.p), int(coeff.q)))))
+            groups.setdefault(vel, []).append((conf, float(to_fraction(coeff))))
         total = ca.SX(0)
         for vel, terms in groups.items():
             part = ca.SX(0)
