@@ -53,13 +53,10 @@ class ClosedLoop:
         return [sp.Symbol(f"{gain_symbol_name(b).lower()}_c{k}", real=True) for k in range(self.n)]
 
     def _commute_pairs(self):
-        pairs = []
-        for cand in self.controller.candidates.values():
-            for st in cand.steps:
-                for u in st.uses:
-                    if u.startswith("commute:"):
-                        pairs.append(tuple(u[8:].split(",")))
-        return pairs
+        from ..derivation.backends import _commuting_pairs
+
+        return [pair for cand in self.controller.candidates.values() for st in cand.steps
+                for pair in _commuting_pairs(st.uses)]
 
     def gain_symbols(self):
         """Every symbol the gains (and commuting instantiations) may use."""
@@ -72,11 +69,10 @@ class ClosedLoop:
 
     def gain_matrices(self, uses=()):
         """Gain name -> matrix, honouring a cited commutation of symbolic gains."""
+        from ..derivation.backends import _commuting_pairs
+
         mats = {name: G.matrix for name, G in self.gains.items()}
-        for u in uses:
-            if not u.startswith("commute:"):
-                continue
-            a, b = u[8:].split(",")
+        for a, b in _commuting_pairs(uses):
             Ga, Gb = self.gains.get(a), self.gains.get(b)
             if Ga is None or Gb is None or commute(Ga, Gb) is not None:
                 continue  # decided by structure or numbers: use the gains as they are
