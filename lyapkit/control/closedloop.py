@@ -28,11 +28,15 @@ class ClosedLoop:
         A hand-derived Coriolis matrix to use instead of the Christoffel one.
     """
 
-    def __init__(self, robot, controller: Controller, gains: dict, setpoint: bool, C=None):
+    def __init__(self, robot, controller: Controller, gains: dict, setpoint: bool, C=None, *, task=None,
+                 environment=None, target=None):
         self.robot = robot
         self.controller = controller
         self.gains = dict(gains)
         self.setpoint = setpoint
+        self.task = task  # TaskSpace of a task-space controller
+        self.environment = environment  # Environment or None (derive: symbolic K_e, x_e; free space in numbers)
+        self.target = target  # exact set point: x_d (m x 1) or q_d (n x 1) sympy Matrix, or None (symbols)
         self.C_user = C
         self.C_poly = None
         if C is not None:
@@ -47,6 +51,38 @@ class ClosedLoop:
 
     def __repr__(self):
         return f"ClosedLoop({self.controller.name!r}, {self.robot.name!r}, setpoint={self.setpoint})"
+
+    @property
+    def m(self):
+        """The task-space dimension (None for a joint-space controller)."""
+        return None if self.task is None else self.task.m
+
+    def task_values(self) -> dict:
+        """x_d, K_e, B_e, x_e as exact sympy matrices: numbers where given, symbols otherwise.
+
+        Without an environment the robot moves in free space when the loop
+        is numeric (K_e = B_e = 0) and touches a symbolic spring otherwise
+        (K_e, B_e symmetric symbols, x_e symbols), so that derive shows the
+        argument in contact. Interval stiffnesses stay symbols (k_e).
+        """
+        m = self.task.m
+        if self.target is not None and self.controller.target == "x":
+            x_d = sp.Matrix(self.target)
+        else:
+            x_d = sp.Matrix(m, 1, lambda i, _: sp.Symbol(f"x_d{i + 1}", real=True))
+        env = self.environment
+        if env is not None:
+            return {"x_d": x_d, "K_e": sp.Matrix(env.K), "B_e": sp.Matrix(env.B), "x_e": sp.Matrix(env.x_e)}
+        if self.symbolic_gains():
+            def sym(nm):
+                return sp.Matrix(m, m, lambda i, j: sp.Symbol(f"{nm}{min(i, j) + 1}{max(i, j) + 1}", real=True))
+
+            return {"x_d": x_d, "K_e": sym("ke"), "B_e": sym("be"),
+                    "x_e": sp.Matrix(m, 1, lambda i, _: sp.Symbol(f"x_e{i + 1}", real=True))}
+        return {"x_d": x_d, "K_e": sp.zeros(m), "B_e": sp.zeros(m), "x_e": sp.zeros(m, 1)}
+
+    def symbolic_gains(self) -> bool:
+        return any(not G.numeric for G in self.gains.values())
 
     def require_numeric(self, purpose, hint=""):
         """Raise ``InputError(field=("gain", name))`` unless every gain is a number (``purpose``: what needs them)."""
@@ -142,7 +178,8 @@ class ClosedLoop:
         return {name: G.structure for name, G in self.gains.items()}
 
 
-def close_loop(robot, controller, gains=None, *, structures=None, trajectory=None, C=None) -> ClosedLoop:
+def close_loop(robot, controller, gains=None, *, structures=None, trajectory=None, C=None, task=None,
+               environment=None, target=None) -> ClosedLoop:
     """Close a controller around a robot.
 
     Parameters
@@ -159,6 +196,16 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         Default: setpoint for pd/pd-gravity, tracking otherwise.
     C : sympy.Matrix, optional
         A hand-derived Coriolis matrix to audit.
+    task : TaskSpace or str, optional
+        The task space of a task-space controller (default: the tool point's
+        non-constant coordinates, :func:`lyapkit.kinematics.task_space`); a
+        string such as ``"x,y"`` names the coordinates.
+    environment : Environment or str, optional
+        The contact (``"wall:normal=0,1,offset=0.4,k=1e4"``, see
+        :func:`lyapkit.control.environment.parse_environment`).
+    target : sequence or str, optional
+        The set point x_d (task space) or q_d (joint space) of a controller
+        whose analysis depends on it; exact numbers.
 
     Examples
     --------
@@ -169,6 +216,8 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
     """
     ctrl = controller if isinstance(controller, Controller) else get_controller(controller)
     n = robot.n
+    task, environment, target = _task_inputs(robot, ctrl, task, environment, target)
+    sizes = {g: (task.m if g in ctrl.task_gains else n) for g in ctrl.gains}
     by_short = {gain_symbol_name(g): g for g in ctrl.gains}
     given = {}
     for key, val in (gains or {}).items():
@@ -179,11 +228,14 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
         if name in given:
             raise InputError(field=("gain", key), detail=f"given twice (as {gain_symbol_name(name)})")
         if isinstance(val, Gain):
+            if val.matrix.shape != (sizes[name], sizes[name]):
+                raise InputError(field=("gain", key), detail=f"expected {sizes[name]}x{sizes[name]}, got "
+                                 f"{val.matrix.shape[0]}x{val.matrix.shape[1]}")
             given[name] = val
         elif isinstance(val, str):
-            given[name] = parse_gain(name, val, n)
+            given[name] = parse_gain(name, val, sizes[name])
         else:
-            given[name] = gain_from_value(name, val, n)
+            given[name] = gain_from_value(name, val, sizes[name])
     structs = dict(ctrl.default_structures)
     for key, s in (structures or {}).items():
         name = key if key in ctrl.gains else by_short.get(key)
@@ -195,7 +247,7 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
             raise InputError(field=("structure", key), detail="the gain is given numerically; its structure is "
                              "read off the numbers")
         structs[name] = s
-    all_gains = {g: given.get(g) or symbolic_gain(g, n, structs[g]) for g in ctrl.gains}
+    all_gains = {g: given.get(g) or symbolic_gain(g, sizes[g], structs[g]) for g in ctrl.gains}
     if trajectory is None:
         setpoint = ctrl.setpoint_only
     elif trajectory in ("setpoint", "tracking"):
@@ -205,4 +257,51 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
                              "analysis needs a constant q_d (trajectory='setpoint')")
     else:
         raise InputError(field=("trajectory", None), detail=f"expected 'setpoint' or 'tracking', got '{trajectory}'")
-    return ClosedLoop(robot, ctrl, all_gains, setpoint, C=C)
+    return ClosedLoop(robot, ctrl, all_gains, setpoint, C=C, task=task, environment=environment, target=target)
+
+
+def _task_inputs(robot, ctrl, task, environment, target):
+    """The task space, environment and set point of a loop, checked against the controller."""
+    if not ctrl.task_space:
+        if task is not None or environment is not None:
+            what = "task" if task is not None else "environment"
+            raise InputError(field=(what, None), detail=f"{ctrl.name} is a joint-space controller without "
+                             "contact; a task space and an environment belong to the interaction controllers")
+    else:
+        from ..kinematics import TaskSpace, task_space
+        from .environment import Environment, parse_environment
+
+        if not isinstance(task, TaskSpace):
+            task = task_space(robot, task)
+        if environment is not None and not isinstance(environment, Environment):
+            environment = parse_environment(environment, task.m, task.coords)
+        if environment is not None and environment.K.shape[0] != task.m:
+            raise InputError(field=("environment", None), detail=f"has {environment.K.shape[0]} coordinates, the "
+                             f"task {task.m} ({', '.join(task.coords)})")
+    if target is not None:
+        if ctrl.target is None:
+            raise InputError(field=("target", None), detail=f"{ctrl.name} takes no set point (its analysis does "
+                             "not depend on it)")
+        k = task.m if ctrl.target == "x" else robot.n
+        target = _exact_vector(target, k, ctrl.target)
+    return task, environment, target
+
+
+def _exact_vector(value, k, name):
+    """k exact rationals (text for the safe parser, or Python/numpy/sympy numbers) as a k x 1 sympy Matrix."""
+    from ..parse import parse_vector
+    from .gains import _exact_number
+
+    try:
+        if isinstance(value, str):
+            vals = parse_vector(value, k, what=f"{name}_d")
+        else:
+            vals = [v[0] if isinstance(v, (list, tuple)) else v
+                    for v in (value.tolist() if hasattr(value, "tolist") else list(value))]
+            vals = [_exact_number(v, f"{name}_d") for v in vals]
+    except InputError as exc:
+        raise InputError(field=("target", None), detail=exc.detail or str(exc)) from None
+    if len(vals) != k or not all(getattr(v, "is_Rational", False) for v in vals):
+        raise InputError(field=("target", None), detail=f"expected {k} exact numbers for {name}_d, got "
+                         f"{', '.join(map(str, vals))}")
+    return sp.Matrix(vals)

@@ -7,6 +7,10 @@ structures, the closed-loop derivation, its Lyapunov candidates with their
 derivations, and the hooks through which the generic drivers ask it for what
 only it knows:
 
+``task_gains``, ``external``, ``target``
+    a task-space controller names its m x m gains, the force term on the
+    plant (``J^T F_e`` in contact) and its set point (``"x"``: x_d in task
+    space; ``"q"``: q_d in joint space);
 ``analysis_forms(tools)``
     the quadratic forms on the robot (Q, and V's matrix), with the
     conditions they need; default: Q of the candidate, Q > 0 when the
@@ -16,6 +20,14 @@ only it knows:
 ``certificate_claims(tools)``
     the claims of its certificate beyond the generic ones (bounds of D(q),
     margins, rates; :class:`lyapkit.certify.verify.CertifyTools`);
+``derivations(tools)``
+    further checked derivations beyond the closed loop and Vdot (e.g. the
+    steady state in contact), as :class:`lyapkit.derivation.steps.Derivation`
+    objects already checked;
+``invariant_set(tools)``
+    the LaSalle step of a set-point loop whose invariant set is not
+    {e = 0}: ``(CheckResult, statement)`` (default: the closed loop with
+    qdot = 0 reduced to K_p e = 0);
 ``simulation_inputs``
     extra constant matrices the compiled V(t) needs, as ``((name, rows,
     cols), ...)`` in units of n, with ``simulation_values(loop, tools)``
@@ -47,9 +59,10 @@ I_n = sp.Identity(n)
 Z_n = sp.ZeroMatrix(n, n)
 
 
-def plant(law):
-    """The plant residual D qddot + C qdot + B qdot + g - u with u = law."""
-    return D * qddot + C * qdot + B * qdot + g - law
+def plant(law, external=None):
+    """The plant residual D qddot + C qdot + B qdot + g (+ external, e.g. J^T F_e) - u with u = law."""
+    lhs = D * qddot + C * qdot + B * qdot + g
+    return (lhs if external is None else lhs + external) - law
 
 
 def kp_positive(t):
@@ -101,6 +114,16 @@ class Controller:
     certificate_claims: Callable | None = None
     simulation_inputs: tuple = ()
     simulation_values: Callable | None = None
+    task_gains: tuple = ()
+    external: object = None
+    derivations: Callable | None = None
+    target: str | None = None
+    invariant_set: Callable | None = None
+
+    @property
+    def task_space(self) -> bool:
+        """Whether the law works in a task space x = f(q) (needs a :class:`lyapkit.kinematics.TaskSpace`)."""
+        return bool(self.task_gains) or self.external is not None
 
     def candidate(self, name=None) -> Candidate:
         key = name or self.default_candidate
@@ -110,11 +133,11 @@ class Controller:
         return self.candidates[key]
 
     def closed_loop_derivation(self) -> Derivation:
-        return Derivation(f"Closed loop of {self.title}", self.closed_loop, self.law)
+        return Derivation(f"Closed loop of {self.title}", self.closed_loop, self.law, external=self.external)
 
     def lyapunov_derivation(self, candidate=None) -> Derivation:
         c = self.candidate(candidate)
-        return Derivation(f"Lyapunov analysis: {c.description or c.name}", c.steps, self.law)
+        return Derivation(f"Lyapunov analysis: {c.description or c.name}", c.steps, self.law, external=self.external)
 
 
 #: controller name -> module in lyapkit.control.laws defining ``controller()``

@@ -26,7 +26,7 @@ import sympy as sp
 
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .backends import ProbeBackend, SymbolicBackend, evaluate
-from .symbols import B, C, D, g, qddot, qdot
+from .symbols import B, C, D, g, qddot, qdot, uses_task
 
 __all__ = ["Step", "Derivation", "check_derivation", "generic_backend", "ASSUMPTIONS", "describe_assumption"]
 
@@ -41,6 +41,9 @@ ASSUMPTIONS = {
     "gravity": "g = dP/dq (P the potential energy)",
     "lyap": "P_L solves the Lyapunov equation A^T P_L + P_L A = -Q_L",
     "sym:P_L": "P_L = P_L^T",
+    "env_static": "the environment is static (K_e, B_e, x_e constant)",
+    "contact": "the plant in contact, D qddot + C qdot + B qdot + g + J^T F_e = u, F_e = K_e (x - x_e) + B_e xdot "
+               "(bilateral)",
 }
 
 
@@ -74,6 +77,7 @@ class Step:
     verdict: str | None = None
     detail: str = ""
     counterexample: dict | None = None
+    error: object = None  # kind "approx": the previous value = this one + error, exactly
 
     def to_dict(self):
         return {"lhs": self.lhs, "expr": str(self.expr), "latex": sp.latex(self.expr),
@@ -91,6 +95,7 @@ class Derivation:
     steps: tuple
     law: object = None
     notes: tuple = field(default=())
+    external: object = None  # a force term on the plant's left side, e.g. J^T F_e in contact
 
     @property
     def verdict(self):
@@ -119,7 +124,7 @@ def _scalar_list(m):
     return [x for row in m for x in row]
 
 
-def _claim(step, prev, be, law):
+def _claim(step, prev, be, law, external=None):
     """The list of scalars that must vanish for ``step`` to follow from ``prev``."""
     cur = _scalar_list(evaluate(step.expr, be))
     old = _scalar_list(evaluate(prev.expr, be))
@@ -130,7 +135,8 @@ def _claim(step, prev, be, law):
     if step.kind == "dt":
         return [a - be.dt(b) for a, b in zip(cur, old)], ""
     if step.kind == "closed_loop":
-        F = evaluate(law - C * qdot - B * qdot - g, be)  # D qddot = F
+        rhs = law - C * qdot - B * qdot - g
+        F = evaluate(rhs if external is None else rhs - external, be)  # D qddot = F
         Dm = evaluate(D, be)
         qdd = evaluate(qddot, be)
         out = []
@@ -158,14 +164,14 @@ def _summary(instances):
     """'symbolic n = 1, 2, 3; exact rational probe n = 4, 5; robot planar2'."""
     groups = {}
     for text in instances:
-        head, sep, tail = text.rpartition(" n = ")
+        head, sep, tail = text.rpartition(" = ")
         key, val = (head, tail) if sep else (text, None)
         groups.setdefault(key, []).append(val)
-    return "; ".join(k if vals == [None] else f"{k} n = {', '.join(v for v in vals if v)}"
+    return "; ".join(k if vals == [None] else f"{k} = {', '.join(v for v in vals if v)}"
                      for k, vals in groups.items())
 
 
-def generic_backend(kind, n, uses, structures, setpoint):
+def generic_backend(kind, n, uses, structures, setpoint, m=None, task=()):
     """The generic backend (``"symbolic"`` or ``"probe"``) of size n for a step's assumptions.
 
     Generic backends depend only on their arguments, so each is built once
@@ -177,28 +183,40 @@ def generic_backend(kind, n, uses, structures, setpoint):
     >>> a is generic_backend("symbolic", 2, ("sym:D",), {"K_p": "diagonal"}, False), a.describe()
     (True, 'symbolic n = 2')
     """
-    return _generic(kind, n, frozenset(uses), tuple(sorted(structures.items())), bool(setpoint))
+    return _generic(kind, n, frozenset(uses), tuple(sorted(structures.items())), bool(setpoint), m, frozenset(task))
 
 
 @lru_cache(maxsize=256)
-def _generic(kind, n, uses, structures, setpoint):
+def _generic(kind, n, uses, structures, setpoint, m=None, task=frozenset()):
     if kind == "symbolic":
-        return SymbolicBackend(n, uses, dict(structures), setpoint)
+        return SymbolicBackend(n, uses, dict(structures), setpoint, m=m, task=task)
     if kind == "probe":
-        return ProbeBackend(n, uses, dict(structures), setpoint, seed=n)
+        return ProbeBackend(n, uses, dict(structures), setpoint, seed=n, m=m, task=task)
     raise ValueError(f"unknown generic backend {kind!r} (expected 'symbolic' or 'probe')")
 
 
-def _backends(uses, structures, setpoint, loop, include_robot, sizes=(1, 2, 3), probes=(4, 5)):
-    for n in sizes:
-        yield generic_backend("symbolic", n, uses, structures, setpoint)
-    for n in probes:
-        yield generic_backend("probe", n, uses, structures, setpoint)
+#: the (n, m) instances of a task-space step: square, fewer and more task coordinates than joints
+TASK_SIZES = ((1, 1), (2, 2), (2, 1), (3, 2), (2, 3))
+TASK_PROBES = ((4, 3), (5, 5))
+
+
+def _backends(uses, structures, setpoint, loop, include_robot, sizes=(1, 2, 3), probes=(4, 5), task=None):
+    if task is not None:  # the task-space gains (m x m)
+        for n, m in TASK_SIZES:
+            yield generic_backend("symbolic", n, uses, structures, setpoint, m, task)
+        for n, m in TASK_PROBES:
+            yield generic_backend("probe", n, uses, structures, setpoint, m, task)
+    else:
+        for n in sizes:
+            yield generic_backend("symbolic", n, uses, structures, setpoint)
+        for n in probes:
+            yield generic_backend("probe", n, uses, structures, setpoint)
     if loop is not None and include_robot:
         yield loop.backend(uses)
 
 
-def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5)):
+def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5),
+                     task_gains=None):
     """Check every step; returns a new :class:`Derivation` with verdicts.
 
     Parameters
@@ -211,8 +229,17 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
         Whether q_d is constant.
     loop : ClosedLoop, optional
         The concrete closed loop (adds the robot instance).
+    task_gains : iterable of str, optional
+        The gains that are m x m; default: those of the loop's controller. A
+        derivation in task-space objects (J, x, ...) is checked in instances
+        of several (n, m).
     """
     steps = list(deriv.steps)
+    if task_gains is None and loop is not None:
+        task_gains = loop.controller.task_gains
+    task = None
+    if uses_task(deriv.law, deriv.external, *(s_.expr for s_ in steps)):
+        task = tuple(sorted(task_gains or ()))
     checked = []
     for k, st in enumerate(steps):
         if st.kind == "given" or k == 0:
@@ -223,9 +250,9 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
             needed = ("plant",) + (("D_inv",) if st.solution is not None else ())
             st = replace(st, uses=tuple(st.uses) + tuple(u for u in needed if u not in st.uses))
         verdict, detail, ce = HOLDS, [], None
-        for be in _backends(st.uses, structures, setpoint, loop, st.robot, sizes, probes):
+        for be in _backends(st.uses, structures, setpoint, loop, st.robot, sizes, probes, task):
             try:
-                diffs, why = _claim(st, prev, be, deriv.law)
+                diffs, why = _claim(st, prev, be, deriv.law, deriv.external)
             except TypeError as exc:
                 verdict, detail = INCONCLUSIVE, [f"cannot evaluate in {be.describe()}: {exc}"]
                 break

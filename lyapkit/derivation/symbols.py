@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import sympy as sp
 
-__all__ = ["n", "M", "V", "S", "DEFINITIONS", "BASE_VECTORS", "BASE_MATRICES", "GAIN_NAMES", "z", "gain"]
+__all__ = ["n", "m", "M", "V", "S", "T", "DEFINITIONS", "BASE_VECTORS", "BASE_MATRICES", "GAIN_NAMES", "TASK_NAMES",
+           "z", "gain", "task_gain", "uses_task"]
 
 n = sp.Symbol("n", integer=True, positive=True)
+#: the task-space dimension (the coordinates x = f(q) of a tool point)
+m = sp.Symbol("m", integer=True, positive=True)
 
 
 def M(name):
@@ -24,6 +27,11 @@ def M(name):
 def V(name, rows=None):
     """An n x 1 vector symbol (or rows x 1)."""
     return sp.MatrixSymbol(name, rows if rows is not None else n, 1)
+
+
+def T(name):
+    """An m x m (task-space) matrix symbol."""
+    return sp.MatrixSymbol(name, m, m)
 
 
 def S(name):
@@ -40,15 +48,27 @@ q, qdot, qddot = V("q"), V("qdot"), V("qddot")
 q_d, qdot_d, qddot_d = V("q_d"), V("qdot_d"), V("qddot_d")
 u = V("u")
 # gains
-GAIN_NAMES = ("K_p", "K_d", "K_v", "Lambda")
+GAIN_NAMES = ("K_p", "K_d", "K_v", "Lambda", "K_x")
 
 
 def gain(name):
-    """The matrix symbol of a gain (K_p, K_d, K_v, Lambda)."""
+    """The matrix symbol of a joint-space gain (K_p, K_d, K_v, Lambda): n x n."""
     return M(name)
 
 
-Kp, Kd, Kv, Lam = (gain(nm) for nm in GAIN_NAMES)
+def task_gain(name):
+    """The matrix symbol of a task-space gain (K_p, K_v, K_x of the stiffness controllers): m x m."""
+    return T(name)
+
+
+Kp, Kd, Kv, Lam = (gain(nm) for nm in GAIN_NAMES[:4])
+# task space (the notes' section 6.2): x = f(q) with xdot = J qdot; the environment is the spring
+# F_e = K_e (x - x_e) + B_e xdot, the force the robot exerts on it (the plant gains + J^T F_e)
+J, Jdot, J_d = (sp.MatrixSymbol(nm, m, n) for nm in ("J", "Jdot", "J_d"))  # J_d = J(q_d), constant
+x, x_d, x_e = V("x", m), V("x_d", m), V("x_e", m)
+K_e, B_e = T("K_e"), T("B_e")
+F_e, xdot = V("F_e", m), V("xdot", m)
+TASK_NAMES = ("J", "Jdot", "J_d", "x", "x_d", "x_e", "K_e", "B_e")
 # error coordinates (defined)
 e, edot, eddot = V("e"), V("edot"), V("eddot")
 r, rdot = V("r"), V("rdot")
@@ -61,7 +81,20 @@ DEFINITIONS = {
     "r": edot + Lam * e,
     "rdot": eddot + Lam * edot,
     "z": sp.BlockMatrix([[e], [edot]]),
+    "xdot": J * qdot,
+    "F_e": K_e * (x - x_e) + B_e * J * qdot,
 }
+
+
+def uses_task(*exprs) -> bool:
+    """Whether matrix expressions involve task-space objects (a dimension m)."""
+    for ex in exprs:
+        if ex is None:
+            continue
+        for a in ex.atoms(sp.MatrixSymbol):
+            if m in sp.sympify(a.shape[0]).free_symbols | sp.sympify(a.shape[1]).free_symbols:  # safe: dimensions
+                return True
+    return False
 
 BASE_VECTORS = ("q", "qdot", "qddot", "q_d", "qdot_d", "qddot_d", "g")
 BASE_MATRICES = ("D", "Ddot", "C", "B") + GAIN_NAMES

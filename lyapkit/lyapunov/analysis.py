@@ -86,6 +86,7 @@ class LyapunovAnalysis:
     theorem: dict
     verdict: str
     notes: tuple = field(default=())
+    extra: tuple = field(default=())  # further checked derivations (the controller's ``derivations`` hook)
 
     def _repr_markdown_(self):
         from ..report import render
@@ -101,7 +102,7 @@ class LyapunovAnalysis:
 
     @property
     def steps(self):
-        return self.closed_loop.steps + self.lyapunov.steps
+        return self.closed_loop.steps + self.lyapunov.steps + tuple(st for d in self.extra for st in d.steps)
 
 
 #: the two inertia assumptions derive can only cite; verify replaces them by the bounds it certifies
@@ -386,6 +387,7 @@ class AnalysisTools:
     def __init__(self, loop, candidate):
         self.loop, self.candidate, self.robot = loop, candidate, loop.robot
         self.diagonal = all(G.structure in ("scalar", "diagonal") for G in loop.gains.values())
+        self.hypotheses, self.notes, self.assumptions = [], [], []  # what a hook adds to the analysis
 
     def explicit(self, expr):
         """A matrix expression with the robot's B and the loop's gains substituted, expanded."""
@@ -476,9 +478,14 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                     hypotheses.append(f"{text} (assumed: the gains are symbolic and not known to commute)")
                 elif c is False:
                     notes.append(f"{text} is false for these gains: the step that needs it fails")
-    theorem = _theorem(loop, cand, ly, conditions, cl)
+    extra = tuple(ctrl.derivations(tools)) if ctrl.derivations is not None else ()
+    if ctrl.invariant_set is not None:
+        tools.invariant = ctrl.invariant_set(tools)
+    hypotheses += [h for h in getattr(tools, "hypotheses", ()) if h not in hypotheses]
+    notes += [x for x in getattr(tools, "notes", ()) if x not in notes]
+    theorem = _theorem(loop, cand, ly, conditions, cl, getattr(tools, "invariant", None))
     assumptions = []
-    for st in cl.steps + ly.steps:
+    for st in cl.steps + ly.steps + tuple(st for d in extra for st in d.steps):
         for u in st.uses:
             t = describe_assumption(u)
             if t not in assumptions:
@@ -495,12 +502,14 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
         assumptions.append("q_d(t) twice differentiable, with q_d, qdot_d, qddot_d bounded")
         if theorem.kind == "lyapunov":
             assumptions.append(D_BOUNDED)
+    assumptions += [x for x in getattr(tools, "assumptions", ()) if x not in assumptions]
     verdicts = [s.verdict for s in cl.steps[1:] + ly.steps[1:]] + [c.verdict for c in conditions] + [theorem["verdict"]]
+    verdicts += [s.verdict for d in extra for s in d.steps if s.kind != "given"]
     return LyapunovAnalysis(loop, cand, cl, ly, cand.Q, Q_robot, cand.V_matrix, V_robot, P_L, tuple(conditions),
-                            tuple(assumptions), tuple(hypotheses), theorem, worst(verdicts), tuple(notes))
+                            tuple(assumptions), tuple(hypotheses), theorem, worst(verdicts), tuple(notes), extra)
 
 
-def _theorem(loop, cand, ly, conditions, cl=None):
+def _theorem(loop, cand, ly, conditions, cl=None, invariant=None):
     rests_on = [s.verdict for s in ly.steps[1:]] + [s.verdict for s in (cl.steps[1:] if cl else ())]
     rests_on += [c.verdict for c in conditions]
     if cand.definite:
@@ -509,6 +518,11 @@ def _theorem(loop, cand, ly, conditions, cl=None):
                        "V is positive definite and decrescent and -Vdot = z^T Q z is positive definite: "
                        "z = (e, edot) = 0 is uniformly (exponentially) asymptotically stable; valid for "
                        "time-varying loops, no LaSalle argument needed", verdict)
+    if loop.setpoint and invariant is not None:  # the controller's own LaSalle step
+        inv, statement = invariant
+        return Theorem("LaSalle's invariance principle", "lasalle", statement, worst(rests_on + [inv.verdict]),
+                       invariant_set=inv.detail, invariant_verdict=inv.verdict,
+                       invariant_counterexample=inv.counterexample or None)
     if loop.setpoint:
         if "K_p" not in loop.gains:
             return Theorem("LaSalle's invariance principle (not applicable here)", "lasalle-n/a",

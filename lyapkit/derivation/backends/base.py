@@ -114,10 +114,10 @@ def evaluate(expr, be, _cache=None):
         a = evaluate(expr.arg, be, cache)
         out = [list(col) for col in zip(*a)]
     elif isinstance(expr, sp.Identity):
-        out = [[be.const(1 if i == j else 0) for j in range(be.n)] for i in range(be.n)]
+        k = _size(expr.rows, be)
+        out = [[be.const(1 if i == j else 0) for j in range(k)] for i in range(k)]
     elif isinstance(expr, sp.ZeroMatrix):
-        rows = be.n if expr.rows != 1 else 1
-        cols = be.n if expr.cols != 1 else 1
+        rows, cols = _size(expr.rows, be), _size(expr.cols, be)
         out = [[be.const(0)] * cols for _ in range(rows)]
     elif isinstance(expr, sp.BlockMatrix):
         blocks = [[evaluate(b, be, cache) for b in row] for row in expr.blocks.tolist()]
@@ -134,6 +134,13 @@ def evaluate(expr, be, _cache=None):
         raise TypeError(f"cannot evaluate {type(expr).__name__} in a derivation step")
     cache[key] = out
     return out
+
+
+def _size(dim, be):
+    """A symbolic dimension (1, n, m, 2n, ...) in an instance: n = be.n, m = be.m (be.n when it has none)."""
+    from ..symbols import m, n
+
+    return int(sp.sympify(dim).subs({n: be.n, m: getattr(be, "m", be.n)}))  # safe: a sympy dimension
 
 
 def matmul(a, b, be):

@@ -46,8 +46,8 @@ class ProbeBackend(SymbolicBackend):
     is a random rational, so the check scales to any n.
     """
 
-    def __init__(self, n, uses, structures, setpoint=False, seed=0):
-        super().__init__(n, uses, structures, setpoint)
+    def __init__(self, n, uses, structures, setpoint=False, seed=0, m=None, task=()):
+        super().__init__(n, uses, structures, setpoint, m=m, task=task)
         import flint
 
         rng = random.Random(seed * 7919 + n)
@@ -96,7 +96,8 @@ class ProbeBackend(SymbolicBackend):
         return [Jet(x.v.derivative(nm), None) for nm in self.qddot_names]
 
     def describe(self):
-        return f"exact rational probe n = {self.n}"
+        return (f"exact rational probe (n, m) = ({self.n}, {self.m})" if self.task_instance
+                else f"exact rational probe n = {self.n}")
 
     def witness(self, x):
         return {"instance": self.describe(), "value": str(x.v)}

@@ -26,7 +26,16 @@ class RobotBackend:
         traj = [sp.Symbol(f"{nm}{i + 1}", real=True) for nm in ("q_d", "qdot_d", "qddot_d", "qdddot_d")
                 for i in range(n)]
         gain_syms = sorted(loop.gain_symbols(), key=str)
-        self.ring = R = TrigRing(robot.kinds, robot.ring.params, extra=qraw + traj + gain_syms)
+        task = loop.task_values() if loop.task is not None else None  # x_d, K_e, B_e, x_e (numbers or symbols)
+        task_syms = []
+        if task is not None:
+            # J_d = J(q_d): cos and sin of the constant set point are constants of their own
+            task_syms = [sp.Symbol(f"{nm}{i + 1}", real=True) for i in range(n) if robot.kinds[i] == "revolute"
+                         for nm in ("cq_d", "sq_d")]
+            for M in task.values():
+                task_syms += sorted(M.free_symbols - set(task_syms) - set(gain_syms), key=str)
+            task_syms = list(dict.fromkeys(task_syms))
+        self.ring = R = TrigRing(robot.kinds, robot.ring.params, extra=qraw + traj + gain_syms + task_syms)
         embed = list(R.ctx.gens())[:len(robot.ring.ctx.gens())]
 
         def up(p):
@@ -56,7 +65,22 @@ class RobotBackend:
                 tr[nm] = [[R.zero] for _ in range(n)]
         self._base.update(tr)
         for name, G in loop.gain_matrices(uses).items():
-            self._base[name] = [[R.from_expr(G[i, j]) for j in range(n)] for i in range(n)]
+            self._base[name] = [[R.from_expr(G[i, j]) for j in range(G.cols)] for i in range(G.rows)]
+        if task is not None:
+            T = loop.task
+            self._base["J"], self._base["Jdot"] = upm(T.J_poly), upm(T.Jdot_poly)
+            self._base["x"] = [[up(p)] for p in T.x_poly]
+            at_qd = list(embed)  # q -> q_d in J: c_i -> cq_d_i, s_i -> sq_d_i, p_i -> q_d_i
+            idx = robot.ring._index
+            for i, k in enumerate(robot.kinds):
+                if k == "revolute":
+                    at_qd[idx[f"c{i + 1}"]] = R.gen(sp.Symbol(f"cq_d{i + 1}", real=True))
+                    at_qd[idx[f"s{i + 1}"]] = R.gen(sp.Symbol(f"sq_d{i + 1}", real=True))
+                else:
+                    at_qd[idx[f"p{i + 1}"]] = R.gen(sp.Symbol(f"q_d{i + 1}", real=True))
+            self._base["J_d"] = [[p.compose(*at_qd, ctx=R.ctx) for p in row] for row in T.J_poly]
+            for name, M in task.items():
+                self._base[name] = [[R.from_expr(M[i, j]) for j in range(M.cols)] for i in range(M.rows)]
         # rates of the generators
         self.rates = {}
         for i in range(n):

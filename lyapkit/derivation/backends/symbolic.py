@@ -17,8 +17,11 @@ _VECTORS = ("q", "qdot", "qddot", "qdddot", "q_d", "qdot_d", "qddot_d", "qdddot_
 class SymbolicBackend:
     """Entries are fresh symbols with exactly the cited structure."""
 
-    def __init__(self, n, uses, structures, setpoint=False):
+    def __init__(self, n, uses, structures, setpoint=False, m=None, task=()):
         self.n = n
+        self.m = n if m is None else m  # the task-space dimension
+        self.task = frozenset(task)  # the gains that are m x m (task space)
+        self.task_instance = m is not None
         self.uses = set(uses)
         self.structures = dict(structures)
         # a constant q_d is used only by steps that cite it (and only in a set-point loop)
@@ -27,31 +30,62 @@ class SymbolicBackend:
         self._base = {}
         self._build()
 
-    def _mat(self, name, sym=False, diag=False):
-        n = self.n
+    def _mat(self, name, sym=False, diag=False, rows=None, cols=None):
+        n = self.n if rows is None else rows
+        c = n if cols is None else cols
         if diag:
             return [[sp.Symbol(f"{name}{i}", real=True) if i == j else sp.Integer(0) for j in range(n)]
                     for i in range(n)]
-        out = [[None] * n for _ in range(n)]
+        out = [[None] * c for _ in range(n)]
         for i in range(n):
-            for j in range(n):
+            for j in range(c):
                 if sym and j < i:
                     out[i][j] = out[j][i]
                 else:
                     out[i][j] = sp.Symbol(f"{name}{i}{j}", real=True)
         return out
 
-    def _vec(self, name):
-        return [[sp.Symbol(f"{name}{i}", real=True)] for i in range(self.n)]
+    def _vec(self, name, rows=None):
+        return [[sp.Symbol(f"{name}{i}", real=True)] for i in range(self.n if rows is None else rows)]
 
     def _gain(self, name):
         s = self.structures.get(name, "full")
+        k_ = self.m if name in self.task else self.n
         if s == "scalar":
             k = sp.Symbol(f"{name}_k", positive=True)
-            return [[k if i == j else sp.Integer(0) for j in range(self.n)] for i in range(self.n)]
+            return [[k if i == j else sp.Integer(0) for j in range(k_)] for i in range(k_)]
         if s == "diagonal":
-            return self._mat(name + "_", diag=True)
-        return self._mat(name + "_", sym=(s == "symmetric" or f"sym:{name}" in self.uses))
+            return self._mat(name + "_", diag=True, rows=k_)
+        return self._mat(name + "_", sym=(s == "symmetric" or f"sym:{name}" in self.uses), rows=k_)
+
+    def _task(self, base, vec):
+        """x = f(q) with xdot = J qdot, J with rate Jdot; x_d, J_d constant with a cited set point; the
+        environment K_e, B_e, x_e constant when cited static, K_e and B_e symmetric when cited."""
+        n, m, uses = self.n, self.m, self.uses
+        J = self._mat("tj", rows=m, cols=n)
+        Jd = self._mat("tjd", rows=m, cols=n)
+        Jdd = self._mat("tjdd", rows=m, cols=n)
+        x = self._vec("tx", m)
+        qdot = vec["qdot"]
+        for i in range(m):
+            self.rates[x[i][0]] = sum((J[i][k] * qdot[k][0] for k in range(n)), sp.Integer(0))
+            for k in range(n):
+                self.rates[J[i][k]] = Jd[i][k]
+                self.rates[Jd[i][k]] = Jdd[i][k]
+        base.update(J=J, Jdot=Jd, x=x)
+        const_target = self.setpoint  # a cited constant set point fixes x_d and J_d = J(q_d)
+        static = "env_static" in uses
+        for nm, value in (("x_d", self._vec("txd", m)), ("J_d", self._mat("tjq", rows=m, cols=n)),
+                          ("x_e", self._vec("txe", m)),
+                          ("K_e", self._mat("tke", sym="sym:K_e" in uses, rows=m)),
+                          ("B_e", self._mat("tbe", sym="sym:B_e" in uses, rows=m))):
+            fixed = const_target if nm in ("x_d", "J_d") else static
+            if not fixed:
+                for row in value:
+                    for s_ in row:
+                        if isinstance(s_, sp.Symbol):
+                            self.rates.setdefault(s_, sp.Symbol(f"{s_.name}_dot", real=True))
+            base[nm] = value
 
     def _build(self):
         n, uses = self.n, self.uses
@@ -76,7 +110,7 @@ class SymbolicBackend:
         for i in range(n):
             for j in range(n):
                 self.rates[D[i][j]] = Dd[i][j]
-        for nm in ("K_p", "K_d", "K_v", "Lambda"):
+        for nm in ("K_p", "K_d", "K_v", "Lambda", "K_x"):
             base[nm] = self._gain(nm)
         for a, b in commuting_pairs(uses):
             if not gain_commutes_by_structure(self.structures.get(a), self.structures.get(b)):
@@ -99,6 +133,7 @@ class SymbolicBackend:
                 if vec[a][i][0] != 0:
                     self.rates[vec[a][i][0]] = vec[b][i][0]
         base.update(vec)
+        self._task(base, vec)
         # the Lyapunov matrix of the linear error dynamics (computed torque)
         m = 2 * n
         if "sym:P_L" in uses:
@@ -122,7 +157,7 @@ class SymbolicBackend:
         self.rates[Psym] = (sum(vec["g"][i][0] * vec["qdot"][i][0] for i in range(n)) if "gravity" in uses
                             else sp.Symbol("Pdot", real=True))
         if "const_gains" not in uses:  # gains vary in time unless their constancy is cited
-            for nm in ("K_p", "K_d", "K_v", "Lambda"):
+            for nm in ("K_p", "K_d", "K_v", "Lambda", "K_x"):
                 for row in base[nm]:
                     for x in row:
                         for sym in sp.sympify(x).free_symbols:  # safe: sympy objects built here
@@ -175,7 +210,7 @@ class SymbolicBackend:
         return [x.derivative(nm) for nm in self.qddot_names]
 
     def describe(self):
-        return f"symbolic n = {self.n}"
+        return f"symbolic (n, m) = ({self.n}, {self.m})" if self.task_instance else f"symbolic n = {self.n}"
 
     def witness(self, x):
         """A random rational point where x (not identically zero) is non-zero.
@@ -206,7 +241,7 @@ class SymbolicBackend:
         point, covered = {}, set()
         for name, m in self._sym_base.items():
             label = gain_symbol_name(name)
-            vector = name in _VECTORS
+            vector = name in _VECTORS or name in ("x", "x_d", "x_e")
             sym = len(m) == len(m[0]) and all(m[i][j] == m[j][i] for i in range(len(m)) for j in range(len(m)))
             for i, row in enumerate(m):
                 for j, entry in enumerate(row):
