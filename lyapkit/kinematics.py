@@ -396,7 +396,7 @@ def task_space(robot, coords=None, *, frame=None, tool=None) -> TaskSpace:
     ...
     lyapkit.errors.InputError: task: z is constant on planar2 (z = 0 for every q)
     """
-    from .dynamics import Frames, _compose
+    from .dynamics import Frames
 
     R, chain = robot.ring, robot.chain
     names = [b.name for b in chain.bodies]
@@ -433,9 +433,9 @@ def task_space(robot, coords=None, *, frame=None, tool=None) -> TaskSpace:
         b = chain.bodies[j]
         if b.kind != "revolute":
             continue
-        base = frames.world[b.parent] if b.parent >= 0 else None
-        Rj = frames.before[j][0] if base is None else _compose(R, base, frames.before[j])[0]
-        for k in range(3):
-            Jw[k][j] = Rj[k][2]  # the joint axis: z of the joint frame, in world axes
+        Rb = frames.before[j][0]  # the joint frame in the parent's frame
+        Rp = frames.world[b.parent][0] if b.parent >= 0 else None
+        for k in range(3):  # the joint axis: z of the joint frame, in world axes
+            Jw[k][j] = Rb[k][2] if Rp is None else R.reduce(sum((Rp[k][a] * Rb[a][2] for a in range(3)), R.zero))
     return TaskSpace(robot=robot, frame=names[idx], tool=tool, coords=chosen, x_poly=xs, J_poly=J,
                      Jdot_poly=Jdot, Jw_poly=tuple(tuple(r) for r in Jw))
