@@ -8,6 +8,7 @@
 
 from .dynamics import derive_dynamics, load_robot, planar2, puma560
 from .errors import InputError, LyapkitError, ModelError, SolverError
+from .kinematics import task_space
 from .models import BUILTIN_ROBOTS, Body, Chain, load_chain, robots_table
 from .models.manipulator import Manipulator
 from .properties import (
@@ -44,6 +45,13 @@ def close_loop(robot, controller, gains=None, **kw):
     return _close_loop(robot, controller, gains, **kw)
 
 
+def parse_environment(text, m, coords=None):
+    """A contact environment from a spec (see :func:`lyapkit.control.environment.parse_environment`)."""
+    from .control.environment import parse_environment as _parse_environment
+
+    return _parse_environment(text, m, coords)
+
+
 def analyze(loop, candidate=None):
     """Machine-checked Lyapunov analysis (see :func:`lyapkit.lyapunov.analyze`)."""
     from .lyapunov import analyze as _analyze
@@ -58,4 +66,5 @@ __all__ = [
     "check_energy_identity", "check_lagrangian", "check_positive_definite", "check_regressor",
     "check_skew_symmetry", "check_symmetric", "derive_dynamics", "load_chain", "load_robot", "planar2",
     "puma560", "robots_table", "run_checks", "recheck", "verify", "close_loop", "analyze",
+    "task_space", "parse_environment",
 ]
