@@ -147,6 +147,7 @@ REGISTRY = {
     "computed-torque": "computed_torque",
     "li-slotine": "li_slotine",
     "pd-plus": "pd_plus",
+    "stiffness": "stiffness",
 }
 CONTROLLERS = tuple(REGISTRY)
 _LOADED = {}

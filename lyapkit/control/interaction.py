@@ -81,6 +81,7 @@ def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact an
     mm = loop.task.m
     own[x] = sp.Matrix(mm, 1, lambda i, _: sp.Symbol(f"x{i + 1}", real=True))
     own[sp.MatrixSymbol("x", mm, 1)] = own[x]
+    own[m_sym] = sp.Integer(mm)
     instances = generic + [(f"{loop.robot.name}'s gains and environment", own)]
     return check_algebraic(d, instances)
 

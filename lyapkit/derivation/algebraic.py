@@ -102,7 +102,7 @@ def check_algebraic(deriv, instances):
             try:
                 cur, old = explicit(st.expr, values), explicit(prev.expr, values)
                 err = explicit(st.error, values) if st.kind == "approx" else None
-            except (TypeError, ValueError, ZeroDivisionError, sp.matrices.common.NonInvertibleMatrixError) as exc:
+            except (TypeError, ValueError, ZeroDivisionError) as exc:  # a singular inverse is a ValueError
                 verdict, detail = INCONCLUSIVE, [f"cannot evaluate in {description}: {exc}"]
                 break
             a, b = _entries(cur), _entries(old)
@@ -152,5 +152,5 @@ def generic_task_instances(symbols, sizes=(1, 2)):
                 vals[S] = sp.Matrix(m, m, lambda i, j: sp.Symbol(f"{nm}{i + 1}{j + 1}", real=True))
         resized = {sp.MatrixSymbol(S.name, *(sp.sympify(d).subs(m_sym, m) for d in S.shape)): v  # safe: dims
                    for S, v in vals.items()}
-        out.append((f"symbolic m = {m}", {**vals, **resized}))
+        out.append((f"symbolic m = {m}", {**vals, **resized, m_sym: sp.Integer(m)}))
     return out

@@ -142,9 +142,9 @@ class SymbolicBackend:
             PL = [[sp.Symbol(f"pl{i}_{j}", real=True) for j in range(m)] for i in range(m)]
         zero = [[sp.Integer(0)] * n for _ in range(n)]
         eye = [[sp.Integer(1 if i == j else 0) for j in range(n)] for i in range(n)]
-        neg = [[-x for x in row] for row in base["K_p"]], [[-x for x in row] for row in base["K_v"]]
-        A = [zero[i] + eye[i] for i in range(n)] + [neg[0][i] + neg[1][i] for i in range(n)]
-        if "lyap" in uses:
+        if "lyap" in uses and not {"K_p", "K_v"} & self.task:
+            neg = [[-x for x in row] for row in base["K_p"]], [[-x for x in row] for row in base["K_v"]]
+            A = [zero[i] + eye[i] for i in range(n)] + [neg[0][i] + neg[1][i] for i in range(n)]
             AtP = matmul([list(c) for c in zip(*A)], PL, self)
             PA = matmul(PL, A, self)
             QL = [[-(AtP[i][j] + PA[i][j]) for j in range(m)] for i in range(m)]
