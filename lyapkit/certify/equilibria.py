@@ -22,7 +22,13 @@ then certifies each root with python-flint ball arithmetic:
 What is *not* proven: that the search found every critical point
 (``complete`` is always False). A root whose Krawczyk test fails (a singular
 Hessian, e.g. a continuum of critical points) is reported uncertified with
-kind "degenerate". The budget counts starts and iterations, not seconds.
+kind "degenerate"; numerically singular roots are thinned to one per
+``MERGE_DEGENERATE`` rad before certification (samples of a continuum).
+Only interior critical points are sought: a minimum of W on the boundary of
+the joint limits is not a critical point and is not reported. "target" rests
+on a numeric test (|W(centre)| < 1e-20, evaluated in 256-bit arb) plus 0 in
+the rigorous W enclosure; W = 0 is not proven exactly. The budget counts
+starts and iterations, not seconds.
 """
 
 from __future__ import annotations
@@ -125,7 +131,7 @@ class _Compiled:
         self.hess = {(i, j): R.diff(self.grad[i], j) for i in range(n) for j in range(i, n)}
         self.polys = [W] + self.grad + [self.hess[i, j] for i in range(n) for j in range(i, n)]
         for p in self.polys:
-            bad = [nm for k, (nm, d) in enumerate(zip(names, p.degrees())) if d and k not in angle]
+            bad = [nm for k, (nm, d) in enumerate(zip(names, p.degrees())) if d > 0 and k not in angle]
             if bad:
                 raise InputError(field=("W", None), detail=f"depends on {', '.join(sorted(set(bad)))} after the "
                                  "robot's parameter values are substituted; expected a function of q only")
@@ -419,7 +425,10 @@ def critical_points(robot, W_poly, *, starts=None, seed=0) -> EquilibriumSearch:
     absev = np.abs(ev)
     regular = absev.min(axis=1, initial=np.inf) > SINGULAR * np.maximum(1.0, absev.max(axis=1, initial=0.0))
     # numerically singular roots (e.g. samples of a continuum) are thinned out before certification
-    reps = list(_polish(comp, roots[regular], circ)) + list(_merge(roots[~regular], MERGE_DEGENERATE, circ))
+    polished = _merge(_polish(comp, roots[regular], circ), MERGE, circ)
+    lo, hi = np.array([d[0] for d in dom]), np.array([d[1] for d in dom])
+    polished = polished[np.all(circ | ((polished >= lo) & (polished <= hi)), axis=1)]
+    reps = list(polished) + list(_merge(roots[~regular], MERGE_DEGENERATE, circ))
     found = []
     for y in reps:
         with flint.ctx.workprec(256):  # W at the centre, free of the float cancellation of the monomial sum
