@@ -20,7 +20,8 @@ FORMATS = ("text", "markdown", "latex", "json")
 #: the library's error fields (InputError.field kinds) -> this command line's option names
 OPTIONS = {"gain": "--gain", "gain2": "--gain2", "structure": "--structure", "trajectory": "--trajectory",
            "candidate": "--candidate", "param": "--param", "plant_param": "--plant-param",
-           "controller": "CONTROLLER"}
+           "controller": "CONTROLLER", "environment": "--environment", "task": "--task", "target": "--target",
+           "frame": "--frame", "tool": "--tool"}
 
 
 class _Group(click.Group):
@@ -71,6 +72,18 @@ def _numeric_loop_options(f):
                      help="A numeric gain (all are required).")(f)
     f = click.option("--robot", "robot", required=True, help="Built-in name, .toml or .urdf file.")(f)
     return click.argument("controller")(f)
+
+
+def _interaction_options(f):
+    """--environment, --task, --target: the contact and the task space of an interaction controller."""
+    f = click.option("--target", "target", default=None, metavar="VALUES",
+                     help="Set point x_d of a task-space controller (e.g. 1.2,0.38); exact numbers.")(f)
+    f = click.option("--task", "task", default=None, metavar="COORDS",
+                     help="Task coordinates of the tool point (x, y, z; default: those that move).")(f)
+    f = click.option("--environment", "environment", default=None, metavar="SPEC",
+                     help="wall:normal=0,1,offset=0.4,k=1e4[,b=50] (k may be an interval 5e3..2e4) or "
+                          "spring:K=diag(1e4,2e4),x=0.5,0.4.")(f)
+    return f
 
 
 def _parse_params(items):
@@ -170,8 +183,10 @@ def dynamics(robot, params, at, symbolic, rotor_inertia, checks, digits, corioli
 @click.option("--candidate", default=None, help="Lyapunov candidate (li-slotine: lecture or r-only).")
 @_param_option
 @click.option("--coriolis", "coriolis", metavar="MATRIX", help="Use a hand-derived C (see `dynamics --help`).")
+@_interaction_options
 @_format_option
-def derive(controller, robot, gains, structures, trajectory, candidate, params, coriolis, fmt):
+def derive(controller, robot, gains, structures, trajectory, candidate, params, coriolis, environment, task, target,
+           fmt):
     """The step-by-step closed-loop and Lyapunov derivation of CONTROLLER.
 
     CONTROLLER names a registered controller (see the README's table), e.g. li-slotine.
@@ -186,7 +201,8 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
     gain_values = _assignments(gains, "--gain")
     structs = _assignments(structures, "--structure")
     C_user = _parse_coriolis(coriolis, model) if coriolis else None
-    loop = close_loop(model, ctrl, gain_values, structures=structs, trajectory=trajectory, C=C_user)
+    loop = close_loop(model, ctrl, gain_values, structures=structs, trajectory=trajectory, C=C_user, task=task,
+                      environment=environment, target=target)
     analysis = analyze(loop, candidate)
     from .report.derive import derive_dict, derive_document
 
@@ -209,8 +225,10 @@ def derive(controller, robot, gains, structures, trajectory, candidate, params, 
 @_param_option
 @click.option("--certificate", "cert_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
               help="Write the certificate (JSON) for `lyapkit recheck`.")
+@_interaction_options
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
-def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, params, cert_path, fmt):
+def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, params, cert_path, environment, task,
+           target, fmt):
     """Certify CONTROLLER with numeric gains on ROBOT: claims, margins, rate.
 
     Exit code 0 certified, 1 refuted (with a counterexample), 2 bad input,
@@ -224,7 +242,7 @@ def verify(controller, robot, gains, gains_file, trajectory, candidate, solver, 
     ctrl = get_controller(controller)
     model = load_robot(robot, _parse_params(params))
     values = _gain_values(gains, gains_file)
-    loop = close_loop(model, ctrl, values, trajectory=trajectory)
+    loop = close_loop(model, ctrl, values, trajectory=trajectory, task=task, environment=environment, target=target)
     if cert_path:
         from .simulate.options import check_writable
 

@@ -223,7 +223,8 @@ def quadratic(M, z):
 STEP_KEYS = {"lhs", "expr", "latex", "justification", "assumptions", "kind", "verdict", "detail",
              "counterexample", "part"}
 TOP_KEYS = {"controller", "robot", "n", "trajectory", "candidate", "gains", "law", "error_dynamics", "steps", "V",
-            "Vdot", "Q", "Q_robot", "P_L", "conditions", "assumptions", "hypotheses", "theorem", "verdict"}
+            "Vdot", "Q", "Q_robot", "P_L", "conditions", "assumptions", "hypotheses", "theorem", "verdict",
+            "task", "environment", "target"}
 
 # ---------------------------------------------------------------------------
 # 1. Li-Slotine on planar2: the lecture's argument, symbolic diagonal gains

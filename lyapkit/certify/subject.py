@@ -57,11 +57,19 @@ def loop_subject(loop, candidate: str) -> dict:
     from .. import __version__
     from ..control.gains import gain_symbol_name
 
-    return {"kind": SUBJECT_KIND, "controller": loop.controller.name, "candidate": candidate,
-            "trajectory": "setpoint" if loop.setpoint else "tracking",
-            "gains": {gain_symbol_name(k): [[str(x) for x in row] for row in G.matrix.tolist()]
-                      for k, G in loop.gains.items()},
-            "robot": _robot_record(loop.robot), "lyapkit": __version__}
+    out = {"kind": SUBJECT_KIND, "controller": loop.controller.name, "candidate": candidate,
+           "trajectory": "setpoint" if loop.setpoint else "tracking",
+           "gains": {gain_symbol_name(k): [[str(x) for x in row] for row in G.matrix.tolist()]
+                     for k, G in loop.gains.items()},
+           "robot": _robot_record(loop.robot), "lyapkit": __version__}
+    if loop.task is not None:  # an interaction loop: its task space, environment and set point
+        T = loop.task
+        out["interaction"] = {"coords": list(T.coords), "frame": T.frame, "tool": [str(v) for v in T.tool],
+                              "environment": None if loop.environment is None else loop.environment.text,
+                              "target": None if loop.target is None else [str(v) for v in loop.target]}
+    elif loop.target is not None:
+        out["interaction"] = {"target": [str(v) for v in loop.target]}
+    return out
 
 
 def rebuild_loop(subject: dict):
@@ -78,7 +86,8 @@ def rebuild_loop(subject: dict):
 
     if not isinstance(subject, dict) or subject.get("kind") != SUBJECT_KIND:
         raise InputError("certificate: subject: expected a closed-loop subject")
-    extra = set(subject) - {"kind", "controller", "candidate", "trajectory", "gains", "robot", "lyapkit"}
+    extra = set(subject) - {"kind", "controller", "candidate", "trajectory", "gains", "robot", "lyapkit",
+                            "interaction"}
     if extra:
         raise InputError(f"certificate: subject: unknown field(s) {', '.join(sorted(extra))}")
     rob = subject.get("robot")
@@ -135,4 +144,20 @@ def rebuild_loop(subject: dict):
     if traj not in ("setpoint", "tracking"):
         raise InputError(f"certificate: subject.trajectory: expected setpoint or tracking, got {traj!r}")
     ctrl = get_controller(str(subject.get("controller")))
-    return close_loop(robot, ctrl, text, trajectory=traj)
+    inter = subject.get("interaction")
+    kw = {}
+    if inter is not None:
+        if not isinstance(inter, dict) or set(inter) - {"coords", "frame", "tool", "environment", "target"}:
+            raise InputError("certificate: subject.interaction: expected coords, frame, tool, environment, target")
+        if ctrl.task_space:
+            from ..kinematics import task_space
+
+            kw["task"] = task_space(robot, inter.get("coords"), frame=inter.get("frame"),
+                                    tool=",".join(inter.get("tool") or ["0", "0", "0"]))
+            kw["environment"] = inter.get("environment")
+        if inter.get("target") is not None:
+            kw["target"] = ",".join(str(v) for v in inter["target"])
+    elif ctrl.task_space:
+        raise InputError("certificate: subject.interaction: missing for the task-space controller "
+                         f"{ctrl.name}")
+    return close_loop(robot, ctrl, text, trajectory=traj, **kw)

@@ -350,7 +350,8 @@ def _assemble(loop, a, make, max_boxes=None):
             t.counterexample(c.counterexample)
     theorem, out = a.theorem, t.out
     if theorem.invariant_verdict is not None:
-        t.add(make.analysis("invariant set in {Vdot = 0} is {e = 0, qdot = 0}", theorem.invariant_verdict,
+        t.add(make.analysis(theorem.invariant_name or "invariant set in {Vdot = 0} is {e = 0, qdot = 0}",
+                            theorem.invariant_verdict,
                             theorem.invariant_set or "", "exact identity on the closed loop"))
         if theorem.invariant_verdict == FAILS:
             t.counterexample(theorem.invariant_counterexample)
@@ -392,7 +393,7 @@ def _result(loop, a, cert, out):
     verdict = cert.verdict
     rate = out["rate"] if verdict == HOLDS else None  # a refuted or inconclusive loop has no guaranteed rate
     envelope = math.sqrt(float(out["alpha2"] / out["alpha1"])) if rate is not None else None
-    hypotheses = list(a.hypotheses)
+    hypotheses = list(a.hypotheses) + [h for h in out.get("hypotheses", ()) if h not in a.hypotheses]
     if _box_hypothesis(out["domain"]):
         hypotheses.append(_box_hypothesis(out["domain"]) + " (verify does not prove that it stays)")
     b = out["bounds"]

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..derivation.algebraic import check_algebraic, generic_task_instances
+from ..derivation.algebraic import check_algebraic, explicit, generic_task_instances
 from ..derivation.steps import Derivation, Step
 from ..derivation.symbols import B_e, K_e, T, V, m as m_sym, task_gain, x, x_d, x_e
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
 __all__ = ["xbar", "equilibrium_derivation", "spring_conditions", "loop_values", "steady_state",
-           "stiffness_sum"]
+           "stiffness_sum", "potential_poly", "equilibrium_claims"]
 
 Kp_t = task_gain("K_p")
 #: the contact equilibrium as a symbol (its value is the definition below)
@@ -58,18 +58,20 @@ def stiffness_sum(loop, Kp_name="K_p"):
 def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact and the steady force"):
     """The checked derivation of x̄, the completed square of V and the steady contact force."""
     Kp = Kp_t
-    xb = _xbar_value(Kp)
     S = Kp + K_e
-    c = (x_d.T * Kp * x_d + x_e.T * K_e * x_e - xb.T * S * xb) / 2
+    c = (x_d.T * Kp * x_d + x_e.T * K_e * x_e - xbar.T * S * xbar) / 2
     springs = (x - x_d).T * Kp * (x - x_d) / 2 + (x - x_e).T * K_e * (x - x_e) / 2
     steps = (
-        Step(S * xb - Kp * x_d - K_e * x_e, "the equilibrium x̄ balances the springs: K_p (x̄ - x_d) + K_e (x̄ - x_e) "
-             "= 0, so x̄ = (K_p + K_e)^-1 (K_p x_d + K_e x_e) (the notes' (2.17))", kind="given", lhs="0"),
-        Step(sp.ZeroMatrix(m_sym, 1), "x̄ solves it (K_p + K_e invertible)", lhs="0"),
+        Step(_xbar_value(Kp), "definition: the point where the two springs balance (the notes' (2.17))",
+             kind="given", lhs="x̄"),
+        Step(Kp * (xbar - x_d) + K_e * (xbar - x_e), "the closed loop at rest (qdot = 0) where J^T has no null "
+             "space: K_p (x - x_d) + K_e (x - x_e) = 0", kind="given", lhs="0"),
+        Step(sp.ZeroMatrix(m_sym, 1), "x = x̄ solves it (K_p + K_e invertible)", lhs="0"),
         Step(springs, "the potential of the two springs in V (the notes' candidate)", kind="given", lhs="W"),
-        Step((x - xb).T * S * (x - xb) / 2 + c, "completed square about x̄: W = 1/2 (x - x̄)^T (K_p + K_e) (x - x̄) "
-             "+ c, c constant, so V - c is zero exactly at (x̄, qdot = 0)", lhs="W"),
-        Step(K_e * (xb - x_e), "steady contact force F̄_e = K_e (x̄ - x_e)", kind="given", lhs="F̄_e"),
+        Step((x - xbar).T * S * (x - xbar) / 2 + c, "completed square about x̄, c = 1/2 (x_d^T K_p x_d + x_e^T K_e "
+             "x_e - x̄^T (K_p + K_e) x̄) constant: V - c = 1/2 qdot^T D qdot + 1/2 (x - x̄)^T (K_p + K_e) (x - x̄) "
+             "is zero exactly at (x̄, qdot = 0)", lhs="W"),
+        Step(K_e * (xbar - x_e), "steady contact force F̄_e = K_e (x̄ - x_e)", kind="given", lhs="F̄_e"),
         Step(K_e * S.I * Kp * (x_d - x_e), "exactly (the notes' (2.10) in N dimensions)", lhs="F̄_e"),
         Step(Kp * (x_d - x_e), "approximation for K_e >> K_p (the notes' (Q.18)): not an identity; its exact error "
              "is F̄_e - K_p (x_d - x_e) = -K_p (K_p + K_e)^-1 K_p (x_d - x_e)", kind="approx",
@@ -83,6 +85,10 @@ def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact an
     own[sp.MatrixSymbol("x", mm, 1)] = own[x]
     own[m_sym] = sp.Integer(mm)
     instances = generic + [(f"{loop.robot.name}'s gains and environment", own)]
+    for _, vals in instances:  # x̄ by its definition, in each instance
+        xb = explicit(_xbar_value(Kp), vals)
+        vals[xbar] = xb
+        vals[sp.MatrixSymbol("xbar", xb.rows, 1)] = xb
     return check_algebraic(d, instances)
 
 
@@ -179,3 +185,98 @@ def _psd_at_vertices(name, M, vertices):
                                                "z": [str(w) for w in res.witness]})
     return CheckResult(name, HOLDS, "exact LDL^T (positive semidefinite)" + (
         f" at all {len(vertices)} vertices of the damping box" if vertices != [{}] else ""), "exact LDL^T")
+
+
+def potential_poly(loop, S, xb):
+    """W(q) = 1/2 (f(q) - x̄)^T S (f(q) - x̄) in the robot's ring (S, x̄ exact numbers)."""
+    R = loop.robot.ring
+    d = [p - R.const(v) for p, v in zip(loop.task.x_poly, xb)]
+    half = R.const(sp.Rational(1, 2))
+    m = len(d)
+    return R.reduce(sum((half * R.const(S[i, j]) * d[i] * d[j] for i in range(m) for j in range(m)), R.zero))
+
+
+def _q_text(q):
+    return "(" + ", ".join(f"{(0.0 if abs(v) < 5e-7 else v):.6f}" for v in q) + ")"
+
+
+def equilibrium_claims(t, Kp_name="K_p"):
+    """The certificate's claims on the contact equilibrium, at every vertex of the stiffness box.
+
+    With a numeric set point: x̄ and F̄_e exactly, and the equilibria of the
+    loop (the critical points of V(q, 0) = W(q)) found and certified by
+    :func:`lyapkit.certify.equilibria.critical_points`: a certified strict
+    local minimum with f(q) != x̄ is a stable rest point away from x̄ and
+    refutes x -> x̄. The search is deterministic and re-run by a recheck
+    (the absence of a stable spurious equilibrium cannot be re-verified from
+    stored boxes); it is not exhaustive, which is recorded as a hypothesis.
+    """
+    from ..certify.equilibria import critical_points
+
+    loop = t.loop
+    if loop.target is None:
+        t.out.setdefault("hypotheses", []).append(
+            "no set point was given (--target): the equilibria were not searched for spurious rest points")
+        return
+    Kp = loop.gains[Kp_name].matrix
+    vals = loop.task_values()
+    for st in steady_state(loop, Kp_name):
+        where = st["at"]
+        if st.get("singular"):
+            continue  # K_p + K_e singular: the spring condition fails and says so
+        xb, F, err, approx = st["xbar"], st["F"], st["error"], st["approx"]
+        env = loop.environment
+        along = ""
+        if env is not None and env.unilateral:  # a wall pushes along its normal only: compare there
+            nh = sp.Matrix(env.normal) / sp.sqrt(sum(v**2 for v in env.normal))
+            F, err, approx = [(nh.T * F)[0]], [(nh.T * err)[0]], [(nh.T * approx)[0]]
+            along = " along the normal"
+        Fn = float(sp.sqrt(sum(v**2 for v in F)))
+        rel = float(sp.sqrt(sum(v**2 for v in err))) / Fn if Fn else None
+        t.add(t.make.analysis(
+            f"steady state in contact at {where}",
+            HOLDS, f"x̄ = ({', '.join(map(str, xb))}) ≈ ({', '.join(f'{float(v):.6g}' for v in xb)}); "
+                   f"F̄_e{along} = ({', '.join(f'{float(v):.6g}' for v in F)}) exactly ({', '.join(map(str, F))}); "
+                   f"K_p (x_d - x_e){along} = ({', '.join(f'{float(v):.6g}' for v in approx)}), off by "
+                   + (f"{rel:.3g} relative" if rel is not None else "0 (no contact force)"),
+            "exact rational solve"))
+        S = (Kp + vals["K_e"]).xreplace(_vertex_of(loop, where))
+        res = critical_points(loop.robot, potential_poly(loop, S, xb))
+        targets = [e for e in res.equilibria if e.kind == "target"]
+        spurious = res.spurious_minima()
+        unsure = [e for e in res.equilibria if not e.certified and e.W > 1e-12 * max(1.0, float(max(abs(x) for x in S)))]
+        unstable = [e for e in res.equilibria if e.certified and e.kind in ("saddle", "maximum")]
+        name = f"equilibria (critical points of V(q, 0)) at {where}"
+        listing = "; ".join(f"{e.kind} at q = {_q_text(e.q)}" for e in unstable[:6])
+        if spurious:
+            e = spurious[0]
+            x_at = [float(p) for p in loop.task.evaluate(list(e.q))["x"]]
+            t.add(t.make.analysis(name, FAILS, f"a stable rest point away from x̄: certified strict local minimum of "
+                                  f"V(q, 0) at q = {_q_text(e.q)} with x = ({', '.join(f'{v:.6g}' for v in x_at)}) "
+                                  f"!= x̄ (W in [{float(e.W_enclosure[0]):.6g}, {float(e.W_enclosure[1]):.6g}] > 0): "
+                                  f"x -> x̄ is false from near it", "Krawczyk + Jacobi in ball arithmetic"))
+            t.counterexample({"equilibrium": {"q": [round(v, 9) for v in e.q], "x": x_at,
+                                              "xbar": [float(v) for v in xb]},
+                              "environment": where, "meaning": "the arm rests here (qdot = 0 is an equilibrium, "
+                              "and a stable one), not at x̄"})
+            continue
+        if not targets or unsure:
+            why = ("no configuration with f(q) = x̄ was found" if not targets else
+                   f"{len(unsure)} critical point(s) not certified (e.g. q = {_q_text(unsure[0].q)}: "
+                   f"{unsure[0].detail})")
+            t.add(t.make.analysis(name, INCONCLUSIVE, why, "Krawczyk + Jacobi in ball arithmetic"))
+            continue
+        t.add(t.make.analysis(name, HOLDS, f"{len(targets)} certified at x̄ (f(q) = x̄, strict minima of V(q, 0)); "
+                              f"{len(unstable)} spurious ones at singular configurations, each certified not a "
+                              f"minimum (unstable): {listing or 'none'}; {res.starts} Newton starts",
+                              "Krawczyk + Jacobi in ball arithmetic"))
+    t.out.setdefault("hypotheses", []).append(
+        "the critical points found are all there are (the deterministic multi-start search is not proven "
+        "exhaustive): with them, every trajectory converges to x̄ or to one of the unstable equilibria listed")
+
+
+def _vertex_of(loop, where):
+    for v in _vertices(loop):
+        if _vertex_text(v) == where:
+            return v
+    return {}

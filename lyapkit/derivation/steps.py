@@ -37,7 +37,7 @@ ASSUMPTIONS = {
     "plant": "the plant D qddot + C qdot + B qdot + g = u",
     "D_inv": "D(q) is nonsingular (positive definite)",
     "const_gains": "the gains are constant",
-    "setpoint": "q_d is constant",
+    "setpoint": "the set point (q_d, or x_d in task space) is constant",
     "gravity": "g = dP/dq (P the potential energy)",
     "lyap": "P_L solves the Lyapunov equation A^T P_L + P_L A = -Q_L",
     "sym:P_L": "P_L = P_L^T",

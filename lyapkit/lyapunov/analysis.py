@@ -50,6 +50,7 @@ class Theorem(Mapping):
     invariant_set: str | None = None
     invariant_verdict: str | None = None
     invariant_counterexample: dict | None = None
+    invariant_name: str | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready record (keys with a value only)."""
@@ -522,7 +523,7 @@ def _theorem(loop, cand, ly, conditions, cl=None, invariant=None):
         inv, statement = invariant
         return Theorem("LaSalle's invariance principle", "lasalle", statement, worst(rests_on + [inv.verdict]),
                        invariant_set=inv.detail, invariant_verdict=inv.verdict,
-                       invariant_counterexample=inv.counterexample or None)
+                       invariant_counterexample=inv.counterexample or None, invariant_name=inv.name)
     if loop.setpoint:
         if "K_p" not in loop.gains:
             return Theorem("LaSalle's invariance principle (not applicable here)", "lasalle-n/a",

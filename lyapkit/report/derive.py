@@ -30,13 +30,15 @@ def _first_failure(a) -> str:
 def _step_nodes(deriv):
     nodes = []
     for k, st in enumerate(deriv.steps):
-        nodes.append(Equation(st.lhs or " ", st.expr, label=str(k + 1)))
-    first = deriv.steps[0]
-    nodes.append(Paragraph(f"(1) {first.justification}."))
+        nodes.append(Equation(st.lhs or " ", st.expr, relation="≈" if st.kind == "approx" else "=",
+                              label=str(k + 1)))
+    for k, st in enumerate(deriv.steps):  # the starts and definitions are given, not checked
+        if k == 0 or st.kind == "given":
+            nodes.append(Paragraph(f"({k + 1}) {st.justification} (given)."))
     checks = tuple(Check(f"({k + 1}) {st.justification}", st.verdict or "inconclusive",
                          st.detail + _cx_text(st.counterexample)
                          + (f"; uses: {', '.join(describe_assumption(u) for u in st.uses)}" if st.uses else ""))
-                   for k, st in enumerate(deriv.steps) if k > 0)
+                   for k, st in enumerate(deriv.steps) if k > 0 and st.kind != "given")
     nodes.append(ChecksTable(checks))
     return nodes
 
@@ -67,8 +69,12 @@ def derive_document(analysis) -> Document:
     ctrl = loop.controller
     robot = loop.robot
     traj = "constant set-point q_d" if loop.setpoint else "a twice-differentiable trajectory q_d(t)"
+    if loop.task is not None:
+        traj = "a constant set point x_d" + (f" = ({', '.join(map(str, loop.target))})"
+                                            if loop.target is not None else "")
     intro = Section("Controller", (
         Paragraph(f"{ctrl.title} on {robot.name} ({robot.n} joints), tracking {traj}."),
+        *_task_nodes(loop),
         Equation("u", ctrl.law),
         Table(("gain", "structure", "value", "recorded"), _gain_rows(loop)),
         *([Paragraph("The Coriolis matrix is the hand-derived one given with --coriolis, "
@@ -87,6 +93,7 @@ def derive_document(analysis) -> Document:
         lyap_nodes.append(Equation("M_V", a.V_matrix))
     lyap_nodes += _step_nodes(a.lyapunov)
     lyap = Section("Lyapunov function and its derivative", tuple(lyap_nodes))
+    extra = tuple(Section(d.title, tuple(_step_nodes(d))) for d in a.extra)
     res = []
     if a.Q is not None:
         res.append(Paragraph("Vdot = -z^T Q z with z = (e, edot):"))
@@ -115,7 +122,24 @@ def derive_document(analysis) -> Document:
         res.append(Paragraph(f"Theorem: {th['name']}: not established ({th['verdict']}): {_first_failure(a)}."
                              f"{invariant} Had its premises held: {th['statement']}."))
     res.append(Paragraph(f"Verdict: {_MARK[a.verdict]} {a.verdict}."))
-    return Document(f"Derivation: {ctrl.name} on {robot.name}", (intro, closed, lyap, Section("Result", tuple(res))))
+    return Document(f"Derivation: {ctrl.name} on {robot.name}", (intro, closed, lyap, *extra,
+                                                                  Section("Result", tuple(res))))
+
+
+def _task_nodes(loop):
+    """The task space (coordinates, singularities) and the environment of an interaction loop."""
+    if loop.task is None:
+        return []
+    sing = loop.task.singularities()
+    where = (f"J is singular where {sing['where']}" if sing.get("kind") == "det"
+             else f"smallest singular value of J seen {sing.get('min', float('nan')):.3g} over "
+                  f"{sing.get('samples')} configurations")
+    env = loop.environment
+    env_text = (env.describe() if env is not None else
+                "a symbolic spring F_e = K_e (x - x_e) + B_e xdot (give --environment for a concrete one)")
+    return [Paragraph(f"Task space: {loop.task.describe()}; {where}."),
+            Paragraph(f"Environment: {env_text}. The analysis uses the bilateral spring (the notes' model)"
+                      + ("; the wall is unilateral in simulation." if env is not None and env.unilateral else "."))]
 
 
 def _flat(M):
@@ -130,7 +154,7 @@ def derive_dict(analysis) -> dict:
     a = analysis
     loop = a.loop
     steps = []
-    for part, d in (("closed_loop", a.closed_loop), ("lyapunov", a.lyapunov)):
+    for part, d in (("closed_loop", a.closed_loop), ("lyapunov", a.lyapunov), *(("extra", d) for d in a.extra)):
         for st in d.steps:
             rec = st.to_dict()
             rec["part"] = part
@@ -159,4 +183,7 @@ def derive_dict(analysis) -> dict:
         "hypotheses": list(a.hypotheses),
         "theorem": a.theorem.to_dict(),
         "verdict": a.verdict,
+        "task": None if loop.task is None else {"coords": list(loop.task.coords), "describe": loop.task.describe()},
+        "environment": None if loop.environment is None else loop.environment.to_dict(),
+        "target": None if loop.target is None else [str(v) for v in loop.target],
     }

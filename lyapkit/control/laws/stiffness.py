@@ -30,7 +30,7 @@ from ...derivation.steps import Step
 from ...derivation.symbols import B, B_e, C, D, Ddot, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
 from ...verdict import HOLDS, CheckResult
 from ..controllers import Candidate, Controller, half, plant
-from ..interaction import equilibrium_derivation, spring_conditions
+from ..interaction import equilibrium_claims, equilibrium_derivation, spring_conditions
 
 __all__ = ["controller", "invariant_set", "STATEMENT"]
 
@@ -40,6 +40,9 @@ STATEMENT = ("autonomous loop (constant x_d, static environment), Vdot = -qdot^T
              "and V - c positive definite about x̄: every trajectory converges to the equilibria "
              "E = {qdot = 0, J(q)^T (K_p + K_e) (f(q) - x̄) = 0}; where J(q) has full row rank this is "
              "x = x̄ = (K_p + K_e)^-1 (K_p x_d + K_e x_e), not x_d (they coincide only for K_e = 0)")
+
+
+INVARIANT = "invariant set in {Vdot = 0}: the equilibria J(q)^T (K_p + K_e)(f(q) - x̄) = 0"
 
 
 def invariant_set(t):
@@ -60,7 +63,7 @@ def invariant_set(t):
     zero = {f"qd{i + 1}": 0 for i in range(n)} | {f"qdd{i + 1}": 0 for i in range(n)}
     ok = all(be.at_values(res[i][0].subs(zero) - want[i][0]).is_zero() for i in range(n))
     if not ok:  # the closed loop is not the one this argument is about
-        return (CheckResult("invariant set", "fails", "qdot = 0 does not reduce the closed loop to "
+        return (CheckResult(INVARIANT, "fails", "qdot = 0 does not reduce the closed loop to "
                             "J^T (K_p (x - x_d) + K_e (x - x_e)) = 0", "exact identity"), STATEMENT)
     t.hypotheses.append("J(q) has full row rank at every equilibrium: no q with J(q)^T (K_p + K_e)(f(q) - x̄) = 0 "
                         "but f(q) != x̄ is a stable rest point (at a singular configuration J^T has a null space; "
@@ -73,7 +76,7 @@ def invariant_set(t):
         else:
             t.hypotheses.append("no joint friction (B = 0): where J is singular a motion with J qdot = 0 is "
                                 "undamped; it cannot persist when f(q) = x has isolated solutions (m = n)")
-    return (CheckResult("invariant set", HOLDS, "qdot = 0 reduces the closed loop to J(q)^T (K_p (x - x_d) + "
+    return (CheckResult(INVARIANT, HOLDS, "qdot = 0 reduces the closed loop to J(q)^T (K_p (x - x_d) + "
                         "K_e (x - x_e)) = J(q)^T (K_p + K_e)(x - x̄) = 0 (exact identity on the robot): x = x̄ "
                         "where J(q) has full row rank", "exact identity"), STATEMENT)
 
@@ -122,4 +125,5 @@ def controller() -> Controller:
                "completed square (derived below)"),
         task_gains=("K_p", "K_v"), external=external, target="x",
         analysis_conditions=spring_conditions, invariant_set=invariant_set, derivations=_derivations,
+        certificate_claims=equilibrium_claims,
     )
