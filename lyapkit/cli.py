@@ -21,7 +21,7 @@ FORMATS = ("text", "markdown", "latex", "json")
 OPTIONS = {"gain": "--gain", "gain2": "--gain2", "structure": "--structure", "trajectory": "--trajectory",
            "candidate": "--candidate", "param": "--param", "plant_param": "--plant-param",
            "controller": "CONTROLLER", "environment": "--environment", "task": "--task", "target": "--target",
-           "frame": "--frame", "tool": "--tool"}
+           "frame": "--frame", "tool": "--tool", "robot": "--robot"}
 
 
 class _Group(click.Group):

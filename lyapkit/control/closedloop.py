@@ -216,6 +216,9 @@ def close_loop(robot, controller, gains=None, *, structures=None, trajectory=Non
     """
     ctrl = controller if isinstance(controller, Controller) else get_controller(controller)
     n = robot.n
+    if ctrl.dof is not None and n != ctrl.dof:
+        raise InputError(field=("robot", None), detail=f"{ctrl.name} is a controller for a {ctrl.dof}-joint robot "
+                         f"(e.g. one-dof); {robot.name} has {n}")
     task, environment, target = _task_inputs(robot, ctrl, task, environment, target)
     sizes = {g: (task.m if g in ctrl.task_gains else n) for g in ctrl.gains}
     by_short = {gain_symbol_name(g): g for g in ctrl.gains}

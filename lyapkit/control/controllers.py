@@ -119,6 +119,7 @@ class Controller:
     derivations: Callable | None = None
     target: str | None = None
     invariant_set: Callable | None = None
+    dof: int | None = None  # a controller for robots with exactly this many joints (and task coordinates)
 
     @property
     def task_space(self) -> bool:
@@ -148,6 +149,7 @@ REGISTRY = {
     "li-slotine": "li_slotine",
     "pd-plus": "pd_plus",
     "stiffness": "stiffness",
+    "stiffness-1dof": "stiffness_1dof",
 }
 CONTROLLERS = tuple(REGISTRY)
 _LOADED = {}

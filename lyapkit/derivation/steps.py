@@ -41,6 +41,7 @@ ASSUMPTIONS = {
     "gravity": "g = dP/dq (P the potential energy)",
     "lyap": "P_L solves the Lyapunov equation A^T P_L + P_L A = -Q_L",
     "sym:P_L": "P_L = P_L^T",
+    "D_const": "D constant (Ddot = 0, C = 0: the 1-DOF link of the notes)",
     "env_static": "the environment is static (K_e, B_e, x_e constant)",
     "contact": "the plant in contact, D qddot + C qdot + B qdot + g + J^T F_e = u, F_e = K_e (x - x_e) + B_e xdot "
                "(bilateral)",

@@ -92,7 +92,10 @@ class SymbolicBackend:
         D_sym = "D_sym" in uses
         D = self._mat("d", sym=D_sym)
         C = self._mat("c")
-        if "christoffel" in uses:
+        if "D_const" in uses:  # a constant inertia (a single prismatic link): Ddot = 0, C = 0
+            C = [[sp.Integer(0)] * n for _ in range(n)]
+            Dd = [[sp.Integer(0)] * n for _ in range(n)]
+        elif "christoffel" in uses:
             Dd = [[C[i][j] + C[j][i] for j in range(n)] for i in range(n)]
         else:
             Dd = self._mat("dd", sym=D_sym)
@@ -109,7 +112,8 @@ class SymbolicBackend:
         base = {"D": D, "Ddot": Dd, "C": C, "B": self._mat("b", diag=True)}
         for i in range(n):
             for j in range(n):
-                self.rates[D[i][j]] = Dd[i][j]
+                if Dd[i][j] != 0:
+                    self.rates[D[i][j]] = Dd[i][j]
         for nm in ("K_p", "K_d", "K_v", "Lambda", "K_x"):
             base[nm] = self._gain(nm)
         for a, b in commuting_pairs(uses):
