@@ -150,6 +150,8 @@ REGISTRY = {
     "pd-plus": "pd_plus",
     "stiffness": "stiffness",
     "stiffness-1dof": "stiffness_1dof",
+    "joint-stiffness": "joint_stiffness",
+    "joint-stiffness-frozen": "joint_stiffness_frozen",
 }
 CONTROLLERS = tuple(REGISTRY)
 _LOADED = {}

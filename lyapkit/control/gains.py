@@ -25,7 +25,7 @@ __all__ = ["Gain", "symbolic_gain", "numeric_gain", "parse_gain", "gain_from_val
 
 STRUCTURES = ("scalar", "diagonal", "symmetric", "full")
 
-_DISPLAY = {"K_p": "Kp", "K_d": "Kd", "K_v": "Kv", "Lambda": "Lambda"}
+_DISPLAY = {"K_p": "Kp", "K_d": "Kd", "K_v": "Kv", "Lambda": "Lambda", "K_x": "Kx"}
 
 
 def gain_symbol_name(name):

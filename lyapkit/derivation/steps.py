@@ -216,6 +216,19 @@ def _backends(uses, structures, setpoint, loop, include_robot, sizes=(1, 2, 3), 
         yield loop.backend(uses)
 
 
+def _on_robot(st, prev, deriv, loop):
+    """The robot's witness of a failing step (None when it holds there or there is no robot)."""
+    if loop is None or not st.robot:
+        return None
+    be = loop.backend(st.uses)
+    try:
+        diffs, _ = _claim(st, prev, be, deriv.law, deriv.external)
+    except TypeError:
+        return None
+    bad = next((x for x in diffs or () if not be.is_zero(x)), None)
+    return None if bad is None else be.witness(bad)
+
+
 def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5),
                      task_gains=None):
     """Check every step; returns a new :class:`Derivation` with verdicts.
@@ -266,6 +279,10 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
                 ce = be.witness(bad)
                 detail = [f"not an identity in the {be.describe()} instance"
                           + (f" (residual {ce['value']} at a random exact point)" if "value" in ce else "")]
+                robot_ce = _on_robot(st, prev, deriv, loop) if be is not (loop and loop.backend(st.uses)) else None
+                if robot_ce is not None:  # the state on the user's robot where it fails: the better witness
+                    ce = robot_ce
+                    detail.append(f"and on {loop.robot.name}")
                 break
             detail.append(be.describe())
         if verdict == HOLDS:
