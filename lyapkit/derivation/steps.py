@@ -279,8 +279,10 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
                 ce = be.witness(bad)
                 detail = [f"not an identity in the {be.describe()} instance"
                           + (f" (residual {ce['value']} at a random exact point)" if "value" in ce else "")]
-                robot_ce = _on_robot(st, prev, deriv, loop) if be is not (loop and loop.backend(st.uses)) else None
-                if robot_ce is not None:  # the state on the user's robot where it fails: the better witness
+                # in a task-space step the generic point names J's entries, not a state: give the robot's state
+                robot_ce = (_on_robot(st, prev, deriv, loop) if task is not None and be.describe() !=
+                            f"robot {getattr(loop, 'robot', None) and loop.robot.name}" else None)
+                if robot_ce is not None:
                     ce = robot_ce
                     detail.append(f"and on {loop.robot.name}")
                 break
