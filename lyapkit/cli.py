@@ -20,7 +20,8 @@ FORMATS = ("text", "markdown", "latex", "json")
 #: the library's error fields (InputError.field kinds) -> this command line's option names
 OPTIONS = {"gain": "--gain", "gain2": "--gain2", "structure": "--structure", "trajectory": "--trajectory",
            "candidate": "--candidate", "param": "--param", "plant_param": "--plant-param",
-           "controller": "CONTROLLER"}
+           "controller": "CONTROLLER", "environment": "--environment", "task": "--task", "target": "--target",
+           "frame": "--frame", "tool": "--tool"}
 
 
 class _Group(click.Group):
@@ -287,6 +288,14 @@ def recheck(certificate, fmt):
 @click.option("--trajectory", "trajectory", default=None, metavar="SPEC",
               help="setpoint:q=0.5,0.3 or sine:amp=0.5,freq=0.25[,offset=...] (per joint or one for all). "
                    "Default: sine (tracking controllers) or a 0.5 rad step (setpoint controllers).")
+@click.option("--environment", "environment", default=None, metavar="SPEC",
+              help="Contact of a task-space controller: wall:normal=0,1,offset=0.4,k=1e4[,b=...] (unilateral) or "
+                   "spring:K=diag(...),x=...[,B=...] (bilateral); k may be an interval lo..hi (simulated at hi).")
+@click.option("--task", "task", default=None, metavar="COORDS",
+              help="Task coordinates of a task-space controller, e.g. x,y (default: those the tool point moves in).")
+@click.option("--target", "target", default=None, metavar="VALUES",
+              help="The task-space set point x_d, e.g. 1.2,0.38 (default: the tool point at the joint set point, "
+                   "1 cm inside a wall when one is given).")
 @click.option("--duration", type=float, default=10.0, show_default=True, help="Seconds.")
 @click.option("--rate", type=float, default=None, metavar="HZ",
               help="Sampled control at this rate with zero-order hold (integrated by RK4).")
@@ -311,8 +320,9 @@ def recheck(certificate, fmt):
 @click.option("--certify/--no-certify", default=True, show_default=True,
               help="Run lyapkit verify and check V(t) and the certified envelope on the run.")
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
-def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, integrator, step, output_step, params,
-             plant_params, torque_limit, x0, candidate, compare, gains2, plot, csv_path, compile_, certify, fmt):
+def simulate(controller, robot, gains, gains_file, trajectory, environment, task, target, duration, rate, integrator,
+             step, output_step, params, plant_params, torque_limit, x0, candidate, compare, gains2, plot, csv_path,
+             compile_, certify, fmt):
     """Simulate CONTROLLER with numeric gains on ROBOT (compiled CasADi closed loop).
 
     Exit code 0 when the run is bounded and every enforced check holds, 1 when
@@ -358,9 +368,21 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
                 raise exc.renamed({"param": "plant_param"}) from None
             raise InputError(str(exc).replace("with --param", "with --plant-param")) from None  # model checks
     n = model.n
+    if ctrl.task_space and trajectory:
+        raise InputError(f"--trajectory: {ctrl.name} is a task-space controller; its set point is x_d, "
+                         "given with --target (e.g. --target 1.2,0.38)")
+    if not ctrl.task_space:
+        for opt, val in (("--environment", environment), ("--task", task), ("--target", target)):
+            if val is not None:
+                raise InputError(f"{opt}: {ctrl.name} is a joint-space controller; {opt} belongs to the "
+                                 "task-space (interaction) controllers such as stiffness")
+    if compare and ctrl.task_space:
+        raise InputError(f"--compare: {ctrl.name} is a task-space controller; --compare runs joint-space "
+                         "controllers on a common joint reference")
     ref = parse_trajectory(trajectory, model) if trajectory else None
     mode = None if ref is None else ("setpoint" if ref.kind == "setpoint" else "tracking")
-    loop = _numeric_loop(model, ctrl, _gain_values(gains, gains_file), mode, "--gain")
+    where = {"task": task, "environment": environment, "target": target} if ctrl.task_space else {}
+    loop = _numeric_loop(model, ctrl, _gain_values(gains, gains_file), mode, "--gain", **where)
     loop2 = None
     if compare:
         ctrl2 = get_controller(compare)
@@ -418,12 +440,15 @@ def simulate(controller, robot, gains, gains_file, trajectory, duration, rate, i
     sys.exit(1 if bad else 0)
 
 
-def _numeric_loop(model, ctrl, values, trajectory, option):
-    """close_loop with every gain given as a number; errors name ``option`` (--gain or --gain2)."""
+def _numeric_loop(model, ctrl, values, trajectory, option, **where):
+    """close_loop with every gain given as a number; errors name ``option`` (--gain or --gain2).
+
+    ``where``: task, environment and target of a task-space controller (their errors name their options).
+    """
     from .control import close_loop
 
     try:
-        loop = close_loop(model, ctrl, values, trajectory=trajectory)
+        loop = close_loop(model, ctrl, values, trajectory=trajectory, **where)
     except InputError as exc:
         raise exc.renamed({"gain": option.lstrip("-")}) from None
     try:

@@ -47,6 +47,33 @@ def _checks(s):
     return checks, observed
 
 
+def _vec(v):
+    return "(" + ", ".join(_f(x, ".6g") for x in v) + ")"
+
+
+def _task_section(s):
+    """A task-space run: the set point, the final x, the environment and the contact events."""
+    task, env, c = s["task"], s.get("environment"), s.get("contact")
+    coords = ", ".join(task["coords"])
+    rows = [("task coordinates", coords), ("set point x_d", _vec(task["x_d"])), ("final x", _vec(task["x_final"]))]
+    if env is None:
+        rows.append(("environment", "none (free space)"))
+    else:
+        rows.append(("environment", env["simulated"]))
+        if env.get("nominal"):
+            rows.append(("interval stiffness", env["nominal"]))
+        if env.get("contact_omega"):
+            rows.append(("contact frequency at the start", f"omega = sqrt(k / m_eff) = {env['contact_omega']:.4g} rad/s"))
+    if c is not None:
+        rows += [("first contact", "at the start" if c["in_contact_at_start"] else
+                  ("never" if c["first_contact"] is None else f"t = {c['first_contact']:.6g} s")),
+                 ("contact lost", ", ".join(f"t = {t:.6g} s" for t in c["contact_losses"]) or "never"),
+                 ("in contact at the end", _yes(c["in_contact_at_end"])),
+                 ("final force F_e (robot on environment)", f"{_vec(c['final_force'])} N, |F_e| = "
+                                                            f"{_f(c['final_force_norm'], '.6g')} N")]
+    return Section(f"Task space and contact: {s['controller']}", (Table(("", s["controller"]), tuple(rows)),))
+
+
 def simulate_document(summaries, outputs=None) -> Document:
     """Build the terminal report from one or two :meth:`Trajectory.summary` dicts.
 
@@ -78,6 +105,9 @@ def simulate_document(summaries, outputs=None) -> Document:
                   f"V is the '{first['candidate']}' candidate."),
         Table(("", *names), tuple(rows)),
     ))]
+    for s in summaries:
+        if s.get("task") is not None:
+            nodes.append(_task_section(s))
     for s in summaries:
         checks, observed = _checks(s)
         body = [ChecksTable(tuple(checks))]

@@ -43,7 +43,18 @@ def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
     X = raw.x[:, b, :]
     N = X.shape[0]
     out = system.outputs.map(N)(ca.DM(raw.t).T, ca.DM(X.T), ca.repmat(ca.DM(p), 1, N))
-    q_d, qd_d, u, u_raw, V, Vdot, dV = (np.array(o).T for o in out)
+    o = dict(zip(system.output_names, (np.array(v).T for v in out)))
+    q_d, qd_d, u, u_raw, V, Vdot, dV = (o.get(k) for k in ("q_d", "qd_d", "u", "u_raw", "V", "Vdot", "dV"))
+    task = {}
+    if system.task is not None:
+        env = system.environment
+        task = {"x": o["x_task"], "x_d": o["x_d"], "F_e": o["F_e"], "contact": o["contact"].ravel() > 0.5,
+                "task_coords": tuple(system.task.coords),
+                "environment": None if env is None else {
+                    "kind": env.kind, "text": env.text, "unilateral": env.unilateral,
+                    "simulated": env.describe() if hasattr(env, "describe") else env.text,
+                    "nominal": system.environment_note or None,
+                    "contact_omega": getattr(sim, "contact_omega", None)}}
     # the state's error: CVODES' tolerances; fixed-step RK4 (observations only) gets CVODES' defaults
     rt, at = (sim.reltol, sim.abstol) if sim.integrator == "cvodes" else (1e-10, 1e-12)
     slack = dV.ravel() * NOISE * (rt * np.max(np.abs(X), axis=1) + at)
@@ -52,7 +63,7 @@ def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
         q_d=q_d, qd_d=qd_d, u=u, u_raw=u_raw, V=V.ravel(), Vdot=Vdot.ravel(), integrator=sim.description,
         compiled=sim.compiled, note=sim.note, reference=system.reference, candidate=system.candidate.name,
         stopped=raw.stops[b], torque_limit=system.torque_limit, certificate=certificate, V_slack=slack,
-        joint_kinds=tuple(system.plant.kinds),
+        joint_kinds=tuple(system.plant.kinds), **task,
         gains=gains or {k: str(G.matrix.tolist()) for k, G in system.loop.gains.items()})
     tr.applicable = _not_applicable(system, sim, tr)
     return tr
@@ -134,7 +145,8 @@ def simulate_batch(loop, x0s=None, gain_sets=None, *, plant=None, reference=None
                               candidate=candidate)
     n = system.n
     if gain_sets is not None:
-        loops = [close_loop(loop.robot, loop.controller, g, trajectory="setpoint" if loop.setpoint else "tracking")
+        loops = [close_loop(loop.robot, loop.controller, g, trajectory="setpoint" if loop.setpoint else "tracking",
+                            task=loop.task, environment=loop.environment, target=loop.target)
                  for g in gain_sets]
         P = np.stack([system.param_vector(gains=lp.gains) for lp in loops])
     else:

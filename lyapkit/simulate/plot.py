@@ -148,6 +148,8 @@ def make_figure(runs):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global state, faster import
 
+    if runs[0].task:
+        return _task_figure(runs)
     fig = Figure(figsize=(8, 11.5))
     FigureCanvasAgg(fig)
     ax_q, ax_e, ax_V, ax_u = fig.subplots(4, 1, sharex=True)
@@ -199,4 +201,62 @@ def make_figure(runs):
     title = " vs ".join(f"{run.controller}" for run in runs)
     fig.suptitle(f"{title} on {runs[0].robot}: {runs[0].reference.describe()}", fontsize=10)
     fig.subplots_adjust(left=0.11, right=0.97, top=0.96, bottom=0.05, hspace=0.12)
+    return fig
+
+
+def _task_figure(runs):
+    """A task-space run: joint q, task position x against x_d (and the wall), e = x - x_d, V(t), u and,
+    with an environment, the contact force F_e with the contact intervals shaded. Axes in that order."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    run = runs[0]
+    env = run.environment
+    rows = 6 if env is not None else 5
+    fig = Figure(figsize=(8, 2.4 * rows))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True)
+    ax_q, ax_x, ax_e, ax_V, ax_u = axes[:5]
+    step = max(1, len(run.t) // MAX_POINTS)
+    idx = np.unique(np.r_[np.arange(0, len(run.t), step), len(run.t) - 1])
+    t = run.t[idx]
+    e_units, e_label = _units(run.joint_kinds, run.n, 0)
+    u_units, u_label = _units(run.joint_kinds, run.n, 1)
+    for i in range(run.n):
+        ax_q.plot(t, run.q[idx, i], color=f"C{i % 10}", label=f"q{i + 1} [{e_units[i]}]")
+        ax_u.plot(t, run.u[idx, i], color=f"C{i % 10}", label=f"u{i + 1} [{u_units[i]}]")
+    coords = run.task_coords or tuple(f"x{i + 1}" for i in range(run.x.shape[1]))
+    for i, c in enumerate(coords):
+        ax_x.plot(t, run.x[idx, i], color=f"C{i % 10}", label=f"{c} [m]")
+        ax_x.plot(t, run.x_d[idx, i], color=f"C{i % 10}", lw=0.9, ls=(0, (4, 2)), label=f"{c}_d (set point)")
+        ax_e.plot(t, run.e[idx, i], color=f"C{i % 10}", label=f"{c} - {c}_d [m]")
+    V = np.where(run.V[idx] > 0, run.V[idx], np.nan)
+    ax_V.semilogy(t, V, "-", color="C3", lw=1.4, label=f"V ({run.candidate}"
+                  + (", unilateral contact potential)" if env is not None and env.get("unilateral") else ")"))
+    lims = v_limits([run])
+    if lims is not None:
+        ax_V.set_ylim(*lims)
+    ax_q.set_ylabel(f"joint position q [{e_label}]")
+    ax_x.set_ylabel("task position x, x_d [m]")
+    ax_e.set_ylabel("task error x - x_d [m]")
+    ax_V.set_ylabel("V(t)")
+    ax_u.set_ylabel(f"joint {dict({'N m': 'torque', 'N': 'force'}).get(u_label, 'torque / force')} u [{u_label}]")
+    shown = list(axes)
+    if env is not None:
+        ax_F = axes[5]
+        for i, c in enumerate(coords):
+            ax_F.plot(t, run.F_e[idx, i], color=f"C{i % 10}", label=f"F_e,{c} [N]")
+        touching = run.contact[idx].astype(float)
+        if touching.any():
+            for ax in (ax_x, ax_F):
+                ax.fill_between(t, 0, 1, where=touching > 0, transform=ax.get_xaxis_transform(), color="0.9",
+                                lw=0, zorder=0, label="in contact" if ax is ax_F else None)
+        ax_F.set_ylabel("contact force F_e [N]\n(robot on environment)")
+    axes[-1].set_xlabel("t [s]")
+    for ax in shown:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best", framealpha=0.8, ncol=2 if run.n > 3 else 1)
+    where = "" if env is None else f", {env.get('text')}"
+    fig.suptitle(f"{run.controller} on {run.robot}: {run.reference.describe()}{where}", fontsize=9)
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.96, bottom=0.05, hspace=0.12)
     return fig

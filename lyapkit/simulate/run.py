@@ -39,7 +39,8 @@ from ..errors import InputError
 from ..progress import progress
 from .compile import compiled
 
-__all__ = ["Simulator", "RawRun", "DIVERGENCE_BOUND", "MAX_STIFFNESS", "MAX_RK4_STEPS", "fastest_rate"]
+__all__ = ["Simulator", "RawRun", "DIVERGENCE_BOUND", "MAX_STIFFNESS", "MAX_RK4_STEPS", "fastest_rate",
+           "contact_frequency"]
 
 DIVERGENCE_BOUND = 1e3  # |q_i| or |qd_i| beyond this (rad, m, per second: no real arm moves so) is divergence
 _CVODES_SEGMENTS = 20
@@ -67,13 +68,15 @@ def _sci(x):
     return f"{x:.3g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
 
 
-def fastest_rate(system, x0, p):
+def fastest_rate(system, x0, p, ode=None):
     """Spectral radius (1/s) of the closed loop's Jacobian d xdot/dx at (0, x0) with parameters p.
 
     Central finite differences of the numeric right-hand side (2 * 2n
     evaluations); an estimate of the fastest mode, enough to tell a stiff
-    loop (gains far above the inertia) from an ordinary one.
+    loop (gains far above the inertia) from an ordinary one. ``ode``: another
+    right-hand side of the system (default ``system.ode``).
     """
+    ode = ode or system.ode
     x0 = np.asarray(x0, float)
     nx = x0.size
     J = np.empty((nx, nx))
@@ -82,11 +85,26 @@ def fastest_rate(system, x0, p):
         hi, lo = x0.copy(), x0.copy()
         hi[i] += d
         lo[i] -= d
-        J[:, i] = (np.array(system.ode(0.0, hi, p), dtype=float).ravel()
-                   - np.array(system.ode(0.0, lo, p), dtype=float).ravel()) / (2 * d)
+        J[:, i] = (np.array(ode(0.0, hi, p), dtype=float).ravel()
+                   - np.array(ode(0.0, lo, p), dtype=float).ravel()) / (2 * d)
     if not np.all(np.isfinite(J)):
         return math.inf
     return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+def contact_frequency(system, x0):
+    """sqrt(lambda_max(D^-1 J^T K_e J)) (rad/s) at x0: the wall's or spring's oscillation with the robot's
+    inertia seen along it (m_eff = k / omega^2), together with the damping rate lambda_max(D^-1 J^T B_e J).
+
+    Returns (omega, damping rate); (0, 0) in free space.
+    """
+    env = getattr(system, "environment", None)
+    if env is None:
+        return 0.0, 0.0
+    D, J = (np.array(v, dtype=float) for v in system.contact_fn(np.asarray(x0, float)))
+    K, B = np.array(env.K, dtype=float), np.array(env.B, dtype=float)
+    lam = lambda A: float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, J.T @ A @ J)))))  # noqa: E731
+    return math.sqrt(lam(K)), lam(B)
 
 
 def _in_range(x):
@@ -261,6 +279,8 @@ class Simulator:
         B = max(len(x0), len(p))
         picks = np.unique(np.linspace(0, B - 1, min(B, 16)).astype(int))
         rate = max(fastest_rate(self.system, x0[min(b, len(x0) - 1)], p[min(b, len(p) - 1)]) for b in picks)
+        if getattr(self.system, "environment", None) is not None:  # a wall touched later counts from the start
+            rate = max(rate, self._check_contact(x0[picks if len(x0) > 1 else [0]]))
         self.fastest = rate
         tau = f"the closed loop's fastest mode decays at {_sci(rate)} 1/s (time constant {_sci(1 / rate)} s)" \
             if rate > 0 and math.isfinite(rate) else "the closed loop's fastest mode is not finite"
@@ -278,6 +298,35 @@ class Simulator:
             if steps > MAX_RK4_STEPS:
                 raise InputError(f"--duration: {steps:,} RK4 steps (duration / step x {self.batch} member(s)) exceed "
                                  f"the budget of {MAX_RK4_STEPS:,}; shorten --duration or give a larger --step")
+
+    def _check_contact(self, x0):
+        """RK4 through a stiff contact: the step must resolve omega = sqrt(k / m_eff) (step * omega <= 2.5).
+
+        With a control rate the plant (and the contact in it) is integrated at
+        the period / substeps while the torque is held: an unresolved contact
+        is then an integration artefact, not a result of the sampling, and is
+        refused as well.
+        """
+        omega, damp = max(contact_frequency(self.system, x) for x in x0)
+        self.contact_omega = omega
+        rate = max(omega, damp)
+        if self.integrator != "rk4":
+            return rate
+        hs = self.h / (self.substeps if self.rate else 1)
+        if hs * rate > _RK4_STABLE:
+            need = _RK4_STABLE / rate
+            what = (f"the contact oscillates at omega = sqrt(k / m_eff) = {_sci(omega)} rad/s at the start"
+                    + (f" (damping rate {_sci(damp)} 1/s)" if damp > omega else ""))
+            if self.rate:
+                fix = (f"give --substeps >= {math.ceil(self.h / need)} (the plant step is period / substeps), "
+                       "or use --integrator cvodes without --rate")
+                opt = "--substeps"
+            else:
+                fix = f"give --step <= {_sci(need)}, or use --integrator cvodes (the default)"
+                opt = "--step"
+            raise InputError(f"{opt}: {what}; RK4 with a {hs:g} s step is unstable above step * omega = "
+                             f"{_RK4_STABLE:g}, it needs a step <= {_sci(need)} s: {fix}")
+        return rate
 
     # -- running ------------------------------------------------------------------
     def run(self, x0, p, duration):

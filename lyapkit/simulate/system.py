@@ -205,9 +205,16 @@ class ClosedLoopSystem:
         self.candidate = loop.controller.candidate(candidate)
         self.limits = [None if b.kind == "revolute" or b.limits is None else (float(b.limits[0]), float(b.limits[1]))
                        for b in model.chain.bodies]
-        self.reference = reference or self._default_reference(loop.setpoint)
+        # a task-space loop (stiffness, ...): x_d instead of q_d(t), the contact force in the plant
+        self.task = loop.task if loop.controller.task_space else None
+        self.m = None if self.task is None else self.task.m
+        self.environment, self.environment_note = None, ""
+        if self.task is not None:
+            self._init_task(reference)
+        else:
+            self.reference = reference or self._default_reference(loop.setpoint)
         self.reference.validate()
-        if loop.setpoint and self.reference.kind != "setpoint":
+        if self.task is None and loop.setpoint and self.reference.kind != "setpoint":
             raise InputError(f"--trajectory: {loop.controller.name} regulates to a setpoint; "
                              "give --trajectory setpoint:q=...")
         self.torque_limit = None if torque_limit is None else tuple(float(v) for v in torque_limit)
@@ -215,14 +222,17 @@ class ClosedLoopSystem:
                                               or not all(v > 0 and math.isfinite(v) for v in self.torque_limit)):
             raise InputError(f"--torque-limit: expected 1 or {n} positive finite numbers")
 
-        # parameter layout: gains (n x n each, row-major), P_L for a quadratic candidate, the reference
-        self.layout = [(g, n * n) for g in loop.controller.gains]
+        # parameter layout: gains (their own sizes, row-major: n x n, or m x m for task gains), P_L for a
+        # quadratic candidate, the reference (3n: offset, amp, freq) or the task set point x_d (m)
+        task_gains = set(loop.controller.task_gains) if self.task is not None else set()
+        self.sizes = {g: (self.m if g in task_gains else n) for g in loop.controller.gains}
+        self.layout = [(g, self.sizes[g] ** 2) for g in loop.controller.gains]
         extras = tuple(loop.controller.simulation_inputs)  # matrices the controller's V needs, e.g. P_L
         self._own_extras = None
         self.extras = {name: (rows * n, cols * n) for name, rows, cols in extras}
         for name, (rows, cols) in self.extras.items():
             self.layout.append((name, rows * cols))
-        self.layout.append(("reference", 3 * n))
+        self.layout.append(("reference", 3 * n) if self.task is None else ("x_d", self.m))
         n_p = sum(k for _, k in self.layout)
         t, x, p = ca.SX.sym("t"), ca.SX.sym("x", 2 * n), ca.SX.sym("p", n_p)
         q, qd = x[:n], x[n:]
@@ -234,26 +244,30 @@ class ClosedLoopSystem:
         def mat(v, m):
             return [[v[i * m + j] for j in range(m)] for i in range(m)]
 
-        q_d, qd_d, qdd_d = _sx_reference(t, blocks["reference"], n)
-        signals = {"q": [[q[i]] for i in range(n)], "qdot": [[qd[i]] for i in range(n)],
-                   "q_d": [[q_d[i]] for i in range(n)], "qdot_d": [[qd_d[i]] for i in range(n)],
-                   "qddot_d": [[qdd_d[i]] for i in range(n)]}
-        gains = {g: mat(blocks[g], n) for g in loop.controller.gains}
+        signals = {"q": [[q[i]] for i in range(n)], "qdot": [[qd[i]] for i in range(n)]}
+        if self.task is None:
+            q_d, qd_d, qdd_d = _sx_reference(t, blocks["reference"], n)
+            signals.update({"q_d": [[q_d[i]] for i in range(n)], "qdot_d": [[qd_d[i]] for i in range(n)],
+                            "qddot_d": [[qdd_d[i]] for i in range(n)]})
+        gains = {g: mat(blocks[g], self.sizes[g]) for g in loop.controller.gains}
         for name, (rows, cols) in self.extras.items():
             gains[name] = [[blocks[name][i * cols + j] for j in range(cols)] for i in range(rows)]
         mine = _model_values(model, q, qd)
         truth = mine if plant is model else _model_values(plant, q, qd)
+        uu = ca.SX.sym("u", n)
+        h = [sum((truth["C"][i][j] * qd[j] + truth["B"][i][j] * qd[j] for j in range(n)), truth["g"][i][0])
+             for i in range(n)]
+        law_values, V_values = {**mine, **signals, **gains}, {**truth, **signals, **gains}
+        if self.task is not None:
+            law_values, V_values, h = self._task_values(q, qd, blocks["x_d"], law_values, V_values, h)
 
-        law = evaluate(loop.controller.law, SXValues(n, {**mine, **signals, **gains}))
+        law = evaluate(loop.controller.law, SXValues(n, law_values))
         u_raw = ca.vertcat(*[law[i][0] for i in range(n)])
         if self.torque_limit is not None:
             lim = ca.DM(self.torque_limit)
             u = ca.fmin(ca.fmax(u_raw, -lim), lim)
         else:
             u = u_raw
-        uu = ca.SX.sym("u", n)
-        h = [sum((truth["C"][i][j] * qd[j] + truth["B"][i][j] * qd[j] for j in range(n)), truth["g"][i][0])
-             for i in range(n)]
         qdd = _ldl_solve(truth["D"], [uu[i] - h[i] for i in range(n)])
         plant_rhs = ca.vertcat(qd, *qdd)
         self.plant_fn = ca.Function("plant", [x, uu], [ca.cse(plant_rhs)], ["x", "u"], ["xdot"])
@@ -261,13 +275,75 @@ class ClosedLoopSystem:
         self.ode = ca.Function("ode", [t, x, p], [ca.cse(xdot)], ["t", "x", "p"], ["xdot"])
         # the law and the plant at the same state share sin(q), cos(q): the first RK4 stage of a sample
         self.sample = ca.Function("sample", [t, x, p], ca.cse([u, xdot]), ["t", "x", "p"], ["u", "xdot"])
-        Vv = evaluate(self.candidate.V, SXValues(n, {**truth, **signals, **gains}))[0][0]
+        Vv = evaluate(self.candidate.V, SXValues(n, V_values))[0][0]
         Vdot = ca.jtimes(Vv, x, xdot) + ca.jacobian(Vv, t)
         dV = ca.norm_2(ca.jacobian(Vv, x))
-        outs = ca.cse([q_d, qd_d, u, u_raw, Vv, Vdot, dV])
-        self.outputs = ca.Function("outputs", [t, x, p], outs, ["t", "x", "p"],
-                                   ["q_d", "qd_d", "u", "u_raw", "V", "Vdot", "dV"])
+        if self.task is None:
+            names = ["q_d", "qd_d", "u", "u_raw", "V", "Vdot", "dV"]
+            outs = [q_d, qd_d, u, u_raw, Vv, Vdot, dV]
+        else:
+            names = ["x_task", "x_d", "u", "u_raw", "V", "Vdot", "dV", "F_e", "contact"]
+            tv = self._plant_task
+            outs = [ca.vertcat(*[r[0] for r in tv["x"]]), blocks["x_d"], u, u_raw, Vv, Vdot, dV,
+                    ca.vertcat(*tv["F_e"]), tv["contact"]]
+            # the task-space inertia and Jacobian at a state, for the contact frequency (check_work)
+            self.contact_fn = ca.Function("contact_modes", [x], [ca.vertcat(*[ca.horzcat(*r) for r in truth["D"]]),
+                                          ca.vertcat(*[ca.horzcat(*r) for r in tv["J"]])], ["x"], ["D", "J"])
+        self.output_names = tuple(names)
+        self.outputs = ca.Function("outputs", [t, x, p], ca.cse(outs), ["t", "x", "p"], names)
         self.n_p = n_p
+
+    def _init_task(self, reference):
+        """The set point x_d (given, or the documented default) and the environment simulated (nominal corner)."""
+        from .contact import TaskTarget, default_target, nominal_environment
+
+        loop = self.loop
+        if reference is not None and not isinstance(reference, TaskTarget):
+            raise InputError(field=("trajectory", None), detail=f"{loop.controller.name} is a task-space "
+                             "controller: its set point is x_d (--target), not a joint trajectory")
+        self.environment, self.environment_note = nominal_environment(loop.environment)
+        q_home = self._default_reference(True).offset
+        self.q_home = q_home
+        if reference is not None:
+            self.reference = reference
+        elif loop.target is not None:
+            self.reference = TaskTarget(tuple(float(v) for v in loop.target), tuple(loop.task.coords))
+        else:
+            x_d, note = default_target(loop, q_home)
+            self.reference = TaskTarget(tuple(float(v) for v in x_d), tuple(loop.task.coords), note)
+        if self.reference.n != self.task.m:
+            raise InputError(field=("target", None), detail=f"expected {self.task.m} values for x_d")
+
+    def _task_values(self, q, qd, x_d_block, law_values, V_values, h):
+        """Add J, Jdot, x, x_d, K_e, B_e, x_e to the law's and V's values and J^T F_e to the plant's h."""
+        import casadi as ca
+
+        from ..kinematics import task_space
+        from .contact import environment_sx, task_sx
+
+        m, n, task = self.m, self.n, self.task
+        x_d = [[x_d_block[i]] for i in range(m)]
+        mine = task_sx(task, self.model, q, qd)
+        if self.plant is self.model:
+            truth = mine
+        else:  # the true robot's kinematics (its link lengths) carry the contact
+            truth = task_sx(task_space(self.plant, task.coords, frame=task.frame, tool=task.tool), self.plant, q, qd)
+        env = self.environment
+
+        def xdot_of(tv):
+            return [sum((tv["J"][i][j] * qd[j] for j in range(n)), ca.SX(0)) for i in range(m)]
+
+        x_true = [r[0] for r in truth["x"]]
+        K_e, B_e, x_e, F, touching = environment_sx(env, m, x_true, xdot_of(truth))
+        law_values = {**law_values, **mine, "x_d": x_d, "K_e": K_e, "B_e": B_e, "x_e": x_e}
+        # V: the unilateral potential of a wall (K_e, B_e times the contact indicator); a spring always touches
+        ind = touching if env is not None and env.unilateral else 1
+        V_values = {**V_values, **truth, "x_d": x_d, "K_e": [[k * ind for k in r] for r in K_e],
+                    "B_e": [[b * ind for b in r] for r in B_e], "x_e": x_e}
+        h_contact = [sum((truth["J"][j][i] * F[j] for j in range(m)), ca.SX(0)) for i in range(n)]
+        h = [a + b for a, b in zip(h, h_contact)]
+        self._plant_task = {"x": truth["x"], "J": truth["J"], "F_e": F, "contact": ca.SX(1) * touching}
+        return law_values, V_values, h
 
     def _default_reference(self, setpoint):
         """0.5 rad sine or step per revolute joint; prismatic joints with limits move about the middle."""
@@ -316,8 +392,18 @@ class ClosedLoopSystem:
                              "the gains or parameters are out of the range a simulation can follow")
 
     def default_x0(self):
-        """At rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0."""
+        """At rest at q = 0, or mid-range for a prismatic joint whose limits exclude 0.
+
+        A task-space loop whose tool point would start inside a wall starts at
+        rest at the joint set point of the defaults (``q_home``, 0.5 rad per
+        revolute joint) instead, when that point is free: a start deep inside
+        a stiff wall is not a default.
+        """
         q = [0.0 if lim is None or lim[0] <= 0 <= lim[1] else (lim[0] + lim[1]) / 2 for lim in self.limits]
+        env = self.environment
+        if self.task is not None and env is not None and env.unilateral:
+            if env.in_contact(self.task.evaluate(q)["x"]) and not env.in_contact(self.task.evaluate(self.q_home)["x"]):
+                q = list(self.q_home)
         return np.array(q + [0.0] * self.n)
 
     def outside_limits(self, q):
@@ -358,11 +444,11 @@ class ClosedLoopSystem:
                 exact = self.controller.simulation_values(loop, _SimulationTools)
             G.update({name: np.array(sp.Matrix(exact[name]).tolist(), dtype=float) for name in self.extras})
         ref = reference or self.reference
-        if ref.n != self.n:
+        if self.task is None and ref.n != self.n:
             raise InputError(f"--trajectory: expected {self.n} joints")
         parts = []
         for name, _ in self.layout:
-            if name == "reference":
+            if name in ("reference", "x_d"):
                 parts.append(np.asarray(ref.values(), float))
             else:
                 parts.append(G[name].ravel())

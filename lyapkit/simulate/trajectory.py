@@ -84,6 +84,13 @@ class Trajectory:
     ``u`` (the applied torque), ``u_raw`` (the law before saturation), each
     (N, n); ``V``, ``Vdot`` (N,) for the controller's Lyapunov candidate
     (evaluated with the plant's true D; Vdot along the simulated closed loop).
+
+    A task-space loop (e.g. ``stiffness``) has no joint reference (``q_d``,
+    ``qd_d`` are None) and carries instead ``x`` and ``x_d`` (N, m), the task
+    position and its set point, ``F_e`` (N, m), the contact force of the
+    robot on the environment, and ``contact`` (N,) bool; its error ``e`` is
+    x - x_d. ``environment`` describes the contact simulated (None in free
+    space).
     """
 
     controller: str
@@ -109,6 +116,17 @@ class Trajectory:
     gains: dict = field(default_factory=dict)
     V_slack: np.ndarray | None = None
     joint_kinds: tuple = ()  # "revolute" / "prismatic" per joint: the units of e and u in the figure
+    x: np.ndarray | None = None
+    x_d: np.ndarray | None = None
+    F_e: np.ndarray | None = None
+    contact: np.ndarray | None = None
+    task_coords: tuple = ()
+    environment: dict | None = None
+
+    @property
+    def task(self):
+        """Whether this is a task-space loop (``x``, ``x_d``, ``F_e``, ``contact`` are set)."""
+        return self.x is not None
 
     @property
     def diverged(self):
@@ -133,12 +151,13 @@ class Trajectory:
 
     @property
     def e(self):
-        """Tracking error q - q_d."""
-        return self.q - self.q_d
+        """Tracking error q - q_d (joint loops) or x - x_d (task-space loops)."""
+        return self.x - self.x_d if self.task else self.q - self.q_d
 
     @property
     def edot(self):
-        return self.qd - self.qd_d
+        """qd - qd_d (joint loops; None for a task-space loop)."""
+        return None if self.task else self.qd - self.qd_d
 
     @property
     def n(self):
@@ -206,16 +225,37 @@ class Trajectory:
         elif self.stopped is not None:
             verdict = INCONCLUSIVE  # cut short: a CVODES failure, or a certified loop leaving the range
         out["verdict"] = verdict
+        if self.task:
+            out.update(self._task_summary(ok))
         return _finite(out)
+
+    def _task_summary(self, ok):
+        """The task-space keys of :meth:`summary`: the set point, the final x, the contact events."""
+        from .contact import contact_events
+
+        x = self.x[ok]
+        out = {"task": {"coords": list(self.task_coords), "x_d": [float(v) for v in self.x_d[0]],
+                        "x_final": [float(v) for v in x[-1]],
+                        "target": self.reference.describe() if self.reference is not None else ""},
+               "environment": self.environment, "contact": None}
+        if self.environment is not None:
+            out["contact"] = contact_events(self.t[ok], self.contact[ok], self.F_e[ok])
+        return out
 
     # -- output ---------------------------------------------------------------
     def columns(self):
         """(name, array) pairs of the per-sample data."""
         cols = [("t", self.t)]
-        n = self.n
-        for name, arr in (("q", self.q), ("qd", self.qd), ("q_d", self.q_d), ("qd_d", self.qd_d), ("e", self.e),
-                          ("u", self.u)):
-            cols += [(f"{name}{i + 1}", arr[:, i]) for i in range(n)]
+        if self.task:  # joints, then the task: x, x_d, e = x - x_d (m each), u (n), F_e (m), contact (0/1)
+            groups = (("q", self.q), ("qd", self.qd), ("x", self.x), ("x_d", self.x_d), ("e", self.e),
+                      ("u", self.u), ("F_e", self.F_e))
+        else:
+            groups = (("q", self.q), ("qd", self.qd), ("q_d", self.q_d), ("qd_d", self.qd_d), ("e", self.e),
+                      ("u", self.u))
+        for name, arr in groups:
+            cols += [(f"{name}{i + 1}", arr[:, i]) for i in range(arr.shape[1])]
+        if self.task:
+            cols.append(("contact", self.contact.astype(float)))
         cols += [("V", self.V), ("Vdot", self.Vdot)]
         return cols
 
