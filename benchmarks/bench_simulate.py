@@ -12,8 +12,12 @@
    called from Python, if `pin` is installed. Target: <= 2 us.
 4. `lyapkit simulate li-slotine --robot planar2 --gain Kd=50 --gain Lambda=5` as a whole process
    (compiled code and bounds cached), against `python -c "import sympy"`. Target: <= 4 s.
+5. planar2, stiffness control (K_p = diag(500, 500), K_v = diag(50, 50)), 10 s from rest at
+   q = (0.5, 0.5) to x_d = (1.2, 0.38), in contact with the wall y = 0.4 (k = 1e4; CVODES, the
+   default). Baseline: the same loop in free motion (no environment), same integrator and start.
+   Target: contact within 10x of free motion.
 
-Run: python benchmarks/bench_simulate.py [--repeat 5] [--baseline-repeat 1]
+Run: python benchmarks/bench_simulate.py [--repeat 5] [--baseline-repeat 1] [--only contact]
 """
 
 from __future__ import annotations
@@ -75,9 +79,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--baseline-repeat", type=int, default=1)
+    ap.add_argument("--only", choices=["contact"], default=None, help="Run only benchmark 5 (contact).")
     args = ap.parse_args()
     cache = tempfile.mkdtemp(prefix="lyapkit-bench-")
     os.environ["LYAPKIT_CACHE_DIR"] = cache
+    if args.only == "contact":
+        return contact_benchmark(args.repeat)
 
     import lyapkit as lk
     from lyapkit.control import close_loop
@@ -164,6 +171,32 @@ def main():
     floor = _median(proc([sys.executable, "-c", "import sympy"]), args.repeat)
     print(f"4. `lyapkit simulate li-slotine --robot planar2` whole process: median {whole:.3g} s (target <= 4 s); "
           f"`python -c 'import sympy'` {floor:.3g} s; ratio {whole / floor:.2f}")
+
+    contact_benchmark(args.repeat)
+
+
+def contact_benchmark(repeat):
+    """5. a 10 s contact run (wall k = 1e4) against the same loop in free motion, CVODES, compiled."""
+    import lyapkit as lk
+    from lyapkit.control import close_loop
+    from lyapkit.simulate import ClosedLoopSystem, Simulator
+
+    r = lk.load_robot("planar2")
+    gains = {"Kp": "diag(500,500)", "Kv": "diag(50,50)"}
+    x0 = np.array([0.5, 0.5, 0.0, 0.0])
+    medians, notes = {}, {}
+    for name, env in (("contact", "wall:normal=0,1,offset=0.4,k=1e4"), ("free", None)):
+        loop = close_loop(r, "stiffness", gains, environment=env, target="1.2,0.38")
+        system = ClosedLoopSystem(loop)
+        sim = Simulator(system)
+        p = system.param_vector()
+        sim.run(x0, p, 10.0)  # build the integrator once
+        medians[name] = _median(lambda: sim.run(x0, p, 10.0), repeat)
+        notes[name] = sim.note
+    print("5. planar2 stiffness control, 10 s, CVODES (reltol 1e-10), output every 1 ms")
+    print(f"   in contact with the wall y = 0.4 (k = 1e4): median {medians['contact'] * 1e3:.3g} ms ({notes['contact']})")
+    print(f"   baseline free motion (no environment): median {medians['free'] * 1e3:.3g} ms")
+    print(f"   ratio contact / free: {medians['contact'] / medians['free']:.2f}x (target <= 10x)")
 
 
 if __name__ == "__main__":
