@@ -165,3 +165,10 @@ def test_joint_stiffness_frozen_holds_and_refutes_a_singular_set_point(planar2):
 def test_task_options_are_refused_for_joint_controllers(planar2):
     with pytest.raises(lk.InputError, match="joint-space controller"):
         close_loop(planar2, "pd-gravity", environment=WALL)
+
+
+def test_exact_wall_stiffness_certifies(planar2):
+    """Regression: with an exact k the completed square must hold in the robot's own numbers too."""
+    loop = close_loop(planar2, "stiffness", GAINS, environment="wall:normal=0,1,offset=0.4,k=1e4", target="1.2,0.38")
+    res = verify(loop)
+    assert res.verdict == "holds", [c for c in res.claims if c["verdict"] != "holds"]

@@ -51,15 +51,22 @@ def explicit(expr, values):
     return out
 
 
+def _scalar(x):
+    """An entry with any 1 x 1 matrices inside it (left by MatMul.doit of scalar-like factors) unwrapped."""
+    if isinstance(x, sp.Basic) and x.has(sp.MatrixBase):
+        return x.replace(lambda e: isinstance(e, sp.MatrixBase) and e.shape == (1, 1), lambda e: e[0, 0])
+    return x
+
+
 def _entries(v):
-    return list(v) if isinstance(v, sp.MatrixBase) else [v]
+    return [_scalar(x) for x in v] if isinstance(v, sp.MatrixBase) else [_scalar(v)]
 
 
 def _zero(d):
-    d = sp.together(d)
     if sp.count_ops(d) > MAX_OPS:
         return None
-    return sp.cancel(d) == 0
+    # doit: MatMul.doit can leave unevaluated sums of numbers in an entry, which cancel keeps as they are
+    return sp.cancel(sp.together(sp.sympify(d).doit())) == 0 or sp.expand(d) == 0  # safe: sympy objects
 
 
 def _witness(d, description):
