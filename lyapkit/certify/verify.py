@@ -308,6 +308,12 @@ class CertifyTools:
 
         return equilibrium_counterexample(self.loop)
 
+    def critical_points(self, W_poly):
+        """The certified critical points of W(q) (:func:`lyapkit.certify.equilibria.critical_points`)."""
+        from .equilibria import critical_points
+
+        return critical_points(self.robot, W_poly)
+
     def decides(self, condition_name):
         """The certificate decides this analysis condition itself: leave it out of the claims."""
         self.decided.add(condition_name)

@@ -293,7 +293,7 @@ def _task_inputs(robot, ctrl, task, environment, target):
 def _exact_vector(value, k, name):
     """k exact rationals (text for the safe parser, or Python/numpy/sympy numbers) as a k x 1 sympy Matrix."""
     from ..parse import parse_vector
-    from .gains import _exact_number
+    from .gains import exact_number
 
     try:
         if isinstance(value, str):
@@ -301,7 +301,7 @@ def _exact_vector(value, k, name):
         else:
             vals = [v[0] if isinstance(v, (list, tuple)) else v
                     for v in (value.tolist() if hasattr(value, "tolist") else list(value))]
-            vals = [_exact_number(v, f"{name}_d") for v in vals]
+            vals = [exact_number(v, f"{name}_d") for v in vals]
     except InputError as exc:
         raise InputError(field=("target", None), detail=exc.detail or str(exc)) from None
     if len(vals) != k or not all(getattr(v, "is_Rational", False) for v in vals):

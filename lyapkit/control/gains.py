@@ -21,7 +21,7 @@ import sympy as sp
 
 from ..errors import InputError
 
-__all__ = ["Gain", "symbolic_gain", "numeric_gain", "parse_gain", "gain_from_value", "commute", "STRUCTURES", "gain_symbol_name"]
+__all__ = ["exact_number", "Gain", "symbolic_gain", "numeric_gain", "parse_gain", "gain_from_value", "commute", "STRUCTURES", "gain_symbol_name"]
 
 STRUCTURES = ("scalar", "diagonal", "symmetric", "full")
 
@@ -150,7 +150,7 @@ def parse_gain(name, text, n):
     return numeric_gain(name, value, n)
 
 
-def _exact_number(x, short):
+def exact_number(x, short):
     """A Python, numpy or sympy number as an exact sympy number; floats by their shortest repr (0.1 -> 1/10)."""
     import math
     from fractions import Fraction
@@ -192,14 +192,14 @@ def gain_from_value(name, value, n):
     if hasattr(value, "tolist") and not isinstance(value, sp.Basic):  # numpy arrays and scalars
         value = value.tolist()
     if isinstance(value, sp.MatrixBase):
-        M = sp.Matrix(value).applyfunc(lambda x: _exact_number(x, short))
+        M = sp.Matrix(value).applyfunc(lambda x: exact_number(x, short))
     elif isinstance(value, (list, tuple)):
         rows = [list(r) if isinstance(r, (list, tuple)) else [r] for r in value]
         if any(len(r) != len(rows[0]) for r in rows):
             raise InputError(field=("gain", short), detail="rows of different lengths")
-        M = sp.Matrix([[_exact_number(x, short) for x in r] for r in rows])
+        M = sp.Matrix([[exact_number(x, short) for x in r] for r in rows])
     else:
-        return numeric_gain(name, _exact_number(value, short), n)
+        return numeric_gain(name, exact_number(value, short), n)
     return numeric_gain(name, M, n)
 
 

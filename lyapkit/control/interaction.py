@@ -210,9 +210,8 @@ def equilibrium_claims(t, Kp_name="K_p"):
     refutes x -> x̄. The search is deterministic and re-run by a recheck
     (the absence of a stable spurious equilibrium cannot be re-verified from
     stored boxes); it is not exhaustive, which is recorded as a hypothesis.
+    The search is ``t.critical_points`` (:class:`lyapkit.certify.verify.CertifyTools`).
     """
-    from ..certify.equilibria import critical_points
-
     loop = t.loop
     if loop.target is None:
         t.out.setdefault("hypotheses", []).append(
@@ -241,7 +240,7 @@ def equilibrium_claims(t, Kp_name="K_p"):
                    + (f"{rel:.3g} relative" if rel is not None else "0 (no contact force)"),
             "exact rational solve"))
         S = (Kp + vals["K_e"]).xreplace(_vertex_of(loop, where))
-        res = critical_points(loop.robot, potential_poly(loop, S, xb))
+        res = t.critical_points(potential_poly(loop, S, xb))
         targets = [e for e in res.equilibria if e.kind == "target"]
         spurious = res.spurious_minima()
         unsure = [e for e in res.equilibria if not e.certified and e.W > 1e-12 * max(1.0, float(max(abs(x) for x in S)))]
