@@ -19,9 +19,7 @@ Control*, 2nd ed., Wiley 2020, sections 4.6 (the geometric Jacobian) and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from fractions import Fraction
 from functools import cached_property
 
 import numpy as np
@@ -58,27 +56,8 @@ def _det(rows):
     return out
 
 
-def _exact_number(x, what):
-    """A Python/numpy/sympy number as an exact sympy Rational (floats by their shortest repr)."""
-    if isinstance(x, bool):
-        raise _err("tool", f"{what}: expected a number, got {x!r}")
-    if isinstance(x, (np.floating, np.integer)):
-        x = x.item()
-    if isinstance(x, float):
-        if not math.isfinite(x):
-            raise _err("tool", f"{what}: {x} is not a finite number")
-        x = Fraction(repr(x))  # the number that was typed: 0.1 is 1/10
-    if isinstance(x, (int, Fraction)):
-        return sp.Rational(x.numerator, x.denominator)
-    if isinstance(x, sp.Basic) and x.is_Rational:
-        return x
-    if isinstance(x, sp.Float):
-        return sp.Rational(str(x))
-    raise _err("tool", f"{what}: expected an exact or finite real number, got {x!r}")
-
-
 def _parse_tool(tool):
-    from .parse import check_range, parse_vector
+    from .parse import check_range, exact_value, parse_vector
 
     if tool is None:
         return (sp.Integer(0),) * 3
@@ -99,7 +78,9 @@ def _parse_tool(tool):
             raise _err("tool", f"expected 3 numbers, got {tool!r}") from None
         if len(vals) != 3:
             raise _err("tool", f"expected 3 numbers (x, y, z in the frame), got {len(vals)}")
-        vals = [_exact_number(v, f"entry {i + 1}") for i, v in enumerate(vals)]
+        vals = [exact_value(v, ("tool", None)) for v in vals]
+        if not all(getattr(v, "is_Rational", False) for v in vals):
+            raise _err("tool", f"expected exact or finite real numbers, got {vals}")
     try:
         check_range(sp.Matrix(vals), "tool")
     except InputError as exc:

@@ -25,7 +25,8 @@ from sympy.matrices import MatrixBase
 from .errors import InputError
 
 __all__ = ["parse_expr", "parse_number", "parse_vector", "parse_reals", "parse_matrix", "parse_assignment",
-           "check_range", "parse_toml", "TomlFloat", "MAX_MAGNITUDE", "MIN_MAGNITUDE", "RANGE_TEXT"]
+           "check_range", "parse_toml", "TomlFloat", "MAX_MAGNITUDE", "MIN_MAGNITUDE", "RANGE_TEXT", "exact_value",
+           "split_top", "spec_items"]
 
 MAX_TEXT, MAX_DEPTH, MAX_NODES, MAX_DIM, MAX_CALLS = 10_000, 60, 5_000, 100, 200
 MAX_DIGITS, MAX_BITS, ROOT_BITS = 400, 10_000, 256
@@ -762,3 +763,80 @@ def _toml_where(text, hit):
             key = re.match(r"\s*([\w\"'.-]+)\s*=", line)
             return f"line {number} ({table}{key[1]}): " if key else f"line {number}: "
     return ""
+
+
+def exact_value(x, field):
+    """A Python, numpy or sympy number as an exact sympy number; floats by their shortest repr (0.1 -> 1/10).
+
+    The value a user typed as a float is the shortest decimal that round-trips,
+    so 0.1 is 1/10 and 100.0 is 100. Other sympy objects pass unchanged (the
+    caller decides what it accepts); errors are ``InputError(field=field)``.
+
+    Examples
+    --------
+    >>> exact_value(0.1, ("gain", "Kd")), exact_value(3, ("tool", None))
+    (1/10, 3)
+    >>> exact_value(float("nan"), ("tool", None))
+    Traceback (most recent call last):
+    ...
+    lyapkit.errors.InputError: tool: nan is not a finite number
+    """
+    from fractions import Fraction
+    from numbers import Integral, Rational
+
+    if isinstance(x, bool):
+        raise InputError(field=field, detail="expected a number, got a bool")
+    if isinstance(x, sp.Basic):
+        return sp.Rational(str(x)) if isinstance(x, sp.Float) else x
+    if isinstance(x, Integral):
+        return sp.Integer(int(x))
+    if isinstance(x, (Fraction, Rational)):
+        return sp.Rational(int(x.numerator), int(x.denominator))
+    if isinstance(x, float) or getattr(getattr(x, "dtype", None), "kind", "") == "f":
+        f = float(x)
+        if not math.isfinite(f):
+            raise InputError(field=field, detail=f"{f} is not a finite number")
+        fr = Fraction(repr(f))  # the shortest decimal that round-trips: the number the user typed
+        return sp.Rational(fr.numerator, fr.denominator)
+    raise InputError(field=field, detail="expected text, a number (int, float, Fraction, numpy or sympy) or a "
+                     f"matrix of them, got {type(x).__name__}")
+
+
+def split_top(text):
+    """Split at the commas outside parentheses and brackets: ``"a=diag(1,2),b=3"`` -> ``["a=diag(1,2)", "b=3"]``."""
+    parts, depth, cur = [], 0, ""
+    for ch in text:
+        depth += ch in "(["
+        depth -= ch in ")]"
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    return parts + [cur]
+
+
+def spec_items(text, what, error=None):
+    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: a comma-separated item without '=' continues the value.
+
+    Errors are ``error(message)`` (default: an InputError), the message starting with ``what``.
+
+    Examples
+    --------
+    >>> spec_items("normal=0,1,offset=0.4,K=diag(1, 2)", "wall")
+    {'normal': '0,1', 'offset': '0.4', 'K': 'diag(1, 2)'}
+    """
+    error = error or InputError
+    out, last = {}, None
+    for item in split_top(text):
+        name, sep, value = item.partition("=")
+        if sep and name.strip().isidentifier():
+            last = name.strip()
+            if last in out:
+                raise error(f"{what}: {last} given twice")
+            out[last] = value.strip()
+        elif last is None:
+            raise error(f"{what}: expected NAME=VALUE items, got '{item.strip()}'")
+        else:
+            out[last] += "," + item.strip()
+    return out

@@ -172,3 +172,31 @@ def test_exact_wall_stiffness_certifies(planar2):
     loop = close_loop(planar2, "stiffness", GAINS, environment="wall:normal=0,1,offset=0.4,k=1e4", target="1.2,0.38")
     res = verify(loop)
     assert res.verdict == "holds", [c for c in res.claims if c["verdict"] != "holds"]
+
+
+def test_a_matrix_order_slip_in_the_steady_force_fails_beyond_m_1(planar2):
+    """(K_p + K_e)^-1 K_e K_p for K_e (K_p + K_e)^-1 K_p: equal for scalars, not for matrices.
+
+    (K_p (K_p + K_e)^-1 K_e, the other order, is no slip: it equals K_e (K_p + K_e)^-1 K_p, the checker says
+    so too.)
+    """
+    import dataclasses
+
+    from lyapkit.control.interaction import equilibrium_derivation
+    from lyapkit.derivation.symbols import K_e, task_gain, x_d, x_e
+
+    Kp = task_gain("K_p")
+    loop = close_loop(planar2, "stiffness", environment=WALL)
+    d = equilibrium_derivation(loop)
+    k = next(i for i, s in enumerate(d.steps) if "(2.10)" in s.justification)
+    wrong = dataclasses.replace(d, steps=tuple(
+        dataclasses.replace(s, expr=(Kp + K_e).I * K_e * Kp * (x_d - x_e)) if i == k else s
+        for i, s in enumerate(d.steps)))
+    from lyapkit.control.interaction import equilibrium_instances
+
+    step = check_algebraic(wrong, equilibrium_instances(loop)).steps[k]
+    assert step.verdict == "fails" and "m = 2" in step.detail
+    swapped = dataclasses.replace(d, steps=tuple(
+        dataclasses.replace(s, expr=Kp * (Kp + K_e).I * K_e * (x_d - x_e)) if i == k else s
+        for i, s in enumerate(d.steps)))
+    assert check_algebraic(swapped, equilibrium_instances(loop)).steps[k].verdict == "holds"

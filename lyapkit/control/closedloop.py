@@ -52,11 +52,6 @@ class ClosedLoop:
     def __repr__(self):
         return f"ClosedLoop({self.controller.name!r}, {self.robot.name!r}, setpoint={self.setpoint})"
 
-    @property
-    def m(self):
-        """The task-space dimension (None for a joint-space controller)."""
-        return None if self.task is None else self.task.m
-
     def task_values(self) -> dict:
         """x_d, K_e, B_e, x_e as exact sympy matrices: numbers where given, symbols otherwise.
 
@@ -292,8 +287,7 @@ def _task_inputs(robot, ctrl, task, environment, target):
 
 def _exact_vector(value, k, name):
     """k exact rationals (text for the safe parser, or Python/numpy/sympy numbers) as a k x 1 sympy Matrix."""
-    from ..parse import parse_vector
-    from .gains import exact_number
+    from ..parse import exact_value, parse_vector
 
     try:
         if isinstance(value, str):
@@ -301,7 +295,7 @@ def _exact_vector(value, k, name):
         else:
             vals = [v[0] if isinstance(v, (list, tuple)) else v
                     for v in (value.tolist() if hasattr(value, "tolist") else list(value))]
-            vals = [exact_number(v, f"{name}_d") for v in vals]
+            vals = [exact_value(v, ("target", None)) for v in vals]
     except InputError as exc:
         raise InputError(field=("target", None), detail=exc.detail or str(exc)) from None
     if len(vals) != k or not all(getattr(v, "is_Rational", False) for v in vals):

@@ -119,7 +119,7 @@ class Controller:
     derivations: Callable | None = None
     target: str | None = None
     invariant_set: Callable | None = None
-    dof: int | None = None  # a controller for robots with exactly this many joints (and task coordinates)
+    dof: int | None = None  # a controller for robots with exactly this many joints
 
     @property
     def task_space(self) -> bool:

@@ -44,6 +44,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import InputError
+from ..parse import exact_value, spec_items, split_top
 
 __all__ = ["Environment", "parse_environment"]
 
@@ -130,10 +131,9 @@ class Environment:
             sym = by_name.get(str(key))
             if sym is None:
                 raise _err(f"no interval named {key} (intervals: {', '.join(by_name) or 'none'})")
-            try:
-                v = sp.Rational(repr(val)) if isinstance(val, float) else sp.Rational(val)
-            except (TypeError, ValueError):
-                raise _err(f"{sym}: expected an exact number, got {val!r}") from None
+            v = _number(val, str(sym)) if isinstance(val, str) else exact_value(val, ("environment", None))
+            if not getattr(v, "is_Rational", False):
+                raise _err(f"{sym}: expected an exact number, got {val!r}")
             lo, hi = self.intervals[sym]
             if not lo <= v <= hi:
                 raise _err(f"{sym} = {v} lies outside its interval {lo}..{hi}")
@@ -301,19 +301,6 @@ def _scalar(text, what, name, positive, intervals):
     return v
 
 
-def _split_top(text):
-    parts, depth, cur = [], 0, ""
-    for ch in text:
-        depth += ch in "(["
-        depth -= ch in ")]"
-        if ch == "," and depth == 0:
-            parts.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return parts + [cur]
-
-
 def _matrix(text, what, m, coords, base, intervals):
     """A spring's K or B: scalar, diag(...) (entries may be intervals) or a full matrix; exact, m x m."""
     from ..parse import parse_matrix
@@ -322,7 +309,7 @@ def _matrix(text, what, m, coords, base, intervals):
     if ".." in t:
         if not (t.startswith("diag(") and t.endswith(")")):
             raise _err(f"{what}: an interval lo..hi is allowed only as a diagonal entry of diag(...)")
-        entries = _split_top(t[5:-1])
+        entries = split_top(t[5:-1])
         if len(entries) != m:
             raise _err(f"{what}: diag needs {m} entries ({_coords_text(m, coords)}), got {len(entries)}")
         diag = [_scalar(e, f"{what} entry {i + 1}", f"{base}{i + 1}", False, intervals)
@@ -354,19 +341,8 @@ def _matrix(text, what, m, coords, base, intervals):
 
 
 def _items(kind, rest, allowed):
-    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: an item without '=' continues the value before it."""
-    items, last = {}, None
-    for item in _split_top(rest):
-        name, sep, value = item.partition("=")
-        if sep and name.strip().isidentifier():
-            last = name.strip()
-            if last in items:
-                raise _err(f"{kind}: {last} given twice")
-            items[last] = value.strip()
-        elif last is None:
-            raise _err(f"{kind}: expected NAME=VALUE items, got '{item.strip()}'")
-        else:
-            items[last] += "," + item.strip()
+    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"} (an item without '=' continues the value before it)."""
+    items = spec_items(rest, kind, error=_err)
     for key in items:
         if key not in allowed:
             raise _err(f"{kind}: unknown item '{key}' (expected {', '.join(allowed)})")

@@ -21,7 +21,8 @@ import sympy as sp
 
 from ..errors import InputError
 
-__all__ = ["exact_number", "Gain", "symbolic_gain", "numeric_gain", "parse_gain", "gain_from_value", "commute", "STRUCTURES", "gain_symbol_name"]
+__all__ = ["Gain", "symbolic_gain", "numeric_gain", "parse_gain", "gain_from_value", "commute", "STRUCTURES",
+           "gain_symbol_name"]
 
 STRUCTURES = ("scalar", "diagonal", "symmetric", "full")
 
@@ -150,30 +151,6 @@ def parse_gain(name, text, n):
     return numeric_gain(name, value, n)
 
 
-def exact_number(x, short):
-    """A Python, numpy or sympy number as an exact sympy number; floats by their shortest repr (0.1 -> 1/10)."""
-    import math
-    from fractions import Fraction
-    from numbers import Integral, Rational
-
-    if isinstance(x, bool):
-        raise InputError(field=("gain", short), detail="expected a number, got a bool")
-    if isinstance(x, sp.Basic):
-        return sp.Rational(str(x)) if isinstance(x, sp.Float) else x
-    if isinstance(x, Integral):
-        return sp.Integer(int(x))
-    if isinstance(x, Fraction) or isinstance(x, Rational):
-        return sp.Rational(int(x.numerator), int(x.denominator))
-    if isinstance(x, float) or getattr(getattr(x, "dtype", None), "kind", "") == "f":
-        f = float(x)
-        if not math.isfinite(f):
-            raise InputError(field=("gain", short), detail=f"{f} is not a finite number")
-        fr = Fraction(repr(f))  # the shortest decimal that round-trips: the number the user typed
-        return sp.Rational(fr.numerator, fr.denominator)
-    raise InputError(field=("gain", short), detail="expected text, a number (int, float, Fraction, numpy or "
-                     f"sympy) or a matrix of them, got {type(x).__name__}")
-
-
 def gain_from_value(name, value, n):
     """A numeric gain from a Python value: a number, rows of numbers, a numpy array or a sympy matrix.
 
@@ -188,18 +165,21 @@ def gain_from_value(name, value, n):
     [100,   0],
     [  0, 1/2]])
     """
+    from ..parse import exact_value
+
     short = gain_symbol_name(name)
+    field = ("gain", short)
     if hasattr(value, "tolist") and not isinstance(value, sp.Basic):  # numpy arrays and scalars
         value = value.tolist()
     if isinstance(value, sp.MatrixBase):
-        M = sp.Matrix(value).applyfunc(lambda x: exact_number(x, short))
+        M = sp.Matrix(value).applyfunc(lambda x: exact_value(x, field))
     elif isinstance(value, (list, tuple)):
         rows = [list(r) if isinstance(r, (list, tuple)) else [r] for r in value]
         if any(len(r) != len(rows[0]) for r in rows):
             raise InputError(field=("gain", short), detail="rows of different lengths")
-        M = sp.Matrix([[exact_number(x, short) for x in r] for r in rows])
+        M = sp.Matrix([[exact_value(x, field) for x in r] for r in rows])
     else:
-        return numeric_gain(name, exact_number(value, short), n)
+        return numeric_gain(name, exact_value(value, field), n)
     return numeric_gain(name, M, n)
 
 

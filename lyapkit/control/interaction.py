@@ -22,16 +22,50 @@ import sympy as sp
 
 from ..derivation.algebraic import check_algebraic, explicit, generic_task_instances
 from ..derivation.steps import Derivation, Step
-from ..derivation.symbols import B_e, K_e, T, V, m as m_sym, task_gain, x, x_d, x_e
+from ..derivation.symbols import B_e, K_e, V, m as m_sym, task_gain, x, x_d, x_e
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
-__all__ = ["xbar", "equilibrium_derivation", "spring_conditions", "loop_values", "steady_state",
-           "stiffness_sum", "potential_poly", "equilibrium_claims"]
+__all__ = ["xbar", "spring_energy", "equilibrium_derivation", "equilibrium_instances", "spring_conditions", "loop_values", "steady_state", "potential_poly",
+           "equilibrium_claims"]
 
 Kp_t = task_gain("K_p")
 #: the contact equilibrium as a symbol (its value is the definition below)
 xbar = V("xbar", m_sym)
-S_sum = Kp_t + K_e
+
+
+def spring_energy(compensate_C=False):
+    """V of the notes' (2.14) and its derivative along a task-space PD loop in contact, step by step.
+
+    V = 1/2 qdot^T D qdot + 1/2 (x - x_d)^T K_p (x - x_d) + 1/2 (x - x_e)^T K_e (x - x_e). Without C
+    compensation the closed loop keeps -C qdot and the skew-symmetry of Ddot - 2C removes what remains;
+    with it (u contains C qdot) 1/2 qdot^T Ddot qdot remains, and only a constant inertia removes it.
+    Returns (V, steps); Vdot = -qdot^T (B + J^T (K_v + B_e) J) qdot.
+    """
+    from ..derivation.symbols import B, C, D, Ddot, J, qddot, qdot
+
+    Kv = task_gain("K_v")
+    half = sp.Rational(1, 2)
+    V = half * qdot.T * D * qdot + half * (x - x_d).T * Kp_t * (x - x_d) + half * (x - x_e).T * K_e * (x - x_e)
+    damping = B + J.T * (Kv + B_e) * J
+    springs = qdot.T * J.T * Kp_t * (x - x_d) + qdot.T * J.T * K_e * (x - x_e)
+    loop_damping = damping if compensate_C else C + damping
+    rest = Ddot if compensate_C else Ddot - 2 * C
+    last = (Step(-qdot.T * damping * qdot, "constant inertia: Ddot = 0 (the C compensation leaves 1/2 qdot^T Ddot "
+                 "qdot, which only a constant D removes)", ("D_const",), lhs="Vdot") if compensate_C else
+            Step(-qdot.T * damping * qdot, "energy identity qdot^T (Ddot - 2C) qdot = 0 (the notes write Mdot - C)",
+                 ("energy",), lhs="Vdot"))
+    return V, (
+        Step(V, "kinetic energy + the virtual spring K_p + the environment's spring K_e (the notes' (2.14))",
+             kind="given", lhs="V"),
+        Step(qdot.T * D * qddot + half * qdot.T * Ddot * qdot + springs,
+             "product rule; D, K_p, K_e symmetric; xdot = J qdot; x_d, the gains and the environment constant",
+             ("D_sym", "sym:K_p", "sym:K_e", "const_gains", "setpoint", "env_static"), kind="dt", lhs="Vdot"),
+        Step(-qdot.T * loop_damping * qdot - springs + half * qdot.T * Ddot * qdot + springs,
+             f"closed loop: D qddot = -({'' if compensate_C else 'C + '}B + J^T (K_v + B_e) J) qdot - J^T K_p (x - x_d)"
+             " - J^T K_e (x - x_e)", ("plant", "contact", "D_sym"), kind="closed_loop", multiplier=qdot, lhs="Vdot"),
+        Step(-qdot.T * damping * qdot + half * qdot.T * rest * qdot, "the spring terms cancel", (), lhs="Vdot"),
+        last,
+    )
 
 
 def _xbar_value(Kp=Kp_t):
@@ -48,11 +82,6 @@ def loop_values(loop, Kp_name="K_p"):
         resize[sp.MatrixSymbol(S_.name, *(sp.sympify(d).subs(m_sym, m) for d in S_.shape))] = M  # safe: dims
         resize[S_] = M
     return resize
-
-
-def stiffness_sum(loop, Kp_name="K_p"):
-    """K_p + K_e of the loop (explicit; interval symbols stay)."""
-    return loop.gains[Kp_name].matrix + loop.task_values()["K_e"]
 
 
 def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact and the steady force"):
@@ -77,7 +106,12 @@ def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact an
              "is F̄_e - K_p (x_d - x_e) = -K_p (K_p + K_e)^-1 K_p (x_d - x_e)", kind="approx",
              error=-Kp * S.I * Kp * (x_d - x_e), lhs="F̄_e"),
     )
-    d = Derivation(title, steps)
+    return check_algebraic(Derivation(title, steps), equilibrium_instances(loop, Kp_name))
+
+
+def equilibrium_instances(loop, Kp_name="K_p"):
+    """The instances the equilibrium derivation is checked in: generic ones and the loop's numbers, x̄ defined."""
+    Kp = Kp_t
     generic = generic_task_instances({Kp: "sym", K_e: "sym", x_d: "vec", x_e: "vec", x: "vec"})
     own = loop_values(loop, Kp_name)
     mm = loop.task.m
@@ -89,11 +123,15 @@ def equilibrium_derivation(loop, Kp_name="K_p", title="Equilibrium in contact an
         xb = explicit(_xbar_value(Kp), vals)
         vals[xbar] = xb
         vals[sp.MatrixSymbol("xbar", xb.rows, 1)] = xb
-    return check_algebraic(d, instances)
+    return instances
 
 
 def steady_state(loop, Kp_name="K_p"):
-    """Exact x̄ and F̄_e (and the approximation's error) at every vertex of the stiffness box."""
+    """Exact x̄ and F̄_e (and the approximation's error) at every vertex of the stiffness box.
+
+    Each record has the vertex (``"vertex"``, interval symbol -> value), its
+    text (``"at"``) and S = K_p + K_e there; ``"singular": True`` when S is.
+    """
     vals = loop.task_values()
     Kp = loop.gains[Kp_name].matrix
     out = []
@@ -101,12 +139,13 @@ def steady_state(loop, Kp_name="K_p"):
         Ke = vals["K_e"].xreplace(v)
         S = Kp + Ke
         if S.det() == 0:
-            out.append({"at": _vertex_text(v), "singular": True})
+            out.append({"at": _vertex_text(v), "vertex": v, "S": S, "singular": True})
             continue
         xb = S.LUsolve(Kp * vals["x_d"] + Ke * vals["x_e"])
         F = Ke * (xb - vals["x_e"])
         approx = Kp * (vals["x_d"] - vals["x_e"])
-        out.append({"at": _vertex_text(v), "xbar": xb, "F": F, "approx": approx, "error": approx - F})
+        out.append({"at": _vertex_text(v), "vertex": v, "S": S, "xbar": xb, "F": F, "approx": approx,
+                    "error": approx - F})
     return out
 
 
@@ -119,25 +158,33 @@ def _vertex_text(v):
     return ", ".join(f"{k} = {val}" for k, val in v.items()) or "the given environment"
 
 
-def _pd_at_vertices(name, M, vertices):
-    """M(k) > 0 for every k of the box, from its vertices (M affine in k): exact LDL^T at each."""
-    from ..exact import ldl
+def _definite_at_vertices(name, M, vertices, strict=True):
+    """M(k) > 0 (``strict``) or >= 0 for every k of the box, from its vertices (M affine in k): exact LDL^T.
+
+    None when M has symbols other than the box's (symbolic gains: not decided here).
+    """
+    from ..exact import ldl, ldl_psd
 
     if M.free_symbols - {s for v in vertices for s in v}:
         return None
     for v in vertices:
-        Mv = M.xreplace(v)
-        res = ldl(Mv)
-        if not res.positive_definite:
-            k = res.failing_index
-            return CheckResult(name, FAILS, f"at {_vertex_text(v)}: LDL^T pivot {k + 1} = {res.pivots[k]} <= 0",
-                               "exact LDL^T at the vertices of the stiffness box",
+        if strict:
+            res = ldl(M.xreplace(v))
+            ok, k = res.positive_definite, res.failing_index
+            why = None if ok else f"LDL^T pivot {k + 1} = {res.pivots[k]} <= 0"
+        else:
+            res = ldl_psd(M.xreplace(v))
+            ok, why = res.psd, "not positive semidefinite"
+        if not ok:
+            return CheckResult(name, FAILS, f"at {_vertex_text(v)}: {why}", "exact LDL^T at the vertices of the box",
                                counterexample={"environment": {str(s): str(val) for s, val in v.items()},
                                                "z": [str(w) for w in res.witness],
-                                               "meaning": f"z^T ({name.split(' (')[0]}) z <= 0 at this stiffness"})
-    where = (f"at all {len(vertices)} vertices of the stiffness box (affine in the stiffness, convex cone: every "
-             "value in between)") if vertices != [{}] else "exact"
-    return CheckResult(name, HOLDS, f"exact LDL^T {where}", "exact LDL^T")
+                                               "meaning": f"z^T ({name.split(' (')[0]}) z "
+                                                          f"{'<=' if strict else '<'} 0 at this stiffness"})
+    where = (f" at all {len(vertices)} vertices of the stiffness box (affine in the stiffness, convex cone: every "
+             "value in between)") if vertices != [{}] else ""
+    return CheckResult(name, HOLDS, f"exact LDL^T{where}" + ("" if strict else " (positive semidefinite)"),
+                       "exact LDL^T")
 
 
 def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
@@ -149,7 +196,7 @@ def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
     out = []
     name = "K_p + K_e > 0 (V - c positive definite about x̄; x̄ unique)"
     S = t.valued(Kp + vals["K_e"])
-    decided = _pd_at_vertices(name, S, vertices) if not loop.symbolic_gains() else None
+    decided = _definite_at_vertices(name, S, vertices) if not loop.symbolic_gains() else None
     if decided is None:
         kp = t.gain_condition("K_p", Kp)
         env = "the given environment" if loop.environment is not None else "K_e >= 0 (a spring, assumed)"
@@ -159,32 +206,16 @@ def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
     out.append(decided)
     Kv = loop.gains[Kv_name].matrix
     name = "K_v + B_e >= 0 (Vdot <= 0)"
-    if loop.symbolic_gains():
+    damping = None if loop.symbolic_gains() else _definite_at_vertices(name, Kv + vals["B_e"], vertices, False)
+    if damping is None:
         kv = t.gain_condition("K_v", Kv)
-        out.append(CheckResult(name, kv.verdict, f"K_v > 0 ({kv.detail}) and B_e >= 0 (environment damping)",
-                               kv.method, counterexample=kv.counterexample))
-    else:
-        out.append(_psd_at_vertices(name, Kv + vals["B_e"], vertices))
+        damping = CheckResult(name, kv.verdict, f"K_v > 0 ({kv.detail}) and B_e >= 0 (environment damping)",
+                              kv.method, counterexample=kv.counterexample)
+    out.append(damping)
     env = loop.environment
     if env is not None and env.unilateral:
         out.append(t.gain_condition("K_p (free motion after contact loss: the wall is unilateral)", Kp))
     return out
-
-
-def _psd_at_vertices(name, M, vertices):
-    from ..exact import ldl_psd
-
-    for v in vertices:
-        Mv = M.xreplace(v)
-        if Mv.free_symbols:
-            return CheckResult(name, INCONCLUSIVE, f"symbols {sorted(map(str, Mv.free_symbols))} left", "not decided")
-        res = ldl_psd(Mv)
-        if not res.psd:
-            return CheckResult(name, FAILS, f"not positive semidefinite at {_vertex_text(v)}", "exact LDL^T",
-                               counterexample={"environment": {str(s): str(val) for s, val in v.items()},
-                                               "z": [str(w) for w in res.witness]})
-    return CheckResult(name, HOLDS, "exact LDL^T (positive semidefinite)" + (
-        f" at all {len(vertices)} vertices of the damping box" if vertices != [{}] else ""), "exact LDL^T")
 
 
 def potential_poly(loop, S, xb):
@@ -217,8 +248,6 @@ def equilibrium_claims(t, Kp_name="K_p"):
         t.out.setdefault("hypotheses", []).append(
             "no set point was given (--target): the equilibria were not searched for spurious rest points")
         return
-    Kp = loop.gains[Kp_name].matrix
-    vals = loop.task_values()
     for st in steady_state(loop, Kp_name):
         where = st["at"]
         if st.get("singular"):
@@ -239,7 +268,7 @@ def equilibrium_claims(t, Kp_name="K_p"):
                    f"K_p (x_d - x_e){along} = ({', '.join(f'{float(v):.6g}' for v in approx)}), off by "
                    + (f"{rel:.3g} relative" if rel is not None else "0 (no contact force)"),
             "exact rational solve"))
-        S = (Kp + vals["K_e"]).xreplace(_vertex_of(loop, where))
+        S = st["S"]
         res = t.critical_points(potential_poly(loop, S, xb))
         targets = [e for e in res.equilibria if e.kind == "target"]
         spurious = res.spurious_minima()
@@ -273,9 +302,3 @@ def equilibrium_claims(t, Kp_name="K_p"):
         "the critical points found are all there are (the deterministic multi-start search is not proven "
         "exhaustive): with them, every trajectory converges to x̄ or to one of the unstable equilibria listed")
 
-
-def _vertex_of(loop, where):
-    for v in _vertices(loop):
-        if _vertex_text(v) == where:
-            return v
-    return {}

@@ -7,9 +7,10 @@ equilibrium x̄ = (K_p + K_e)^-1 (K_p x_d + K_e x_e), the steady contact
 force, its approximation for a stiff environment, the transfer function of a
 1-DOF loop. A step here is a sympy expression (matrix expressions with
 inverses, or scalars); :func:`check_algebraic` substitutes explicit values
-for its symbols in each *instance* (generic symbolic matrices of size 1 and
-2, and the loop's own numbers) and decides each claim exactly with
-``cancel`` on the small rational functions that result:
+for its symbols in each *instance* (symbolic matrices of size 1, random
+exact rational probes of sizes 2 and 3, and the loop's own numbers) and
+decides each claim exactly with ``cancel`` on the rational functions that
+result:
 
 * ``equal``: the step has the value of the previous one;
 * ``approx``: the previous value equals this one plus the step's ``error``,
@@ -138,26 +139,40 @@ def check_algebraic(deriv, instances):
     return replace(deriv, steps=tuple(out))
 
 
-def generic_task_instances(symbols, sizes=(1, 2)):
-    """Generic instances of task-space matrices: symmetric symbolic K's, symbolic vectors, for m in sizes.
+def generic_task_instances(symbols, sizes=(1,), probes=(2, 3), seed=7):
+    """Generic instances of task-space matrices, for the task dimensions m in ``sizes`` and ``probes``.
 
     ``symbols`` maps each MatrixSymbol (shape m x m or m x 1, in the task
-    dimension m) to ``"sym"`` (symmetric), ``"vec"`` or ``"full"``.
+    dimension m) to ``"sym"`` (symmetric), ``"vec"`` or ``"full"``. In a
+    ``sizes`` instance every entry is a fresh symbol (an identity there holds
+    for all values); in a ``probes`` instance every entry is a random exact
+    rational (seeded), like the probes of :mod:`lyapkit.derivation.steps`: an
+    identity of rational functions that holds at a random point holds
+    everywhere except on a set of measure zero, and the symbolic m = 2
+    inverse that would decide it exactly costs seconds.
     """
     from .symbols import m as m_sym
 
+    rng = random.Random(seed)
     out = []
-    for m in sizes:
+    for m, symbolic in [(k, True) for k in sizes] + [(k, False) for k in probes]:
         vals = {}
         for S, kind in symbols.items():
             nm = S.name.replace("_", "")
+
+            def entry(label):
+                return sp.Symbol(f"{nm}{label}", real=True) if symbolic else \
+                    sp.Rational(rng.randint(-9, 9), rng.randint(1, 5))
             if kind == "vec":
-                vals[S] = sp.Matrix(m, 1, lambda i, _: sp.Symbol(f"{nm}{i + 1}", real=True))
+                vals[S] = sp.Matrix(m, 1, lambda i, _: entry(i + 1))
             elif kind == "sym":
-                vals[S] = sp.Matrix(m, m, lambda i, j: sp.Symbol(f"{nm}{min(i, j) + 1}{max(i, j) + 1}", real=True))
+                M = sp.Matrix(m, m, lambda i, j: entry(f"{min(i, j) + 1}{max(i, j) + 1}") if symbolic or i <= j
+                              else 0)
+                vals[S] = M if symbolic else M + M.T - sp.diag(*M.diagonal())
             else:
-                vals[S] = sp.Matrix(m, m, lambda i, j: sp.Symbol(f"{nm}{i + 1}{j + 1}", real=True))
+                vals[S] = sp.Matrix(m, m, lambda i, j: entry(f"{i + 1}{j + 1}"))
         resized = {sp.MatrixSymbol(S.name, *(sp.sympify(d).subs(m_sym, m) for d in S.shape)): v  # safe: dims
                    for S, v in vals.items()}
-        out.append((f"symbolic m = {m}", {**vals, **resized, m_sym: sp.Integer(m)}))
+        label = f"symbolic m = {m}" if symbolic else f"random exact probe m = {m}"
+        out.append((label, {**vals, **resized, m_sym: sp.Integer(m)}))
     return out

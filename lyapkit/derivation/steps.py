@@ -218,7 +218,7 @@ def _backends(uses, structures, setpoint, loop, include_robot, sizes=(1, 2, 3), 
 
 def _on_robot(st, prev, deriv, loop):
     """The robot's witness of a failing step (None when it holds there or there is no robot)."""
-    if loop is None or not st.robot:
+    if not st.robot:
         return None
     be = loop.backend(st.uses)
     try:
@@ -229,8 +229,7 @@ def _on_robot(st, prev, deriv, loop):
     return None if bad is None else be.witness(bad)
 
 
-def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5),
-                     task_gains=None):
+def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, sizes=(1, 2, 3), probes=(4, 5)):
     """Check every step; returns a new :class:`Derivation` with verdicts.
 
     Parameters
@@ -243,17 +242,14 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
         Whether q_d is constant.
     loop : ClosedLoop, optional
         The concrete closed loop (adds the robot instance).
-    task_gains : iterable of str, optional
-        The gains that are m x m; default: those of the loop's controller. A
-        derivation in task-space objects (J, x, ...) is checked in instances
-        of several (n, m).
+
+    A derivation in task-space objects (J, x, ...) is checked in instances of
+    several (n, m), the loop's controller's ``task_gains`` being m x m.
     """
     steps = list(deriv.steps)
-    if task_gains is None and loop is not None:
-        task_gains = loop.controller.task_gains
     task = None
     if uses_task(deriv.law, deriv.external, *(s_.expr for s_ in steps)):
-        task = tuple(sorted(task_gains or ()))
+        task = tuple(sorted(loop.controller.task_gains)) if loop is not None else ()
     checked = []
     for k, st in enumerate(steps):
         if st.kind == "given" or k == 0:
@@ -280,8 +276,8 @@ def check_derivation(deriv: Derivation, *, structures, setpoint, loop=None, size
                 detail = [f"not an identity in the {be.describe()} instance"
                           + (f" (residual {ce['value']} at a random exact point)" if "value" in ce else "")]
                 # in a task-space step the generic point names J's entries, not a state: give the robot's state
-                robot_ce = (_on_robot(st, prev, deriv, loop) if task is not None and be.describe() !=
-                            f"robot {getattr(loop, 'robot', None) and loop.robot.name}" else None)
+                robot_ce = (_on_robot(st, prev, deriv, loop) if task is not None and loop is not None
+                            and be is not loop.backend(st.uses) else None)
                 if robot_ce is not None:
                     ce = robot_ce
                     detail.append(f"and on {loop.robot.name}")

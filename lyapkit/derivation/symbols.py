@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-__all__ = ["n", "m", "M", "V", "S", "T", "DEFINITIONS", "BASE_VECTORS", "BASE_MATRICES", "GAIN_NAMES", "TASK_NAMES",
-           "z", "gain", "task_gain", "uses_task"]
+__all__ = ["n", "m", "M", "V", "S", "T", "DEFINITIONS", "BASE_VECTORS", "BASE_MATRICES", "GAIN_NAMES", "z", "gain",
+           "task_gain", "uses_task"]
 
 n = sp.Symbol("n", integer=True, positive=True)
 #: the task-space dimension (the coordinates x = f(q) of a tool point)
@@ -68,7 +68,6 @@ J, Jdot, J_d = (sp.MatrixSymbol(nm, m, n) for nm in ("J", "Jdot", "J_d"))  # J_d
 x, x_d, x_e = V("x", m), V("x_d", m), V("x_e", m)
 K_e, B_e = T("K_e"), T("B_e")
 F_e, xdot = V("F_e", m), V("xdot", m)
-TASK_NAMES = ("J", "Jdot", "J_d", "x", "x_d", "x_e", "K_e", "B_e")
 # error coordinates (defined)
 e, edot, eddot = V("e"), V("edot"), V("eddot")
 r, rdot = V("r"), V("rdot")

@@ -388,7 +388,7 @@ class AnalysisTools:
     def __init__(self, loop, candidate):
         self.loop, self.candidate, self.robot = loop, candidate, loop.robot
         self.diagonal = all(G.structure in ("scalar", "diagonal") for G in loop.gains.values())
-        self.hypotheses, self.notes, self.assumptions = [], [], []  # what a hook adds to the analysis
+        self.hypotheses = []  # what a hook cannot prove and the analysis lists as assumed
 
     def explicit(self, expr):
         """A matrix expression with the robot's B and the loop's gains substituted, expanded."""
@@ -480,11 +480,9 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
                 elif c is False:
                     notes.append(f"{text} is false for these gains: the step that needs it fails")
     extra = tuple(ctrl.derivations(tools)) if ctrl.derivations is not None else ()
-    if ctrl.invariant_set is not None:
-        tools.invariant = ctrl.invariant_set(tools)
-    hypotheses += [h for h in getattr(tools, "hypotheses", ()) if h not in hypotheses]
-    notes += [x for x in getattr(tools, "notes", ()) if x not in notes]
-    theorem = _theorem(loop, cand, ly, conditions, cl, getattr(tools, "invariant", None))
+    invariant = ctrl.invariant_set(tools) if ctrl.invariant_set is not None else None
+    hypotheses += [h for h in tools.hypotheses if h not in hypotheses]
+    theorem = _theorem(loop, cand, ly, conditions, cl, invariant)
     assumptions = []
     for st in cl.steps + ly.steps + tuple(st for d in extra for st in d.steps):
         for u in st.uses:
@@ -503,7 +501,6 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
         assumptions.append("q_d(t) twice differentiable, with q_d, qdot_d, qddot_d bounded")
         if theorem.kind == "lyapunov":
             assumptions.append(D_BOUNDED)
-    assumptions += [x for x in getattr(tools, "assumptions", ()) if x not in assumptions]
     verdicts = [s.verdict for s in cl.steps[1:] + ly.steps[1:]] + [c.verdict for c in conditions] + [theorem["verdict"]]
     verdicts += [s.verdict for d in extra for s in d.steps if s.kind != "given"]
     return LyapunovAnalysis(loop, cand, cl, ly, cand.Q, Q_robot, cand.V_matrix, V_robot, P_L, tuple(conditions),

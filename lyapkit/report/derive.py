@@ -70,8 +70,9 @@ def derive_document(analysis) -> Document:
     robot = loop.robot
     traj = "constant set-point q_d" if loop.setpoint else "a twice-differentiable trajectory q_d(t)"
     if loop.task is not None:
-        traj = "a constant set point x_d" + (f" = ({', '.join(map(str, loop.target))})"
-                                            if loop.target is not None else "")
+        var = "x_d" if ctrl.target == "x" else "q_d"
+        traj = f"a constant set point {var}" + (f" = ({', '.join(map(str, loop.target))})"
+                                               if loop.target is not None else "")
     intro = Section("Controller", (
         Paragraph(f"{ctrl.title} on {robot.name} ({robot.n} joints), tracking {traj}."),
         *_task_nodes(loop),

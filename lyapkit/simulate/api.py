@@ -52,7 +52,7 @@ def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
                 "task_coords": tuple(system.task.coords),
                 "environment": None if env is None else {
                     "kind": env.kind, "text": env.text, "unilateral": env.unilateral,
-                    "simulated": env.describe() if hasattr(env, "describe") else env.text,
+                    "simulated": env.describe(),
                     "nominal": system.environment_note or None,
                     "contact_omega": getattr(sim, "contact_omega", None)}}
     # the state's error: CVODES' tolerances; fixed-step RK4 (observations only) gets CVODES' defaults

@@ -9,8 +9,9 @@ from __future__ import annotations
 import os
 
 from ..errors import InputError
+from ..parse import spec_items
 
-__all__ = ["check_writable", "float_vector", "parse_trajectory", "parse_x0", "spec_items"]
+__all__ = ["check_writable", "float_vector", "parse_trajectory", "parse_x0"]
 
 
 def check_writable(opt, path):
@@ -22,35 +23,6 @@ def check_writable(opt, path):
         raise InputError(f"{opt} {path}: directory {d} does not exist")
     if not os.access(d, os.W_OK):
         raise InputError(f"{opt} {path}: directory {d} is not writable")
-
-
-def spec_items(text, what):
-    """``a=1,2,b=3`` -> {"a": "1,2", "b": "3"}: a comma-separated item without '=' continues the value."""
-    items, depth, cur = [], 0, ""
-    for ch in text:
-        if ch in "([":
-            depth += 1
-        elif ch in ")]":
-            depth -= 1
-        if ch == "," and depth == 0:
-            items.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    items.append(cur)
-    out, last = {}, None
-    for item in items:
-        name, sep, value = item.partition("=")
-        if sep and name.strip().isidentifier():
-            last = name.strip()
-            if last in out:
-                raise InputError(f"{what}: {last} given twice")
-            out[last] = value.strip()
-        elif last is None:
-            raise InputError(f"{what}: expected NAME=VALUE items, got '{item.strip()}'")
-        else:
-            out[last] += "," + item.strip()
-    return out
 
 
 def float_vector(text, n, what):

@@ -103,7 +103,10 @@ def contact_frequency(system, x0):
         return 0.0, 0.0
     D, J = (np.array(v, dtype=float) for v in system.contact_fn(np.asarray(x0, float)))
     K, B = np.array(env.K, dtype=float), np.array(env.B, dtype=float)
-    lam = lambda A: float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, J.T @ A @ J)))))  # noqa: E731
+
+    def lam(A):
+        return float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, J.T @ A @ J)))))
+
     return math.sqrt(lam(K)), lam(B)
 
 

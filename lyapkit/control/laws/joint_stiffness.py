@@ -73,8 +73,9 @@ def _frozen_invariant(t):
         return CheckResult(name, INCONCLUSIVE, f"J is {T.m} x {loop.n}: K_s(q_d) is singular for m < n",
                            "not decided"), statement
     # det J(q_d) at the exact angles, evaluated with sympy's adaptive precision (guaranteed digits)
-    sub = {loop.robot.q[i]: loop.target[i] for i in range(loop.n)}
-    d = sp.N(T.J.xreplace(loop.robot.params).xreplace(sub).det(), 30)
+    R, robot = loop.robot.ring, loop.robot
+    det = R.to_expr(R.subs_params(T.det_poly, robot.params))
+    d = sp.N(det.xreplace({robot.q[i]: loop.target[i] for i in range(loop.n)}), 30)
     if d == 0 or abs(d) < sp.Float("1e-20"):
         return CheckResult(name, "fails", f"J(q_d) is singular at q_d = {q} (det J = {d}): K_s(q_d) has a null "
                            "space, the frozen spring does not hold the arm there", "sympy evalf (30 digits)",

@@ -27,10 +27,10 @@ J. Dyn. Syst. Meas. Control 103, 1981 (the task-space PD + gravity Lyapunov argu
 from __future__ import annotations
 
 from ...derivation.steps import Step
-from ...derivation.symbols import B, B_e, C, D, Ddot, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
+from ...derivation.symbols import B, B_e, C, D, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
 from ...verdict import HOLDS, CheckResult
-from ..controllers import Candidate, Controller, half, plant
-from ..interaction import equilibrium_claims, equilibrium_derivation, spring_conditions
+from ..controllers import Candidate, Controller, plant
+from ..interaction import equilibrium_claims, equilibrium_derivation, spring_conditions, spring_energy
 
 __all__ = ["controller", "invariant_set", "STATEMENT"]
 
@@ -88,23 +88,7 @@ def _derivations(t):
 def controller() -> Controller:
     law = g - J.T * (Kp * (x - x_d) + Kv * J * qdot)
     external = J.T * F_e
-    V = half * qdot.T * D * qdot + half * (x - x_d).T * Kp * (x - x_d) + half * (x - x_e).T * K_e * (x - x_e)
-    damping = B + J.T * (Kv + B_e) * J
-    springs = qdot.T * J.T * Kp * (x - x_d) + qdot.T * J.T * K_e * (x - x_e)
-    steps = (
-        Step(V, "kinetic energy + the virtual spring K_p + the environment's spring K_e (the notes' (2.14))",
-             kind="given", lhs="V"),
-        Step(qdot.T * D * qddot + half * qdot.T * Ddot * qdot + springs,
-             "product rule; D, K_p, K_e symmetric; xdot = J qdot; x_d, the gains and the environment constant",
-             ("D_sym", "sym:K_p", "sym:K_e", "const_gains", "setpoint", "env_static"), kind="dt", lhs="Vdot"),
-        Step(-qdot.T * (C + B + J.T * (Kv + B_e) * J) * qdot - springs + half * qdot.T * Ddot * qdot + springs,
-             "closed loop: D qddot = -(C + B + J^T (K_v + B_e) J) qdot - J^T K_p (x - x_d) - J^T K_e (x - x_e)",
-             ("plant", "contact", "D_sym"), kind="closed_loop", multiplier=qdot, lhs="Vdot"),
-        Step(-qdot.T * damping * qdot + half * qdot.T * (Ddot - 2 * C) * qdot, "the spring terms cancel", (),
-             lhs="Vdot"),
-        Step(-qdot.T * damping * qdot, "energy identity qdot^T (Ddot - 2C) qdot = 0 (the notes write Mdot - C)",
-             ("energy",), lhs="Vdot"),
-    )
+    V, steps = spring_energy()
     return Controller(
         name="stiffness", title="stiffness control in task space (PD in x + gravity, no force sensor)",
         law=law, gains=("K_p", "K_v"), default_structures={"K_p": "diagonal", "K_v": "diagonal"},

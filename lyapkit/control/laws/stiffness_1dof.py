@@ -19,10 +19,10 @@ import sympy as sp
 
 from ...derivation.algebraic import check_algebraic
 from ...derivation.steps import Derivation, Step
-from ...derivation.symbols import B, B_e, C, D, Ddot, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
+from ...derivation.symbols import B, B_e, C, D, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
 from ...verdict import FAILS, HOLDS, CheckResult
-from ..controllers import Candidate, Controller, half, plant
-from ..interaction import equilibrium_claims, spring_conditions
+from ..controllers import Candidate, Controller, plant
+from ..interaction import equilibrium_claims, spring_conditions, spring_energy
 from .stiffness import invariant_set
 
 __all__ = ["controller", "scalar_derivation", "SYMBOLS"]
@@ -59,9 +59,8 @@ def _scalar_steps():
              "-k_p^2 (x_d - x_e)/(k_p + k_e)", kind="approx", error=-kp**2 * (xdes - xenv) / (kp + ke), lhs="f_ss"),
         Step((kp * (xdes - xenv) - fss) / fss, "the relative error of (2.11)", kind="given", lhs="ε"),
         Step(kp / ke, "k_p / k_e: small only when the environment is much stiffer than the controller", lhs="ε"),
-        Step(xss.subs(xss, (kp * xdes + 0 * xenv) / kp), "no contact (x_d on the free side: k_e = 0)", kind="given",
-             lhs="x_ss"),
-        Step(xdes, "the link settles at x_d with no force", lhs="x_ss"),
+        Step(((kp * xdes + ke * xenv) / (kp + ke)).subs(ke, 0), "no contact (x_d on the free side of the surface): "
+             "k_e = 0 in (2.9), the link settles at x_d with no force", kind="given", lhs="x_ss"),
     )
 
 
@@ -127,20 +126,7 @@ def controller() -> Controller:
     law = C * qdot + g - J.T * (Kp * (x - x_d) + Kv * J * qdot)
     external = J.T * F_e
     damping = B + J.T * (Kv + B_e) * J
-    springs = qdot.T * J.T * Kp * (x - x_d) + qdot.T * J.T * K_e * (x - x_e)
-    V = half * qdot.T * D * qdot + half * (x - x_d).T * Kp * (x - x_d) + half * (x - x_e).T * K_e * (x - x_e)
-    steps = (
-        Step(V, "kinetic energy + the controller's spring k_p + the environment's spring k_e", kind="given", lhs="V"),
-        Step(qdot.T * D * qddot + half * qdot.T * Ddot * qdot + springs,
-             "product rule; xdot = J qdot; x_d, the gains and the environment constant",
-             ("D_sym", "sym:K_p", "sym:K_e", "const_gains", "setpoint", "env_static"), kind="dt", lhs="Vdot"),
-        Step(-qdot.T * damping * qdot - springs + half * qdot.T * Ddot * qdot + springs,
-             "closed loop: D qddot = -(B + J^T (K_v + B_e) J) qdot - J^T K_p (x - x_d) - J^T K_e (x - x_e)",
-             ("plant", "contact", "D_sym"), kind="closed_loop", multiplier=qdot, lhs="Vdot"),
-        Step(-qdot.T * damping * qdot + half * qdot.T * Ddot * qdot, "the spring terms cancel", (), lhs="Vdot"),
-        Step(-qdot.T * damping * qdot, "constant inertia: Ddot = 0 (the C compensation leaves 1/2 qdot^T Ddot qdot, "
-             "which only a constant D removes)", ("D_const",), lhs="Vdot"),
-    )
+    V, steps = spring_energy(compensate_C=True)
     return Controller(
         name="stiffness-1dof", title="stiffness control of a 1-DOF link (PD + inverse-dynamics compensation)",
         law=law, gains=("K_p", "K_v"), default_structures={"K_p": "diagonal", "K_v": "diagonal"},

@@ -114,7 +114,7 @@ class SymbolicBackend:
             for j in range(n):
                 if Dd[i][j] != 0:
                     self.rates[D[i][j]] = Dd[i][j]
-        for nm in ("K_p", "K_d", "K_v", "Lambda", "K_x"):
+        for nm in ("K_p", "K_d", "K_v", "Lambda") + (("K_x",) if self.task_instance else ()):
             base[nm] = self._gain(nm)
         for a, b in commuting_pairs(uses):
             if not gain_commutes_by_structure(self.structures.get(a), self.structures.get(b)):
@@ -137,7 +137,8 @@ class SymbolicBackend:
                 if vec[a][i][0] != 0:
                     self.rates[vec[a][i][0]] = vec[b][i][0]
         base.update(vec)
-        self._task(base, vec)
+        if self.task_instance:  # only a task-space step refers to J, x, the environment
+            self._task(base, vec)
         # the Lyapunov matrix of the linear error dynamics (computed torque)
         m = 2 * n
         if "sym:P_L" in uses:
@@ -162,7 +163,7 @@ class SymbolicBackend:
                             else sp.Symbol("Pdot", real=True))
         if "const_gains" not in uses:  # gains vary in time unless their constancy is cited
             for nm in ("K_p", "K_d", "K_v", "Lambda", "K_x"):
-                for row in base[nm]:
+                for row in base.get(nm, ()):
                     for x in row:
                         for sym in sp.sympify(x).free_symbols:  # safe: sympy objects built here
                             self.rates.setdefault(sym, sp.Symbol(f"{sym.name}_dot", real=True))
