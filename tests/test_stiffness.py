@@ -200,3 +200,15 @@ def test_a_matrix_order_slip_in_the_steady_force_fails_beyond_m_1(planar2):
         dataclasses.replace(s, expr=Kp * (Kp + K_e).I * K_e * (x_d - x_e)) if i == k else s
         for i, s in enumerate(d.steps)))
     assert check_algebraic(swapped, equilibrium_instances(loop)).steps[k].verdict == "holds"
+
+
+def test_an_equilibrium_search_that_cannot_run_is_inconclusive_not_certified(planar2, monkeypatch):
+    from lyapkit.certify.verify import CertifyTools
+
+    def refuse(self, W):
+        raise lk.InputError(field=("robot", "planar2"), detail="8 joints: the search handles 1 to 6")
+
+    monkeypatch.setattr(CertifyTools, "critical_points", refuse)
+    res = verify(close_loop(planar2, "stiffness", GAINS, environment=WALL, target="1.2,0.38"))
+    assert res.verdict == "inconclusive"
+    assert any(c["verdict"] == "inconclusive" and "not searched" in c["detail"] for c in res.claims)

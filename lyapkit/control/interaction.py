@@ -23,6 +23,7 @@ import sympy as sp
 from ..derivation.algebraic import check_algebraic, explicit, generic_task_instances
 from ..derivation.steps import Derivation, Step
 from ..derivation.symbols import B_e, K_e, V, m as m_sym, task_gain, x, x_d, x_e
+from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
 __all__ = ["xbar", "spring_energy", "equilibrium_derivation", "equilibrium_instances", "spring_conditions", "loop_values", "steady_state", "potential_poly",
@@ -269,12 +270,17 @@ def equilibrium_claims(t, Kp_name="K_p"):
                    + (f"{rel:.3g} relative" if rel is not None else "0 (no contact force)"),
             "exact rational solve"))
         S = st["S"]
-        res = t.critical_points(potential_poly(loop, S, xb))
+        name = f"equilibria (critical points of V(q, 0)) at {where}"
+        try:
+            res = t.critical_points(potential_poly(loop, S, xb))
+        except InputError as exc:  # e.g. too many joints, or a prismatic joint without limits
+            t.add(t.make.analysis(name, INCONCLUSIVE, f"not searched: {exc.detail or exc}",
+                                  "Krawczyk + Jacobi in ball arithmetic"))
+            continue
         targets = [e for e in res.equilibria if e.kind == "target"]
         spurious = res.spurious_minima()
         unsure = [e for e in res.equilibria if not e.certified and e.W > 1e-12 * max(1.0, float(max(abs(x) for x in S)))]
         unstable = [e for e in res.equilibria if e.certified and e.kind in ("saddle", "maximum")]
-        name = f"equilibria (critical points of V(q, 0)) at {where}"
         listing = "; ".join(f"{e.kind} at q = {_q_text(e.q)}" for e in unstable[:6])
         if spurious:
             e = spurious[0]
