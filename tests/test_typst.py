@@ -272,3 +272,48 @@ def test_derive_documents_compile_on_every_robot(robot):
     assert docs, refused
     text = _pdf_text(_compile(Document(f"Derivations on {robot}", tuple(Section(d.title, d.children) for d in docs))))
     assert text.count(f"on {robot}") >= len(docs)
+
+
+#: one gain set per controller (scalars stand for multiples of the identity at every size)
+VERIFY_GAINS = {
+    "pd": {"Kp": "100", "Kd": "20"}, "pd-gravity": {"Kp": "100", "Kd": "20"},
+    "computed-torque": {"Kp": "100", "Kv": "20"}, "li-slotine": {"Kd": "100", "Lambda": "20"},
+    "pd-plus": {"Kp": "100", "Kd": "20"}, "stiffness": {"Kp": "500", "Kv": "50"},
+    "stiffness-1dof": {"Kp": "400", "Kv": "40"}, "joint-stiffness": {"Kx": "500", "Kv": "50"},
+    "joint-stiffness-frozen": {"Kx": "500", "Kv": "50"}, "impedance": {"Md": "1", "Bd": "40", "Kd": "400"},
+    "impedance-nofs": {"Kd": "400", "Bd": "40"},
+    "hybrid": {"S": "diag(1, 0)", "Kp": "diag(400, 0)", "Kv": "diag(40, 40)", "Kf": "diag(0, 1/100)",
+               "Ki": "diag(0, 1/2)"},
+}
+#: contact cases on planar2, so the contact claims (modes, steady force, peak force, sample rate) render too
+VERIFY_CONTACT = [
+    ("stiffness", {"environment": "wall:normal=0,1,offset=0.4,k=5e3..2e4", "target": "1.2,0.38"}),
+    ("impedance", {"environment": "wall:normal=0,1,offset=0.4,k=5e3..2e4", "target": "0.5,0.395",
+                   "options": {"approach_speed": "0.1", "rate": "200"}}),
+    ("hybrid", {"environment": "wall:normal=0,1,offset=0.4,k=5e3..2e4,b=20", "force": "0,10"}),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", lk.BUILTIN_ROBOTS)
+def test_verify_documents_compile_on_every_robot(robot, tmp_path, monkeypatch):
+    """Every controller a robot accepts: its verify document (whatever the verdict) renders and compiles."""
+    from lyapkit.certify.verify import verify
+    from lyapkit.report.verify import verify_document
+
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
+    assert set(VERIFY_GAINS) == set(CONTROLLERS)
+    cases = [(name, {}) for name in CONTROLLERS] + (VERIFY_CONTACT if robot == "planar2" else [])
+    docs, verdicts = [], set()
+    for name, extra in cases:
+        try:
+            loop = close_loop(lk.load_robot(robot), name, VERIFY_GAINS[name], **extra)
+        except lk.errors.InputError:  # a 1-DOF law on an arm, a square-J law on a redundant one, S of the wrong size
+            continue
+        v = verify(loop)
+        verdicts.add(v.verdict)
+        docs.append(verify_document(v))
+    assert len(docs) >= 9, robot
+    assert {"holds", "fails"} <= verdicts, verdicts  # the failing documents render as well as the holding ones
+    text = _pdf_text(_compile(Document(f"Verify on {robot}", tuple(Section(d.title, d.children) for d in docs))))
+    assert text.count(robot) >= len(docs)
