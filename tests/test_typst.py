@@ -317,3 +317,24 @@ def test_verify_documents_compile_on_every_robot(robot, tmp_path, monkeypatch):
     assert {"holds", "fails"} <= verdicts, verdicts  # the failing documents render as well as the holding ones
     text = _pdf_text(_compile(Document(f"Verify on {robot}", tuple(Section(d.title, d.children) for d in docs))))
     assert text.count(robot) >= len(docs)
+
+
+def _rightmost_text(pdf: bytes) -> float:
+    """The largest x (pt) at which a run of text starts, over every page."""
+    xs = []
+    for page in pypdf.PdfReader(io.BytesIO(pdf)).pages:
+        page.extract_text(visitor_text=lambda text, cm, tm, *_: xs.append(cm[4] + tm[4] * cm[0]) if text.strip() else None)
+    return max(xs)
+
+
+def test_wide_equations_are_scaled_to_the_page():
+    """A matrix wider than the text column is scaled into it; unscaled, the same source runs off the page."""
+    row = [sum((k + 1) * sp.Symbol(f"q{k + 1}") * sp.cos(sp.Symbol(f"q{j + 1}")) for k in range(7)) for j in range(4)]
+    doc = Document("Wide", (Equation("D", sp.Matrix([row, row])), Equation("W", sp.Matrix([row]), label="7"),
+                            Paragraph("after")))
+    src = render(doc, "typst")
+    assert src.count("#lk-fit(") == 2
+    a4_width = 595.0
+    assert _rightmost_text(typst.compile(src.encode())) < a4_width - 40
+    unscaled = src.replace("#let lk-fit(body) = layout", "#let lk-fit(body) = body\n#let unused(body) = layout")
+    assert _rightmost_text(typst.compile(unscaled.encode())) > a4_width

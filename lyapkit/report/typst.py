@@ -670,6 +670,14 @@ _PREAMBLE = """#set document(title: {title})
 #show figure: set block(breakable: true)
 """
 
+# A block equation wider than the text column is scaled down to fit it (a long
+# sum is broken over lines first, so scaling is the safety net for wide
+# matrices and long products, never the first resort).
+_FIT = """#let lk-fit(body) = layout(size => {
+  let w = measure(body).width
+  if w > size.width { scale(size.width / w * 100%, reflow: true, body) } else { body }
+})"""
+
 # A sum wider than this (characters of its one-line text, a proxy for its
 # typeset width) is broken over lines of about _LINE.
 _LONG = 90
@@ -717,6 +725,7 @@ class TypstRenderer(Renderer):
         if node.meta:
             items = [f"_{escape_typst(str(k))}:_ {escape_typst(str(v))}" for k, v in node.meta.items()]
             head.append("#align(center)[" + " #h(1em) ".join(items) + "]")
+        head.append(_FIT)
         return "\n\n".join(head + body)
 
     def _render_Section(self, node, depth):
@@ -736,9 +745,9 @@ class TypstRenderer(Renderer):
             else:
                 body += f" {rel} {typst_math(node.rhs)}"
         if node.label:
-            return (f"#math.equation(block: true, numbering: _ => {typst_string('(' + str(node.label) + ')')}, "
-                    f"$ {body} $)")
-        return f"$ {body} $"
+            return (f"#lk-fit(math.equation(block: true, numbering: _ => {typst_string('(' + str(node.label) + ')')}, "
+                    f"$ {body} $))")
+        return f"#lk-fit($ {body} $)"
 
     @staticmethod
     def _broken_sum(expr) -> str:
