@@ -194,14 +194,19 @@ def _simulation(loop, out_dir, stem, duration, certificate=None):
 
 _TEACHING_LOOP = None  # the loop a forked worker computes the teaching sections of
 
+#: the teaching work split between the forked worker and the main process (after its own work, when the
+#: generic instances of the Li-Slotine steps are already built): about equal shares on two cores
+_WORKER_PITFALLS, _MAIN_PITFALLS = "cd", "ab"
+
 
 def _teaching_job():
-    return _teaching(_TEACHING_LOOP)
+    return _teaching_parts(_TEACHING_LOOP, _WORKER_PITFALLS, exercises=True)
 
 
 def _start_teaching(loop):
-    """The teaching sections computed in a forked worker process (pitfalls and exercises are independent of
-    the rest of the handout), or None where forking is not available (then they are computed in order)."""
+    """The worker's share of the teaching sections computed in a forked worker process (pitfalls and
+    exercises are independent of the rest of the handout), or None where forking is not available (then
+    everything is computed in order)."""
     import multiprocessing
     import os
 
@@ -217,42 +222,49 @@ def _start_teaching(loop):
 
 
 def _finish_teaching(pending, loop):
-    if pending is not None:
-        pool, job = pending
-        result = None
-        try:
-            result = job.get(timeout=300)  # bounded: a worker that hangs is abandoned, the sections computed here
-        except Exception:  # noqa: BLE001 - a worker that could not return its result: compute here instead
-            pool.terminate()
-        else:
-            pool.close()
-        pool.join()
-        if result is not None:
-            return result
-    return _teaching(loop)
+    if pending is None:
+        return _teaching(loop)
+    mine = _teaching_parts(loop, _MAIN_PITFALLS, exercises=False)
+    pool, job = pending
+    theirs = None
+    try:
+        theirs = job.get(timeout=300)  # bounded: a worker that hangs is abandoned, its share computed here
+    except Exception:  # noqa: BLE001 - a worker that could not return its result: compute here instead
+        pool.terminate()
+    else:
+        pool.close()
+    pool.join()
+    if theirs is None:
+        theirs = _teaching_parts(loop, _WORKER_PITFALLS, exercises=True)
+    return _teaching_sections(mine[0] + theirs[0], theirs[1])
 
 
 def _teaching(loop):
-    """Pitfalls and exercises, computed for this robot (:mod:`lyapkit.report.teaching`), when available."""
-    try:
-        from . import teaching
-    except ImportError:  # pragma: no cover - the module ships with lyapkit
-        return []
-    robot = loop.robot
-    pit = teaching.pitfalls(robot)
-    nodes = []
-    for p in pit:
-        nodes.append(Section(p.title, (Paragraph(f"{p.statement} Verdict: {p.verdict}."), *p.nodes)))
+    """Pitfalls and exercises, computed for this robot (:mod:`lyapkit.report.teaching`)."""
+    pits, ex = _teaching_parts(loop, "abcd", exercises=True)
+    return _teaching_sections(pits, ex)
+
+
+def _teaching_parts(loop, which, exercises):
+    """(pitfall sections for the letters ``which`` in order, exercises or None)."""
+    from . import teaching
     from ..derivation.written import sources_folder
 
+    robot = loop.robot
+    nodes = [Section(p.title, (Paragraph(f"{p.statement} Verdict: {p.verdict}."), *p.nodes))
+             for p in teaching.pitfalls(robot, which=which)]
+    if not exercises:
+        return nodes, None
     folder = sources_folder()
     wrong = folder / "stiffness-ndof.as-written.toml" if folder is not None else None
     ex = teaching.exercises(robot, derivation=str(wrong) if wrong is not None and wrong.exists() else None)
-    qa = []
-    for k, e in enumerate(ex, start=1):
-        qa.append(Section(f"Exercise {k}", (Paragraph(e.question), *e.nodes)))
+    return nodes, ex
+
+
+def _teaching_sections(pitfall_nodes, ex):
+    qa = [Section(f"Exercise {k}", (Paragraph(e.question), *e.nodes)) for k, e in enumerate(ex, start=1)]
     answers = Section("Answers", tuple(List((f"{k}. {e.answer}",)) for k, e in enumerate(ex, start=1)))
-    return [Section("Pitfalls, computed for this robot", tuple(nodes)),
+    return [Section("Pitfalls, computed for this robot", tuple(pitfall_nodes)),
             Section("Appendix: exercises", tuple(qa) + (answers,))]
 
 

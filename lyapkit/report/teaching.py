@@ -390,7 +390,7 @@ def pitfall_pd_gravity(robot, gains=None, q_d=None):
     return Pitfall(title, statement, FAILS, detail, cx, nodes)
 
 
-def pitfalls(robot, controller="li-slotine", gains=None) -> list:
+def pitfalls(robot, controller="li-slotine", gains=None, which="abcd") -> list:
     """The handout's four pitfalls, each decided on ``robot`` by lyapkit.
 
     Parameters
@@ -400,6 +400,9 @@ def pitfalls(robot, controller="li-slotine", gains=None) -> list:
         The loop of the non-Christoffel-C pitfall.
     gains : dict, optional
         Overrides of the default gains by short name (``Kd``, ``Lambda``, ``Kp``).
+    which : str
+        The pitfalls wanted, by letter, in the order a (non-Christoffel C), b (non-commuting gains),
+        c (LaSalle on a time-varying loop), d (PD without gravity compensation).
 
     Returns
     -------
@@ -408,8 +411,12 @@ def pitfalls(robot, controller="li-slotine", gains=None) -> list:
     gains = dict(gains or {})
     ls = {k: v for k, v in gains.items() if k in ("Kd", "Lambda")}
     pdg = {k: v for k, v in gains.items() if k in ("Kp", "Kd")}
-    return [pitfall_coriolis(robot, controller, ls if controller == "li-slotine" else pdg),
-            pitfall_commuting(robot), pitfall_lasalle(robot, pdg), pitfall_pd_gravity(robot, pdg)]
+    if set(which) - set("abcd"):
+        raise ValueError(f"pitfalls: which must be letters of 'abcd', got {which!r}")
+    make = {"a": lambda: pitfall_coriolis(robot, controller, ls if controller == "li-slotine" else pdg),
+            "b": lambda: pitfall_commuting(robot), "c": lambda: pitfall_lasalle(robot, pdg),
+            "d": lambda: pitfall_pd_gravity(robot, pdg)}
+    return [make[k]() for k in "abcd" if k in which]
 
 
 # -- exercises ----------------------------------------------------------------------------------
