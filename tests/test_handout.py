@@ -97,3 +97,29 @@ def test_the_gallery_is_reproducible(tmp_path):
     for name in names:
         assert (committed / name).exists(), f"reports/{name} is not committed: run lyapkit report --gallery reports/"
         assert (tmp_path / name).read_text() == (committed / name).read_text(), f"reports/{name} is stale"
+
+
+def test_results_display_in_notebooks(tmp_path, monkeypatch):
+    """Analyses, certificates, trajectories and checked derivations show as Markdown in Jupyter, from the
+    same documents as the terminal reports."""
+    from lyapkit.certify.verify import verify
+    from lyapkit.derivation.written import check_written, load_derivation
+    from lyapkit.lyapunov import analyze
+    from lyapkit.report.check import check_document
+    from lyapkit.report.derive import derive_document
+    from lyapkit.report.verify import verify_document
+    from lyapkit.simulate.api import simulate
+
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
+    loop = close_loop(lk.load_robot("planar2"), "li-slotine", {"Kd": 100, "Lambda": 20})
+    a, v = analyze(loop), verify(loop)
+    md = a._repr_markdown_()
+    assert md == render(derive_document(a), "markdown") and "li-slotine" in md and "$$" in md
+    md = v._repr_markdown_()
+    assert md == render(verify_document(v.to_dict()), "markdown") and "holds" in md
+    run = simulate(loop, duration=0.5)
+    md = run._repr_markdown_()
+    assert "li-slotine" in md and "|" in md  # the summary table
+    wd = check_written(load_derivation(ROOT / "derivations" / "stiffness-1dof.as-written.toml"))
+    md = wd._repr_markdown_()
+    assert md == render(check_document(wd), "markdown") and "fails" in md
