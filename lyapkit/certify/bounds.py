@@ -1,30 +1,32 @@
 """Certified bounds over the configuration box: d_min I <= D(q) <= d_max I, k_c, k_g.
 
-Sound by construction, with every inequality decided in exact arithmetic
-(python-flint ``fmpq``):
-
 * **Inertia bounds** by branch and bound over the *configuration box*: the
   whole circle for each revolute joint, the joint limits for each prismatic
   one (the bounds say nothing outside them, and every claim that uses them
-  says so). Each box is bounded by :class:`~lyapkit.certify.enclosure.InertiaEnclosure`
-  (a second-order Taylor enclosure of D with Weyl/Gershgorin and a two-level
-  eigenvalue bound, the centre's eigenvalues certified by exact LDL^T; see
-  :mod:`lyapkit.certify.enclosure`).
-* The search splits boxes until the certified bound is within ``tol`` of the
-  extreme seen, or its **budget of boxes** is spent (a count of work, so the
-  same robot gives the same bounds on every machine). Its result carries the
-  **partition** as a preorder string of splits (:func:`check_inertia_partition`
-  re-verifies every leaf of it with no search), and the bounds are rounded
-  outwards to nine significant digits so that a recheck on another machine,
-  whose float guesses may differ in the last bits, verifies them too.
-* **Coriolis and gravity-gradient bounds** from the same coefficient sums:
+  says so). A target is chosen just inside the extreme eigenvalue seen at
+  random configurations (refined by a local search), and the search proves
+  D(q) - d_min I > 0 (and d_max I - D(q) > 0) box by box with
+  :meth:`~lyapkit.certify.enclosure.InertiaEnclosure.test`: a second-order
+  Taylor enclosure evaluated in floats with rigorous error bounds, decided by
+  certified float Cholesky factorisations (see :mod:`lyapkit.certify.enclosure`).
+  A box that fails is split in the joint whose width costs the test most.
+* The **budget counts boxes** (a count of work, so the same robot gives the
+  same bounds on every machine). When it runs out, the bound falls back to a
+  weaker value proved on the same partition, or to the structural bound (the
+  smallest rotor inertia below, the trace above); the result says whether the
+  tolerance was met.
+* Its result carries the **two partitions** (``lower|upper``) as preorder
+  strings of splits; :func:`check_inertia_partition` re-verifies every leaf of
+  them with no search, in a fraction of the search's time. The bounds are
+  exact rationals with six significant digits, and the float tests use them
+  rounded inwards, so what is claimed is what was proved.
+* **Coriolis and gravity-gradient bounds** from coefficient sums:
   ||C(q, qd)||_2 <= k_c ||qd|| with k_c^2 = sum_i ||dC/dqd_i||_F^2 bounded
   entrywise, and ||dg/dq||_2 <= k_g likewise, valid on the same box.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import flint
@@ -39,102 +41,201 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = "bb2: second-order Taylor enclosure on boxes, two-level eigenvalue bound, exact LDL^T at box centres"
-#: work budget of one search: boxes x monomials evaluated per box
-BOX_WORK = 400_000
-#: most boxes a search may use, and a stored partition may have
-MAX_BOXES = 20_000
+METHOD = ("bb3: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Jacobi-scaled "
+          "vertex test, certified float Cholesky; one partition per bound")
+#: work budget of one search: boxes x polynomial terms evaluated per box
+BOX_WORK = 240_000_000
+#: most boxes a search may use (each bound), and a stored partition may have
+MAX_BOXES = 200_000
+#: boxes tested together
+BATCH = 512
 _Q0 = flint.fmpq(0)
+_DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
 
 
 def default_max_boxes(enc) -> int:
-    """The box budget for a robot: BOX_WORK / (monomials per box), between 50 and 3000."""
-    return int(max(50, min(3000, BOX_WORK // max(1, enc.cost))))
+    """The box budget of a robot (both bounds): BOX_WORK / (terms per box), between 200 and 60000."""
+    return int(max(200, min(60_000, BOX_WORK // max(1, enc.cost))))
 
 
-def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=200, progress=None):
+def _float_bound(d, upper):
+    """The float the tests use for an exact bound d: >= d for a lower bound, <= d for an upper one."""
+    f = float(d)
+    return math.nextafter(math.nextafter(f, -math.inf), -math.inf) if upper else \
+        math.nextafter(math.nextafter(f, math.inf), math.inf)
+
+
+def _test(enc, C, H, d, upper):
+    """enc.test over batches of boxes."""
+    outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper) for a in range(0, len(C), BATCH)]
+    return tuple(np.concatenate([o[k] for o in outs]) for k in range(4))
+
+
+def _search(enc, d, upper, budget, progress, seen):
+    """Branch and bound for D(q) > d I (``upper``: D(q) < d I): breadth first, every failing box split in
+    the dim of largest score. Returns (splits, leaves, unresolved boxes, boxes used, infeasible)."""
+    c0, h0 = enc.root()
+    frontier = [(1, c0, h0)]
+    nxt, splits, leaves, used = 2, {}, [], 0
+    df = _float_bound(d, upper)
+    while frontier:
+        if used + len(frontier) > budget:
+            return splits, leaves, frontier, used, None
+        C = np.array([f[1] for f in frontier])
+        H = np.array([f[2] for f in frontier])
+        ok, score, lo, hi = _test(enc, C, H, df, upper)
+        used += len(frontier)
+        seen[0], seen[1] = min(seen[0], float(lo.min())), max(seen[1], float(hi.max()))
+        if progress is not None:
+            progress(len(frontier))
+        if (hi.max() >= df) if upper else (lo.min() <= df):
+            return splits, leaves, frontier, used, float(hi.max() if upper else lo.min())
+        new = []
+        for (nid, c, h), good, sc in zip(frontier, ok, score):
+            if good:
+                leaves.append((nid, c, h))
+                continue
+            pos = int(np.argmax(sc))
+            kids = []
+            for sgn in (-1, 1):
+                c2, h2 = c.copy(), h.copy()
+                h2[pos] = h[pos] / 2
+                c2[pos] = c[pos] + sgn * h[pos] / 2
+                kids.append((nxt, c2, h2))
+                nxt += 1
+            splits[nid] = (pos, kids[0][0], kids[1][0])
+            new += kids
+        frontier = new
+    return splits, leaves, [], used, None
+
+
+def _target(x, upper, tol):
+    v = x * (1 + tol) if upper else x * (1 - tol)
+    return round_outward(flint.fmpq(*float(v).as_integer_ratio()), up=upper, digits=_DIGITS)
+
+
+def _all_pass(enc, C, H, d, upper, limit):
+    """(every box proves the bound, boxes tested): stops at the first batch with a failure, and fails when
+    testing every box would take more than ``limit`` boxes."""
+    used = 0
+    if len(C) > limit:
+        return False, 0
+    for a in range(0, len(C), BATCH):
+        ok = enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper)[0]
+        used += len(ok)
+        if not ok.all():
+            return False, used
+    return True, used
+
+
+def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
+    """(certified exact bound, partition string, boxes used, complete) for one side.
+
+    Two searches: for the target at ``tol / 2`` (two fifths of the budget), then at ``5 tol / 2`` (two
+    fifths, and what the first left). If neither completes, the last partition's boxes are tested at
+    weaker bounds with the last fifth (the weakest first: the bound is monotone in d, so a failure there
+    ends it), else the structural bound holds.
+    """
+    struct = enc.hi_struct if upper else enc.lo_struct
+
+    def weaker(a, b):  # a is no better than b
+        return a >= b if upper else a <= b
+
+    used_total, last = 0, None
+    shares = (2 * budget // 5, 2 * budget // 5)  # and a fifth for the weaker bounds
+    # the targets sit halfway inside the tolerance, so the rounding to six digits never leaves it
+    for attempt, t in enumerate((tol / 2, 5 * tol / 2)):
+        target = _target(extreme, upper, t)
+        if weaker(target, struct):  # the structural bound is as good
+            return struct, "", used_total, attempt == 0
+        beyond = None
+        for _ in range(4):  # a centre beyond the target (the sampling missed the extreme): retarget
+            limit = sum(shares[:attempt + 1]) - used_total  # what an earlier attempt left is passed on
+            splits, leaves, open_, used, beyond = _search(enc, target, upper, limit, progress, seen)
+            used_total += used
+            if beyond is None:
+                break
+            target = _target(beyond, upper, t)
+        if beyond is not None:
+            continue
+        if not open_:
+            return target, _encode(splits, 1), used_total, attempt == 0
+        last = (target, splits, leaves + open_)
+    if last is None:
+        return struct, "", used_total, False
+    target, splits, boxes = last
+    C = np.array([bx[1] for bx in boxes])
+    H = np.array([bx[2] for bx in boxes])
+    cands = []
+    for f in ((1.25, 1.5, 2, 4, 10) if upper else (0.75, 0.5, 0.25, 0.1, 0.01)):
+        cand = round_outward(target * flint.fmpq(*float(f).as_integer_ratio()), up=upper, digits=_DIGITS)
+        if weaker(cand, struct):
+            break
+        cands.append(cand)
+    lo_i, hi_i, found = 0, len(cands) - 1, None  # binary search for the strongest candidate that passes
+    if cands:
+        ok, used = _all_pass(enc, C, H, _float_bound(cands[-1], upper), upper, budget - used_total)
+        used_total += used
+        if ok:
+            found, hi_i = len(cands) - 1, len(cands) - 2
+            while lo_i <= hi_i:
+                mid = (lo_i + hi_i) // 2
+                ok, used = _all_pass(enc, C, H, _float_bound(cands[mid], upper), upper, budget - used_total)
+                used_total += used
+                if ok:
+                    found, hi_i = mid, mid - 1
+                else:
+                    lo_i = mid + 1
+    if found is None:
+        return struct, "", used_total, False
+    return cands[found], _encode(splits, 1), used_total, False
+
+
+def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=None):
     """Certified d_min, d_max with d_min I <= D(q) <= d_max I on the configuration box.
 
     Parameters
     ----------
     robot : Manipulator
     tol : float
-        Relative gap to the extremes seen at which a box is not split further.
+        The targets: d_min = (1 - tol) x the smallest eigenvalue seen, d_max = (1 + tol) x the largest
+        (rounded outwards to six digits); the search proves them box by box.
     max_boxes : int, optional
-        Budget of boxes (default :func:`default_max_boxes`, a fixed amount of work).
+        Budget of boxes of both bounds together (default :func:`default_max_boxes`, a fixed amount of
+        work); the lower bound may use half, the upper bound the rest.
+        When it runs out the bound falls back to a weaker value proved on the same partition, or to the
+        structural bound (min of the rotor inertias; the trace bound).
     samples : int
-        Random points whose spectra steer the search (not evidence).
+        Random configurations whose spectra (refined by local search) set the targets (not evidence).
     progress : callable, optional
-        Called with the number of boxes evaluated so far after each box.
+        Called with the number of boxes evaluated.
 
     Returns
     -------
-    dict with ``d_min``, ``d_max`` (exact ``fmpq``, certified and rounded
-    outwards), ``partition`` (the preorder split string that
-    :func:`check_inertia_partition` re-verifies), ``d_min_seen``,
-    ``d_max_seen`` (floats, extremes at evaluated points), ``boxes``, ``leaves``,
-    ``dims``, ``complete`` (whether the tolerance was reached within the
-    budget; the bounds are sound either way, only looser when incomplete).
+    dict with ``d_min``, ``d_max`` (exact ``fmpq``, certified), ``partition`` (the two preorder split
+    strings ``lower|upper`` that :func:`check_inertia_partition` re-verifies; an empty one means the
+    structural bound), ``d_min_seen``, ``d_max_seen`` (floats, extremes at evaluated points), ``boxes``,
+    ``leaves``, ``dims``, ``complete`` (both targets proved within the budget; the bounds are sound
+    either way, only looser when incomplete).
     """
     enc = enclosure(robot)
     budget = default_max_boxes(enc) if max_boxes is None else int(max_boxes)
     if not 1 <= budget <= MAX_BOXES:
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
-    dims = enc.dims
-    seen = list(enc.seen(min(samples, budget) if dims else 0))
-    if not dims:
-        seen = [math.inf, -math.inf]
-    nodes = {}  # id -> (lo, hi)
-    splits = {}  # id -> (dim position, left id, right id)
-
-    def violation(lo, hi):
-        """How far a box's bounds are from the tolerance around what is seen (<= 0: fine)."""
-        return max((seen[0] - tol * abs(seen[0]) - float(lo)) / max(abs(seen[0]), 1e-300),
-                   (float(hi) - seen[1] - tol * abs(seen[1])) / max(abs(seen[1]), 1e-300))
-
-    heap = []
-
-    def push(c, h):
-        lo, hi, elo, ehi = enc.box(c, h)
-        nid = len(nodes) + 1
-        nodes[nid] = (lo, hi)
-        seen[0], seen[1] = min(seen[0], elo), max(seen[1], ehi)
-        heapq.heappush(heap, (-violation(lo, hi), nid, c, h))
-        if progress is not None:
-            progress(1)
-        return nid
-
-    c0, h0 = enc.root()
-    push(c0, h0)
-    settled = []
-    while heap and len(nodes) + 2 <= budget and dims:
-        _, nid, c, h = heapq.heappop(heap)
-        if violation(*nodes[nid]) <= 0:
-            settled.append(nid)
-            continue
-        pos = max(range(len(dims)), key=lambda a: h[dims[a]])
-        k = dims[pos]
-        kids = []
-        for sgn in (-1, 1):
-            c2, h2 = dict(c), dict(h)
-            h2[k] = h[k] / 2
-            c2[k] = c[k] + sgn * h[k] / 2
-            kids.append(push(c2, h2))
-        splits[nid] = (pos, kids[0], kids[1])
-    leaves = settled + [item[1] for item in heap]
-    d_min = round_outward(min(nodes[i][0] for i in leaves), up=False)
-    d_max = round_outward(max(nodes[i][1] for i in leaves), up=True)
-    seen_lo, seen_hi = (seen if dims else (float(d_min), float(d_max)))
-    noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))  # float eigenvalues err by about eps ||D||
+    lo_seen, hi_seen = enc.seen(samples)
+    seen = [lo_seen, hi_seen]
+    d_min, p_lo, used_lo, done_lo = _one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen)
+    d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen)
+    seen_lo, seen_hi = seen
+    noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))
     if float(d_min) > seen_lo + noise or float(d_max) < seen_hi - noise:
         raise ArithmeticError(f"{robot.name}: certified D(q) bounds [{float(d_min)}, {float(d_max)}] contradict "
                               f"the spectrum seen [{seen_lo}, {seen_hi}]: this is a bug in lyapkit, please report it")
-    complete = (not heap) or (seen_lo - float(d_min) <= tol * abs(seen_lo)
-                              and float(d_max) - seen_hi <= tol * abs(seen_hi))
+    partition = p_lo + "|" + p_hi
     return {"d_min": d_min, "d_max": d_max, "d_min_seen": float(seen_lo), "d_max_seen": float(seen_hi),
-            "boxes": len(nodes), "leaves": len(leaves), "max_boxes": budget, "dims": [d + 1 for d in dims],
-            "complete": bool(complete), "tol": tol, "method": METHOD, "domain": box_text(robot),
-            "partition": _encode(splits, 1)}
+            "boxes": used_lo + used_hi, "leaves": partition.count("."), "max_boxes": budget,
+            "dims": [d + 1 for d in enc.dims], "complete": bool(done_lo and done_hi), "tol": tol,
+            "method": METHOD, "domain": box_text(robot), "partition": partition}
 
 
 def _encode(splits, root):
@@ -151,56 +252,82 @@ def _encode(splits, root):
     return "".join(out)
 
 
-def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, stats=None):
-    """Re-verify stored inertia bounds on every leaf of their partition (no search, no solver).
-
-    Returns
-    -------
-    (bool, str)
-        Whether every leaf's certified enclosure lies in [d_min, d_max], and a detail.
-    """
-    enc = enclosure(robot)
-    d_min, d_max = flint.fmpq(d_min), flint.fmpq(d_max)
+def _decode(enc, tree):
+    """The leaves (centres, half-widths) of a preorder split string, or an error message."""
     dims = enc.dims
-    if not isinstance(partition, str) or not partition or set(partition) - set("." + "".join(
-            chr(97 + a) for a in range(len(dims)))):
-        return False, "the stored partition is not a string of splits over the joints D depends on"
-    if partition.count(".") > MAX_BOXES:
-        return False, f"the stored partition has more than {MAX_BOXES} leaves"
-    if not dims and partition != ".":
-        return False, "D(q) is constant: the partition must be a single box"
+    letters = set("." + "".join(chr(97 + a) for a in range(len(dims))))
+    if set(tree) - letters:
+        return None, "the stored partition is not a string of splits over the joints D depends on"
+    if tree.count(".") > MAX_BOXES:
+        return None, f"the stored partition has more than {MAX_BOXES} leaves"
+    if not dims and tree != ".":
+        return None, "D(q) is constant: a partition must be a single box"
     stack = [enc.root()]
-    leaves = 0
-    for pos, ch in enumerate(partition):
+    C, H = [], []
+    for pos, ch in enumerate(tree):
         if not stack:
-            return False, f"the stored partition has extra entries after position {pos}"
+            return None, f"the stored partition has extra entries after position {pos}"
         c, h = stack.pop()
         if ch == ".":
-            lo, hi, elo, ehi = enc.box(c, h)
-            if stats is not None:
-                stats["d_min_seen"] = min(stats.get("d_min_seen", math.inf), elo)
-                stats["d_max_seen"] = max(stats.get("d_max_seen", -math.inf), ehi)
-            leaves += 1
-            if progress is not None:
-                progress(1)
-            if lo < d_min or hi > d_max:
-                where = ", ".join(f"q{k + 1} = {c[k]:.6g} +- {h[k]:.3g}" for k in dims)
-                return False, (f"leaf {leaves} ({where}) is only certified in [{float(lo):.9g}, {float(hi):.9g}], "
-                               f"not inside the stored [{float(d_min):.9g}, {float(d_max):.9g}]")
+            C.append(c)
+            H.append(h)
             continue
-        k = dims[ord(ch) - 97]
+        k = ord(ch) - 97
         kids = []
         for sgn in (-1, 1):
-            c2, h2 = dict(c), dict(h)
+            c2, h2 = c.copy(), h.copy()
             h2[k] = h[k] / 2
             c2[k] = c[k] + sgn * h[k] / 2
             kids.append((c2, h2))
         stack += [kids[1], kids[0]]
     if stack:
-        return False, "the stored partition does not cover the configuration box (it ends early)"
+        return None, "the stored partition does not cover the configuration box (it ends early)"
+    return (np.array(C).reshape(len(C), len(dims)), np.array(H).reshape(len(H), len(dims))), None
+
+
+def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, stats=None):
+    """Re-verify stored inertia bounds on every leaf of their partitions (no search, no solver).
+
+    ``partition`` is ``lower|upper``: the split strings of the two proofs; an empty one stands for the
+    structural bound, which is then recomputed and compared.
+
+    Returns
+    -------
+    (bool, str)
+        Whether every leaf proves its bound, and a detail.
+    """
+    enc = enclosure(robot)
+    d_min, d_max = flint.fmpq(d_min), flint.fmpq(d_max)
+    if not isinstance(partition, str) or partition.count("|") != 1:
+        return False, "the stored partition is not two split strings 'lower|upper'"
+    total = 0
+    for tree, d, upper, name in ((partition.split("|")[0], d_min, False, "d_min"),
+                                 (partition.split("|")[1], d_max, True, "d_max")):
+        if tree == "":
+            struct = enc.hi_struct if upper else enc.lo_struct
+            if (d < struct) if upper else (d > struct):
+                return False, (f"{name} = {float(d):.9g} is claimed by structure, but the structural bound is "
+                               f"{float(struct):.9g}")
+            continue
+        boxes, why = _decode(enc, tree)
+        if boxes is None:
+            return False, why
+        C, H = boxes
+        ok, _, lo, hi = _test(enc, C, H, _float_bound(d, upper), upper)
+        if stats is not None:
+            stats["d_min_seen"] = min(stats.get("d_min_seen", math.inf), float(lo.min()))
+            stats["d_max_seen"] = max(stats.get("d_max_seen", -math.inf), float(hi.max()))
+        if progress is not None:
+            progress(len(C))
+        total += len(C)
+        if not ok.all():
+            k = int(np.flatnonzero(~ok)[0])
+            where = ", ".join(f"q{j + 1} = {C[k, a]:.6g} +- {H[k, a]:.3g}" for a, j in enumerate(enc.dims))
+            return False, (f"box {k + 1} of the {name} partition ({where}) does not prove "
+                           f"{'D(q) <= ' if upper else 'D(q) >= '}{float(d):.9g} I")
     if stats is not None:
-        stats["leaves"] = leaves
-    return True, f"every one of the {leaves} boxes of the stored partition re-verified exactly"
+        stats["leaves"] = partition.count(".")
+    return True, f"every one of the {total} boxes of the stored partitions re-verified"
 
 
 def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):

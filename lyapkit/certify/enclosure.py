@@ -1,31 +1,32 @@
-"""Certified spectrum bounds of D(q) on boxes of the configuration box.
+"""Certified spectrum tests of D(q) on boxes of the configuration box.
 
-The enclosure behind :func:`lyapkit.certify.bounds.inertia_bounds`. On a box
-with centre q0 (an exact rational point on each circle) and half-widths h,
-every entry satisfies the second-order Taylor bound
-|D_ij(q) - D_ij(q0) - sum_k dD_ij/dq_k(q0) (q_k - q0_k)| <= 1/2 sum_kl M_ijkl h_k h_l,
-where M_ijkl bounds |d2 D_ij / dq_k dq_l| everywhere (the sum of the absolute
-coefficients of that trigonometric polynomial, since |cos|, |sin| <= 1).
-Weyl's inequality with Gershgorin, and a sharper two-level eigenvalue
-perturbation bound, turn these into bounds of the spectrum on the box; the
-eigenvalue bounds of the exact rational D(q0) are certified by an exact
-LDL^T of D(q0) - mu I (:mod:`lyapkit.exact`). The coefficient-sum helpers
-(:func:`abs_bound`, :func:`numeric_polys`, :func:`prismatic_extent`) and the
-outward rounding (:func:`round_outward`, :func:`sqrt_up`) serve the Coriolis
-and gravity bounds too.
+The enclosure behind :func:`lyapkit.certify.bounds.inertia_bounds`
+(:class:`InertiaEnclosure`, batched over many boxes). On a box with float
+centre c and half-widths h, Taylor's theorem bounds D(q) by D(c), its gradient
+and a bound of its second derivatives on the box; the second derivatives are
+bounded by the smallest of the absolute-coefficient polynomial at the box's
+bounds of |cos|, |sin|, |x| and, for revolute-only D, the global Fourier
+bounds (see :meth:`InertiaEnclosure._fourier_bounds`). Every value is
+computed in floats with a rigorous error bound (:mod:`lyapkit.certify.polyeval`;
+the cosines and sines of the centre in ball arithmetic), and a box is proved
+by one of three certified tests of increasing cost: a Jacobi-scaled Cholesky
+test, an interval Cholesky factorisation (Alefeld and Mayer), and a
+preconditioned test at every vertex of the box (second order in h). The
+coefficient-sum helpers (:func:`abs_bound`, :func:`numeric_polys`,
+:func:`prismatic_extent`) and the outward rounding (:func:`round_outward`,
+:func:`sqrt_up`) serve the Coriolis and gravity bounds too.
 """
 
 from __future__ import annotations
 
 import math
-import random
 import weakref
 
 import flint
 import numpy as np
 
 from ..errors import ModelError
-from ..exact import ldl
+from .polyeval import BLANKET, U, PolyArray, gamma
 
 __all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys",
            "prismatic_extent", "uses_prismatic", "sqrt_up", "round_outward"]
@@ -57,14 +58,6 @@ def _abs_upper(x) -> flint.fmpq:
         return abs(_frac_q(x))
     v = sp.Rational(sp.N(abs(x), 40)) + sp.Rational(1, 10**25)  # 40 digits: error far below 1e-25
     return _frac_q(v)
-
-
-def _limit(x: float, den=10**6) -> flint.fmpq:
-    """A nearby rational with denominator <= den (continued fractions, exact)."""
-    from fractions import Fraction
-
-    f = Fraction(x).limit_denominator(den)
-    return flint.fmpq(f.numerator, f.denominator)
 
 
 def round_outward(x: flint.fmpq, up: bool, digits=DIGITS) -> flint.fmpq:
@@ -132,6 +125,8 @@ def _dims(robot, polys):
     names = robot.ring.ctx.names()
     used = set()
     for p in polys:
+        if p.is_zero():
+            continue  # the zero polynomial's degrees are -1
         for nm, d in zip(names, p.degrees()):
             if d and nm[0] in "scp" and nm[1:].isdigit():
                 used.add(int(nm[1:]) - 1)
@@ -171,77 +166,464 @@ def sqrt_up(x) -> flint.fmpq:
     return r
 
 
-def _row_sum_norm(M):
-    return max(sum((abs(x) for x in row), _Q0) for row in M)
+# -- the batched box enclosure ---------------------------------------------------------------------
+
+def _up(x: float, k: int = 2) -> float:
+    """x moved k floats towards +inf (an upper bound of a value x approximates to within k/2 ulp)."""
+    for _ in range(k):
+        x = math.nextafter(x, math.inf)
+    return x
 
 
-def _floats(M):
-    return np.array([[float(x) for x in row] for row in M])
+def _arb_upper(a) -> float:
+    """A float >= |every point of the arb ball a|."""
+    m = a.abs_upper()
+    return _up(float(m.mid()) + _up(float(m.rad())), 2)
 
 
-def _exact_eig_bounds(M):
-    """Certified (lo, hi) with lo I <= M <= hi I for an exact symmetric rational M."""
-    ev = np.linalg.eigvalsh(_floats(M))
-    n = len(M)
-    scale = max(1.0, float(np.max(np.abs(ev))))
-    lo = hi = None
-    for k in range(30):
-        delta = scale * 1e-12 * (4 ** k)
-        if lo is None:
-            mu = _q(ev[0] - delta)
-            if ldl([[M[i][j] - (mu if i == j else 0) for j in range(n)] for i in range(n)]).positive_definite:
-                lo = mu
-        if hi is None:
-            mu = _q(ev[-1] + delta)
-            if ldl([[(mu if i == j else 0) - M[i][j] for j in range(n)] for i in range(n)]).positive_definite:
-                hi = mu
-        if lo is not None and hi is not None:
-            return lo, hi, ev
-    raise ArithmeticError("could not certify the eigenvalue bounds of an exact matrix")
+def _cholesky_certifies(M, shift):
+    """Which of the float symmetric matrices M (N x n x n, taken as exact) have lambda_min > shift (N,).
 
-
-def _two_level_lower(D0, Gs, hs, rem):
-    """Lower bound of lambda_min(D0 + F) over ||F - sum G_k d_k|| <= rem, |d_k| <= h_k (exact).
-
-    With v a (rational, approximate) eigenvector of the smallest eigenvalue of D0,
-    rho = v^T D0 v / v^T v, r = ||D0 v - rho v|| / ||v||, L2 a certified lower bound of
-    w^T D0 w over unit w orthogonal to v, and the perturbation bounds
-    f >= |v^T F v| / v^T v, g >= ||F v|| / ||v||, phi >= ||F||, every unit x = a v + b w gives
-    x^T (D0 + F) x >= [a b] [[rho - f, -(r + g)], [-(r + g), L2 - phi]] [a b]^T,
-    so lambda_min(D0 + F) is at least the smallest eigenvalue of that 2 x 2 matrix.
-    Returns None when the 2 x 2 bound cannot be certified (e.g. no gap).
+    A floating-point Cholesky factorisation of A = fl(M - t I), t = fl(shift + c), and Higham's backward
+    error bound (Accuracy and Stability of Numerical Algorithms, 2nd ed., Theorem 10.3: L L^T = A + Delta,
+    |Delta| <= gamma_{n+1} |L| |L^T|, so ||Delta||_2 <= gamma_{n+1} sum_i ||L_i||^2) give
+    M - shift I = L L^T - Delta - E + (t - shift) I with E the rounding of the diagonal subtraction,
+    positive definite when t - shift > ||Delta||_2 + max |E_ii|, which is checked after the factorisation.
+    The factorisation is written out (no LAPACK), so its summation order, and so its result, is the same
+    on every IEEE machine.
     """
-    n = len(D0)
-    ev, vecs = np.linalg.eigh(_floats(D0))
-    v = [_q(x) for x in vecs[:, 0]]
-    vv = sum((x * x for x in v), _Q0)
-    Dv = [sum((D0[i][j] * v[j] for j in range(n)), _Q0) for i in range(n)]
-    rho = sum((v[i] * Dv[i] for i in range(n)), _Q0) / vv
-    r = sqrt_up(sum(((Dv[i] - rho * v[i]) ** 2 for i in range(n)), _Q0) / vv)
-    scale = max(1.0, float(np.max(np.abs(ev))))
-    c = (_q(float(ev[-1] - ev[0])) + 1) / vv
-    L2 = None
-    for k in range(12):  # D0 - L2 I + c v v^T >= 0 certifies w^T D0 w >= L2 for w orthogonal to v
-        mu = _q(float(ev[1]) - scale * 1e-10 * 4**k)
-        M = [[D0[i][j] - (mu if i == j else 0) + c * v[i] * v[j] for j in range(n)] for i in range(n)]
-        if ldl(M).positive_definite:
-            L2 = mu
-            break
-    if L2 is None:
-        return None
-    Gv = [[sum((G[i][j] * v[j] for j in range(n)), _Q0) for i in range(n)] for G in Gs]
-    f = rem + sum((abs(sum((v[i] * gv[i] for i in range(n)), _Q0)) / vv * h for gv, h in zip(Gv, hs)), _Q0)
-    g = rem + sum((sqrt_up(sum((x * x for x in gv), _Q0) / vv) * h for gv, h in zip(Gv, hs)), _Q0)
-    phi = rem + sum((_row_sum_norm(G) * h for G, h in zip(Gs, hs)), _Q0)
-    a, d, b = rho - f, L2 - phi, r + g
-    if d <= a:
-        return None
-    guess = (float(a) + float(d) - math.hypot(float(a) - float(d), 2 * float(b))) / 2
-    for k in range(12):
-        mu = _q(guess - abs(guess) * 1e-9 * 4**k - 1e-300)
-        if a - mu >= 0 and d - mu >= 0 and (a - mu) * (d - mu) >= b * b:
-            return mu
-    return None
+    N, n, _ = M.shape
+    scale = np.abs(np.diagonal(M, axis1=1, axis2=2)).sum(axis=1) + n * np.abs(shift)
+    c = 1e-12 * scale + 1e-300
+    t = shift + c
+    A = M.copy()
+    idx = np.arange(n)
+    A[:, idx, idx] -= t[:, None]
+    L = np.zeros_like(A)
+    ok = np.isfinite(A).all(axis=(1, 2))
+    for j in range(n):
+        s = A[:, j, j].copy()
+        for k in range(j):
+            s = s - L[:, j, k] * L[:, j, k]
+        ok &= s > 1e-280
+        d = np.sqrt(np.where(ok, s, 1.0))
+        L[:, j, j] = d
+        for i in range(j + 1, n):
+            v = A[:, i, j].copy()
+            for k in range(j):
+                v = v - L[:, i, k] * L[:, j, k]
+            L[:, i, j] = v / d
+    need = (gamma(n + 1) * (L * L).sum(axis=(1, 2)) + U * np.abs(A[:, idx, idx]).max(axis=1)) * BLANKET
+    have = (t - shift) * (1 - 4 * U)
+    return ok & (have > need)
+
+
+def _dn(x):
+    return np.nextafter(x, -np.inf)
+
+
+def _upa(x):
+    return np.nextafter(x, np.inf)
+
+
+def _interval_cholesky_certifies(lo, hi):
+    """Which interval matrices [lo, hi] (N x n x n, symmetric) contain only positive definite symmetric
+    matrices (N,): the interval Cholesky factorisation runs to completion with positive pivots.
+
+    Alefeld and Mayer, "The Cholesky method for interval data", Linear Algebra Appl. 194 (1993) 161-182:
+    if it does, every symmetric matrix of the interval matrix is positive definite. Interval arithmetic
+    in floats, every operation widened outwards by one float (a round-to-nearest result is within half a
+    float of the exact one), so the enclosures are rigorous. Written out, no LAPACK: the same on every
+    IEEE machine.
+    """
+    N, n, _ = lo.shape
+    rev = np.arange(n)[::-1]  # from the last joint: a trailing block depends on the fewest joints
+    lo, hi = lo[:, rev][:, :, rev], hi[:, rev][:, :, rev]
+    Llo = np.zeros_like(lo)
+    Lhi = np.zeros_like(hi)
+    ok = np.isfinite(lo).all(axis=(1, 2)) & np.isfinite(hi).all(axis=(1, 2))
+    for j in range(n):
+        slo, shi = lo[:, j, j].copy(), hi[:, j, j].copy()
+        for k in range(j):
+            a, b = Llo[:, j, k], Lhi[:, j, k]
+            sq_hi = _upa(np.maximum(a * a, b * b))
+            sq_lo = np.where((a > 0) | (b < 0), _dn(np.minimum(a * a, b * b)), 0.0)
+            slo, shi = _dn(slo - sq_hi), _upa(shi - sq_lo)
+        ok &= slo > 1e-280
+        dlo = _dn(np.sqrt(np.where(ok, slo, 1.0)))
+        dhi = _upa(np.sqrt(np.where(ok, shi, 1.0)))
+        Llo[:, j, j], Lhi[:, j, j] = dlo, dhi
+        for i in range(j + 1, n):
+            vlo, vhi = lo[:, i, j].copy(), hi[:, i, j].copy()
+            for k in range(j):
+                p = np.stack([Llo[:, i, k] * Llo[:, j, k], Llo[:, i, k] * Lhi[:, j, k],
+                              Lhi[:, i, k] * Llo[:, j, k], Lhi[:, i, k] * Lhi[:, j, k]])
+                vlo, vhi = _dn(vlo - _upa(p.max(axis=0))), _upa(vhi - _dn(p.min(axis=0)))
+            q = np.stack([vlo / dlo, vlo / dhi, vhi / dlo, vhi / dhi])  # d > 0
+            Llo[:, i, j], Lhi[:, i, j] = _dn(q.min(axis=0)), _upa(q.max(axis=0))
+    return ok
+
+
+def _precond_certifies(Mm, R):
+    """Which interval matrices [Mm - R, Mm + R] (N x n x n, symmetric) contain only positive definite
+    symmetric matrices: a preconditioned test, tight when Mm is nearly singular.
+
+    With X = L^-T for a float Cholesky factor L of Mm (no rigour needed: X is any nonsingular matrix),
+    every M in the interval matrix is congruent to X^T M X = X^T Mm X + X^T (M - Mm) X, and
+    |X^T (M - Mm) X| <= |X|^T R |X|; X^T Mm X (about I) is computed in floats, whose error is at most
+    3 gamma_n |X|^T |Mm| |X| (two products, Higham's bound for each). So M > 0 for all of them if
+    lambda_min(fl(X^T Mm X)) > || |X|^T (R + 3 gamma_n |Mm|) |X| ||_inf, which
+    :func:`_cholesky_certifies` decides rigorously.
+    """
+    N, n, _ = Mm.shape
+    L = np.zeros_like(Mm)
+    ok = np.isfinite(Mm).all(axis=(1, 2))
+    for j in range(n):
+        s = Mm[:, j, j] - (L[:, j, :j] ** 2).sum(axis=1)
+        ok &= s > 1e-300
+        dj = np.sqrt(np.where(ok, s, 1.0))
+        L[:, j, j] = dj
+        if j + 1 < n:
+            L[:, j + 1:, j] = (Mm[:, j + 1:, j] - np.einsum("bik,bk->bi", L[:, j + 1:, :j], L[:, j, :j])) / dj[:, None]
+    idx = np.arange(n)
+    L[~ok] = np.eye(n)
+    X = np.transpose(np.linalg.inv(L), (0, 2, 1))
+    B = np.einsum("bki,bkl,blj->bij", X, Mm, X)
+    B = (B + np.transpose(B, (0, 2, 1))) / 2  # the mean of two floats: within the same error bound
+    aX = np.abs(X)
+    err = np.einsum("bki,bkl,blj->bij", aX, R + 3 * gamma(n) * np.abs(Mm), aX)
+    shift = err.sum(axis=2).max(axis=1) * (1 + gamma(2 * n + 2)) * BLANKET + gamma(1) * np.abs(B).max(axis=(1, 2))
+    return ok & _cholesky_certifies(B, shift)
+
+
+class InertiaEnclosure:
+    """Certified spectrum tests of D(q) on batches of boxes of the configuration box.
+
+    On a box with (float) centre c and half-widths h, Taylor's theorem gives for every q in it
+    D(q) = D(c) + sum_k G_k(c) (q_k - c_k) + R(q), |R_ij| <= 1/2 sum_kl H_ijkl h_k h_l, where
+    H_ijkl >= sup over the box of |d^2 D_ij / dq_k dq_l| (the absolute-coefficient polynomial of the
+    second derivative at the box's bounds of |cos|, |sin|, |x|, enclosed in ball arithmetic). With a
+    diagonal scaling S = diag(D(c))^-1/2 (a congruence, so it changes no sign of an eigenvalue):
+
+    * the cheap test: lambda_min(S (D(c) - d I) S) > ||S (sum_k |G_k| h_k + R) S||;
+    * the vertex test: lambda_min of the affine part is concave in q - c, so its minimum over the box is
+      at a vertex: lambda_min(S (D(c) + sum_k G_k (+-h_k) - d I) S) > ||S R S|| at all 2^d vertices.
+
+    Either proves D(q) - d I > 0 on the box (for the upper bound, d I - D(q) > 0 the same way). D(c),
+    G_k(c) are evaluated in floats with rigorous error bounds (:mod:`lyapkit.certify.polyeval`), the
+    cosines and sines of the centre in ball arithmetic (python-flint ``arb``), and each test matrix is
+    certified by a floating-point Cholesky factorisation with its backward error bound
+    (:func:`_cholesky_certifies`). The vertex test is second order in h: tight for small boxes.
+    """
+
+    def __init__(self, robot):
+        self.robot = robot
+        n = self.n = robot.n
+        R = self.ring = robot.ring
+        Dp = self.Dp = [numeric_polys(robot, row) for row in robot.D_poly]
+        flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
+        self.dims = _dims(robot, flat)
+        if len(self.dims) > 12:
+            raise ModelError(f"{robot.name}: D(q) depends on {len(self.dims)} joints; certified bounds are "
+                             "limited to 12")
+        self.ranges = configuration_box(robot, self.dims)
+        names = R.ctx.names()
+        self.nvars = len(names)
+        for p in flat:
+            for nm, e in zip(names, p.degrees()):
+                if e > 0 and not (nm[0] in "scp" and nm[1:].isdigit()):
+                    raise ModelError(f"{robot.name}: D(q) depends on {nm}: certified bounds need numeric parameters")
+        # the prismatic variables enter scaled into [-1, 1] by a power of two (exact)
+        self.scale = {}
+        scales = [None] * self.nvars
+        for i in self.dims:
+            if robot.kinds[i] == "prismatic":
+                top = max(abs(float(v)) for v in self.ranges[i]) * (1 + 1e-12) + 1e-300
+                self.scale[i] = 2.0 ** max(0, math.ceil(math.log2(top)))
+                scales[names.index(f"p{i + 1}")] = flint.fmpq(int(self.scale[i]))
+        self.var = {}  # joint -> ring variable indices (cos, sin) or (p,)
+        for i in self.dims:
+            if robot.kinds[i] == "revolute":
+                self.var[i] = (names.index(f"c{i + 1}"), names.index(f"s{i + 1}"))
+            else:
+                self.var[i] = (names.index(f"p{i + 1}"),)
+        self.pairs = [(i, j) for i in range(n) for j in range(i, n)]
+        grad = {k: [R.diff(p, k) for p in flat] for k in self.dims}
+        self.hpairs = [(a, b) for a in range(len(self.dims)) for b in range(a, len(self.dims))]
+        hess = [R.diff(grad[self.dims[a]][e], self.dims[b]) for a, b in self.hpairs for e in range(len(flat))]
+        self.first = PolyArray(flat + [p for k in self.dims for p in grad[k]], self.nvars, scales)
+        self.second = PolyArray(hess, self.nvars, scales)
+        self.flat_d = PolyArray(flat, self.nvars, scales)
+        self.fourier = self._fourier_bounds(flat)
+        self.cost = self.first.C.nnz + self.second.C.nnz
+        # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
+        # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
+        # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
+        xmax = prismatic_extent(robot)
+        Jd = numeric_polys(robot, robot.J_poly)
+        self.lo_struct = min((p.leading_coefficient() if not p.is_zero() else _Q0) for p in Jd)
+        trace = Dp[0][0]
+        for i in range(1, n):
+            trace = trace + Dp[i][i]
+        self.hi_struct = min(abs_bound(robot, trace, xmax),
+                             max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n)))
+
+    def _fourier_bounds(self, flat, max_work=60_000_000):
+        """Global bounds of the second and third derivatives of the entries from their Fourier series.
+
+        A revolute-only D entry is a trigonometric polynomial p(q) = sum_k F_k exp(i k.q) with |k_j| <= K_j
+        (its degree in c_j, s_j), so |d^a p| <= sum_k |F_k| |k^a| everywhere. The F_k are the discrete
+        Fourier transform of p on the grid of N_j >= 2 K_j + 1 points per joint (exact: no aliasing),
+        computed by FFT from values with rigorous error bounds; the FFT's own rounding is bounded by
+        Higham's bound for the Cooley-Tukey FFT (Accuracy and Stability, Theorem 24.2:
+        ||y~ - y|| <= log2(N) eta / (1 - log2(N) eta) ||y||, eta ~ 5u), taken 100 times over. Unlike the
+        sum of absolute coefficients of the expanded polynomial, this does not grow with every angle of
+        a sum cos(q2 + q3 + q4): for the UR5 it is 3 to 30 times smaller. None when D depends on a
+        prismatic joint or the grid times the monomials would exceed ``max_work``.
+        """
+        dims = self.dims
+        if not dims or any(self.robot.kinds[k] != "revolute" for k in dims):
+            return None
+        names = self.ring.ctx.names()
+        K = []
+        for k in dims:
+            ic, is_ = names.index(f"c{k + 1}"), names.index(f"s{k + 1}")
+            K.append(max((int(m[ic]) + int(m[is_]) for p in flat for m in p.monoms()), default=0))
+        N = [1 << max(1, math.ceil(math.log2(2 * kk + 1))) for kk in K]
+        total = int(np.prod(N))
+        if total * max(1, self.flat_d.exponents.shape[0]) > max_work:
+            return None
+        X = np.zeros((total, self.nvars))
+        rad = 0.0
+        grids = np.meshgrid(*[np.arange(nn) for nn in N], indexing="ij")
+        for a, k in enumerate(dims):
+            ic, is_ = self.var[k]
+            cs, sn = [], []
+            for j in range(N[a]):
+                x = flint.arb.pi() * 2 * j / N[a]
+                c, s_ = x.cos(), x.sin()
+                cs.append(float(c.mid()))
+                sn.append(float(s_.mid()))
+                rad = max(rad, _up(float(c.rad())) + 2.0 ** -52, _up(float(s_.rad())) + 2.0 ** -52)
+            idx = grids[a].reshape(-1)
+            X[:, ic], X[:, is_] = np.array(cs)[idx], np.array(sn)[idx]
+        vals, errs = self.flat_d.evaluate(X, rad)
+        m = len(flat)
+        freqs = np.meshgrid(*[np.fft.fftfreq(nn, 1.0 / nn) for nn in N], indexing="ij")
+        absk = [np.abs(f).reshape(-1) for f in freqs]
+        coef = np.empty((m, total))
+        for e in range(m):
+            f = vals[:, e]
+            F = np.fft.fftn(f.reshape(N)).reshape(-1) / total
+            lg = math.log2(total) if total > 1 else 1.0
+            eta = 100 * lg * 5 * U
+            fft_err = eta / (1 - eta) * np.sqrt(np.sum(f * f)) / math.sqrt(total)
+            eps = (fft_err + np.sqrt(np.sum(errs[:, e] ** 2)) / math.sqrt(total)) * 2 * BLANKET
+            coef[e] = (np.abs(F) + eps) * BLANKET
+        d = len(dims)
+        second = np.empty((len(self.hpairs), m))
+        for h, (a, b) in enumerate(self.hpairs):
+            second[h] = coef @ (absk[a] * absk[b]) * BLANKET
+        third = np.empty((len(self.hpairs), d, m))
+        for h, (a, b) in enumerate(self.hpairs):
+            for c in range(d):
+                third[h, c] = coef @ (absk[a] * absk[b] * absk[c]) * BLANKET
+        return second, third
+
+    # -- boxes -----------------------------------------------------------------------------------
+    def root(self):
+        """Centre and half-widths (float arrays over the dims) of a box covering the configuration box.
+
+        A revolute joint's box is [-h, h] with h the float just above pi (a full period); a prismatic
+        joint's box is a float interval that contains its exact limits.
+        """
+        c, h = [], []
+        for k in self.dims:
+            if self.robot.kinds[k] == "revolute":
+                c.append(0.0)
+                h.append(math.nextafter(math.pi, math.inf))
+            else:
+                lo, hi = (self.robot.chain.bodies[k].limits[0], self.robot.chain.bodies[k].limits[1])
+                lo_f, hi_f = float(lo), float(hi)
+                mid = (lo_f + hi_f) / 2
+                half = _up(max(mid - lo_f, hi_f - mid), 4) * (1 + 1e-12) + 1e-300  # float(lo) may round
+                c.append(mid)
+                h.append(half)
+        return np.array(c, float), np.array(h, float)
+
+    def _inputs(self, C, H):
+        """Ring inputs at box centres (B x V), their radius (B,), and bounds of |input| over the boxes."""
+        B = C.shape[0]
+        X = np.zeros((B, self.nvars))
+        Ub = np.zeros((B, self.nvars))
+        r = np.zeros(B)
+        for a, k in enumerate(self.dims):
+            v = self.var[k]
+            if len(v) == 2:
+                ic, is_ = v
+                for b in range(B):
+                    x = flint.arb(float(C[b, a]))
+                    cs, sn = x.cos(), x.sin()
+                    X[b, ic], X[b, is_] = float(cs.mid()), float(sn.mid())
+                    r[b] = max(r[b], _up(float(cs.rad())) + 2.0 ** -52, _up(float(sn.rad())) + 2.0 ** -52)
+                    if H[b, a] >= 3.2:
+                        Ub[b, ic] = Ub[b, is_] = 1.0
+                    else:
+                        ball = flint.arb(float(C[b, a]), float(H[b, a]))
+                        Ub[b, ic] = min(1.0, _arb_upper(ball.cos()))
+                        Ub[b, is_] = min(1.0, _arb_upper(ball.sin()))
+            else:
+                (ip,) = v
+                sc = self.scale[k]
+                X[:, ip] = C[:, a] / sc  # exact: a power of two
+                Ub[:, ip] = np.minimum(1.0, np.nextafter(np.nextafter((np.abs(C[:, a]) + H[:, a]) / sc, np.inf),
+                                                         np.inf))
+        return X, r, Ub
+
+    def _matrices(self, C, H):
+        """D(c), G_k(c) with error bounds and the Taylor remainder bound, per box."""
+        n, d, m = self.n, len(self.dims), len(self.pairs)
+        B = C.shape[0]
+        X, r, Ub = self._inputs(C, H)
+        vals, errs = self.first.evaluate(X, r)
+        if self.fourier is not None:
+            hv, he = self.second.evaluate(X, r)
+        hs = self.second.abs_bound(Ub)
+        if self.fourier is not None:  # the Hessian at the centre plus the Fourier bound of the third derivatives
+            centred = (np.abs(hv) + he + np.einsum("bk,pke->bpe", H, self.fourier[1]).reshape(B, -1)) * BLANKET
+            hs = np.minimum(np.minimum(hs, centred), self.fourier[0].reshape(1, -1))
+
+        def sym(flatvals):
+            out = np.empty((flatvals.shape[0], n, n))
+            for e, (i, j) in enumerate(self.pairs):
+                out[:, i, j] = out[:, j, i] = flatvals[:, e]
+            return out
+
+        A0, E0 = sym(vals[:, :m]), sym(errs[:, :m])
+        G = np.stack([sym(vals[:, m * (1 + a):m * (2 + a)]) for a in range(d)], axis=1) if d else np.zeros((B, 0, n, n))
+        EG = np.stack([sym(errs[:, m * (1 + a):m * (2 + a)]) for a in range(d)], axis=1) if d else np.zeros((B, 0, n, n))
+        Rem = np.zeros((B, n, n))
+        Hk = np.zeros((B, d, n, n))  # per dim: sum_l H_kl h_l, the remainder's sensitivity to h_k
+        for e, (a, b) in enumerate(self.hpairs):
+            Hab = sym(hs[:, e * m:(e + 1) * m])
+            w = H[:, a] * H[:, b] * (0.5 if a == b else 1.0)
+            Rem += Hab * w[:, None, None]
+            Hk[:, a] += Hab * H[:, b, None, None]
+            if a != b:
+                Hk[:, b] += Hab * H[:, a, None, None]
+        Rem *= (1 + gamma(3 * len(self.hpairs) + 4)) * BLANKET
+        return A0, E0, G, EG, Rem, Hk
+
+    def test(self, C, H, d, upper=False, vertices=True):
+        """Which boxes certify D(q) > d I (``upper``: D(q) < d I) everywhere in them (bool array), and per
+        box the split score of each dim (how much its width costs the bound) and the centre's spectrum."""
+        n, dd = self.n, len(self.dims)
+        B = C.shape[0]
+        A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
+        ev, vec = np.linalg.eigh(A0)
+        diag = np.diagonal(A0, axis1=1, axis2=2)
+        S = 1.0 / np.sqrt(np.maximum(diag, 1e-300))
+        SS = S[:, :, None] * S[:, None, :]
+        sgn = -1.0 if upper else 1.0
+        idx = np.arange(n)
+        lin = (np.abs(G) * H[:, :, None, None]).sum(axis=1)
+        lin_err = (EG * H[:, :, None, None]).sum(axis=1)
+        dI = np.zeros((B, n, n))
+        dI[:, idx, idx] = d
+        rnd = gamma(dd + 8) * (np.abs(A0) + lin + np.abs(dI))
+        E = SS * (E0 + lin_err + rnd) * BLANKET
+        rho_e = E.sum(axis=2).max(axis=1) * (1 + gamma(n)) * BLANKET
+        rho_r = (SS * Rem).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
+        rho_lin = (SS * lin).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
+        M = SS * (sgn * (A0 - dI))
+        ok = _cholesky_certifies(M, rho_e + rho_r + rho_lin)
+        # interval Cholesky of the first-order enclosure (no scaling: a small pivot keeps its own radius)
+        todo = np.flatnonzero(~ok)
+        if len(todo):
+            t = todo
+            rad = (E0 + lin_err + rnd + lin + Rem)[t] * BLANKET
+            mid = sgn * (A0 - dI)[t]
+            ok[t] = _interval_cholesky_certifies(_dn(mid - rad), _upa(mid + rad))
+        todo = np.flatnonzero(~ok)
+        if vertices and dd and len(todo):
+            signs = np.array(list(np.ndindex(*(2,) * dd)), float) * 2 - 1  # (2^d, d)
+            for a in range(0, len(todo), max(1, 4096 // len(signs))):
+                t = todo[a:a + max(1, 4096 // len(signs))]
+                steps = signs[None, :, :] * H[t][:, None, :]  # (b, 2^d, d)
+                Av = sgn * (A0[t][:, None] + np.einsum("bvk,bkij->bvij", steps, G[t]) - dI[t][:, None])
+                rad = np.broadcast_to(((E0 + lin_err + rnd + Rem)[t] * BLANKET)[:, None], Av.shape)
+                # every matrix of conv{A_v} + [-R, R] is positive definite if every A_v + [-R, R] is:
+                # a convex combination of positive definite matrices is positive definite
+                good = _precond_certifies(Av.reshape(-1, n, n), rad.reshape(-1, n, n))
+                ok[t] = good.reshape(len(t), len(signs)).all(axis=1)
+        # split where the width costs the test most: dim k's share h_k (|G_k| + H_k) of the radius, in the
+        # coordinates of the preconditioned test (X = L^-T of the centre's shifted matrix; any X will do
+        # for a heuristic), measured by its largest row sum
+        Mc = sgn * (A0 - dI)
+        Mc = Mc + np.eye(n)[None] * np.maximum(0.0, 1e-9 - (ev[:, :1] * sgn - sgn * d))[:, :, None]
+        try:
+            X = np.transpose(np.linalg.inv(np.linalg.cholesky(Mc)), (0, 2, 1))
+        except np.linalg.LinAlgError:
+            X = SS * 0 + np.eye(n)[None] * S[:, :, None]
+        aX = np.abs(X)
+        share = (np.abs(G) + Hk) * H[:, :, None, None]
+        score = np.einsum("bki,bdkl,blj->bdij", aX, share, aX).sum(axis=3).max(axis=2)
+        return ok, score, ev[:, 0], ev[:, -1]
+
+    def spectra(self, Q):
+        """Float extremes of the spectrum of D at configurations Q (rows over the dims)."""
+        X, _, _ = self._inputs(Q, np.full_like(Q, 4.0))
+        vals, _ = self.flat_d.evaluate(X, 0.0)
+        n = self.n
+        M = np.empty((len(Q), n, n))
+        for e, (i, j) in enumerate(self.pairs):
+            M[:, i, j] = M[:, j, i] = vals[:, e]
+        ev = np.linalg.eigvalsh(M)
+        return ev[:, 0], ev[:, -1]
+
+    def seen(self, samples, seed=0):
+        """Float extremes of the spectrum over random configurations, refined by local search (a guide
+        for the targets of the search, never evidence)."""
+        if not self.dims:
+            lo, hi = self.spectra(np.zeros((1, 0)))
+            return float(lo[0]), float(hi[0])
+        rng = np.random.default_rng(seed)
+        lows = np.array([a for a, _ in self.ranges.values()])
+        highs = np.array([b for _, b in self.ranges.values()])
+        Q = rng.uniform(lows, highs, size=(samples, len(self.dims)))
+        lo, hi = self.spectra(Q)
+        best = []
+        for vals, sign in ((lo, 1.0), (hi, -1.0)):
+            start = Q[np.argsort(sign * vals)[:4]]
+            best.append(min(sign * self._descend(q, sign, lows, highs) for q in start) * sign)
+        return min(best[0], float(lo.min())), max(best[1], float(hi.max()))
+
+    def _descend(self, q, sign, lows, highs, iters=60):
+        """sign * (extreme eigenvalue) minimised from q by a compass search over the dims (floats)."""
+        d = len(q)
+        step = 0.2 * (highs - lows) / 2 / math.pi
+        q = q.copy()
+
+        def f(Z):
+            lo, hi = self.spectra(Z)
+            return sign * (lo if sign > 0 else hi)
+
+        fq = float(f(q[None])[0])
+        for _ in range(iters):
+            cand = np.repeat(q[None], 2 * d, axis=0)
+            for a in range(d):
+                cand[2 * a, a] += step[a]
+                cand[2 * a + 1, a] -= step[a]
+            cand = np.clip(cand, lows, highs)
+            fc = f(cand)
+            k = int(np.argmin(fc))
+            if fc[k] < fq:
+                q, fq = cand[k], float(fc[k])
+            else:
+                step = step / 2
+                if step.max() < 1e-7:
+                    break
+        return sign * fq
 
 
 _ENCLOSURES = weakref.WeakKeyDictionary()
@@ -253,137 +635,3 @@ def enclosure(robot) -> "InertiaEnclosure":
     if enc is None:
         enc = _ENCLOSURES[robot] = InertiaEnclosure(robot)
     return enc
-
-
-class InertiaEnclosure:
-    """Certified bounds of the spectrum of D(q) on boxes of the configuration box.
-
-    The model's D(q), its gradient and the global bounds of its second
-    derivatives are prepared once; :meth:`box` then bounds one box exactly.
-    Both the search and the recheck of a stored partition use it.
-    """
-
-    def __init__(self, robot):
-        self.robot = robot
-        n = self.n = robot.n
-        R = self.ring = robot.ring
-        Dp = self.Dp = [numeric_polys(robot, row) for row in robot.D_poly]
-        flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
-        self.dims = _dims(robot, flat)
-        if len(self.dims) > 26:
-            raise ModelError(f"{robot.name}: D(q) depends on {len(self.dims)} joints; certified bounds are "
-                             "limited to 26")
-        self.ranges = configuration_box(robot, self.dims)
-        xmax = prismatic_extent(robot)
-        self.grad = {k: [[R.diff(Dp[i][j], k) for j in range(n)] for i in range(n)] for k in self.dims}
-        self.hess = {(k, m): [[abs_bound(robot, R.diff(self.grad[k][i][j], m), xmax) for j in range(n)]
-                              for i in range(n)]
-                     for a, k in enumerate(self.dims) for m in self.dims[a:]}
-        self.cost = sum(len(p.monoms()) for p in flat) + sum(
-            len(self.grad[k][i][j].monoms()) for k in self.dims for i in range(n) for j in range(i, n))
-        # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
-        # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
-        # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
-        Jd = numeric_polys(robot, robot.J_poly)
-        self.lo_struct = min((p.leading_coefficient() if not p.is_zero() else _Q0) for p in Jd)
-        trace = Dp[0][0]
-        for i in range(1, n):
-            trace = trace + Dp[i][i]
-        self.hi_struct = min(abs_bound(robot, trace, xmax),
-                             max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n)))
-        self._layout = []
-        params = {str(g): _frac_q(robot.params[s]) if s in robot.params else _Q0
-                  for s, g in zip(R.params + R.extra, [f"pr{i}" for i in range(len(R.params + R.extra))])}
-        for nm in R.ctx.names():
-            if nm[0] in "scp" and nm[1:].isdigit():
-                self._layout.append((nm[0], int(nm[1:]) - 1))
-            elif nm.startswith("qd"):
-                self._layout.append(("0", 0))
-            else:
-                self._layout.append(("=", params.get(nm, _Q0)))
-
-    def root(self):
-        """Centre and half-widths of the whole configuration box."""
-        return ({k: (a + b) / 2 for k, (a, b) in self.ranges.items()},
-                {k: (b - a) / 2 for k, (a, b) in self.ranges.items()})
-
-    def point(self, center):
-        """Exact evaluation values for the ring at a box centre, and the exact angles they stand for."""
-        pts, actual = {}, {}
-        for i in self.dims:
-            theta = center[i]
-            if self.robot.kinds[i] == "revolute":
-                if abs(theta) < math.pi - 1e-9:
-                    t = _limit(math.tan(theta / 2))
-                    pts[i] = ((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t))
-                    actual[i] = 2 * math.atan(float(t))
-                else:  # theta = +-pi
-                    pts[i] = (flint.fmpq(-1), _Q0)
-                    actual[i] = math.copysign(math.pi, theta)
-            else:
-                x = _limit(theta)
-                pts[i] = x
-                actual[i] = float(x)
-        vals = []
-        for kind, v in self._layout:
-            if kind == "c":
-                vals.append(pts[v][0] if v in pts else flint.fmpq(1))
-            elif kind == "s":
-                vals.append(pts[v][1] if v in pts else _Q0)
-            elif kind == "p":
-                vals.append(pts[v] if v in pts else _Q0)
-            elif kind == "0":
-                vals.append(_Q0)
-            else:
-                vals.append(v)
-        return vals, actual
-
-    def matrix_at(self, vals, polys=None):
-        polys = self.Dp if polys is None else polys
-        n = self.n
-        M = [[None] * n for _ in range(n)]
-        for i in range(n):
-            for j in range(i, n):
-                M[i][j] = M[j][i] = polys[i][j](*vals)
-        return M
-
-    def box(self, center, half):
-        """Certified (lo, hi) of the spectrum of D on a box, and the float extremes at its centre."""
-        n, dims = self.n, self.dims
-        vals, actual = self.point(center)
-        # the exact centre differs from the float centre: widen the box to keep covering it
-        hs = [_q(half[k] + abs(actual[k] - center[k]) + 1e-12) for k in dims]
-        D0 = self.matrix_at(vals)
-        lo, hi, ev = _exact_eig_bounds(D0)
-        Gs = [self.matrix_at(vals, self.grad[k]) for k in dims]
-        hf = dict(zip(dims, hs))
-        rem_m = [[_Q0] * n for _ in range(n)]
-        for (k, m), M in self.hess.items():
-            w = hf[k] * hf[m] * (flint.fmpq(1, 2) if k == m else 1)
-            for i in range(n):
-                for j in range(n):
-                    rem_m[i][j] += M[i][j] * w
-        rem = _row_sum_norm(rem_m)
-        rad = [[rem_m[i][j] + sum((abs(G[i][j]) * h for G, h in zip(Gs, hs)), _Q0) for j in range(n)]
-               for i in range(n)]
-        rho = _row_sum_norm(rad)
-        lo_b, hi_b = lo - rho, hi + rho
-        if n > 1 and dims:  # sharper: two-level eigenvalue perturbation bound
-            two = _two_level_lower(D0, Gs, hs, rem)
-            if two is not None:
-                lo_b = max(lo_b, two)
-            neg = _two_level_lower([[-x for x in row] for row in D0], [[[-x for x in row] for row in G] for G in Gs],
-                                   hs, rem)
-            if neg is not None:
-                hi_b = min(hi_b, -neg)
-        return max(lo_b, self.lo_struct), min(hi_b, self.hi_struct), float(ev[0]), float(ev[-1])
-
-    def seen(self, samples, seed=0):
-        """Float extremes of the spectrum at random exact points of the box (a guide, never evidence)."""
-        rng = random.Random(seed)
-        lo, hi = math.inf, -math.inf
-        for _ in range(samples):
-            vals, _ = self.point({k: rng.uniform(a, b) for k, (a, b) in self.ranges.items()})
-            ev = np.linalg.eigvalsh(_floats(self.matrix_at(vals)))
-            lo, hi = min(lo, ev[0]), max(hi, ev[-1])
-        return lo, hi
