@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 
 import flint
 import numpy as np
@@ -110,7 +111,7 @@ def _search(enc, d, upper, budget, progress, seen):
 
 
 def _target(x, upper, tol):
-    v = x * (1 + tol) if upper else x * (1 - tol)
+    v = x + tol * abs(x) if upper else x - tol * abs(x)
     return round_outward(flint.fmpq(*float(v).as_integer_ratio()), up=upper, digits=_DIGITS)
 
 
@@ -218,7 +219,12 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     ``leaves``, ``dims``, ``complete`` (both targets proved within the budget; the bounds are sound
     either way, only looser when incomplete).
     """
-    enc = enclosure(robot)
+    return spectrum_bounds(enclosure(robot), tol=tol, max_boxes=max_boxes, samples=samples, progress=progress)
+
+
+def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None):
+    """:func:`inertia_bounds` for the symmetric matrix of any :class:`InertiaEnclosure`."""
+    robot = enc.robot
     budget = default_max_boxes(enc) if max_boxes is None else int(max_boxes)
     if not 1 <= budget <= MAX_BOXES:
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
@@ -229,7 +235,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     seen_lo, seen_hi = seen
     noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))
     if float(d_min) > seen_lo + noise or float(d_max) < seen_hi - noise:
-        raise ArithmeticError(f"{robot.name}: certified D(q) bounds [{float(d_min)}, {float(d_max)}] contradict "
+        raise ArithmeticError(f"{robot.name}: certified {enc.name} bounds [{float(d_min)}, {float(d_max)}] contradict "
                               f"the spectrum seen [{seen_lo}, {seen_hi}]: this is a bug in lyapkit, please report it")
     partition = p_lo + "|" + p_hi
     return {"d_min": d_min, "d_max": d_max, "d_min_seen": float(seen_lo), "d_max_seen": float(seen_hi),
@@ -386,29 +392,77 @@ def gravity_gradient_bound(robot):
     return total
 
 
+_GRAVITY = weakref.WeakKeyDictionary()
+
+
 def gravity_gradient_k(robot):
-    """k_g (exact, rounded up to nine digits) and the domain it holds on."""
-    return round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True), (
-        box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q")
+    """k_g >= ||dg/dq||_2 on the configuration box (exact), and the domain it holds on.
+
+    dg/dq is the Hessian of the potential energy, a symmetric matrix, so ||dg/dq||_2 is its largest
+    |eigenvalue|: the branch and bound of the inertia bounds proves -k I <= dg/dq <= k I (see
+    :func:`gravity_gradient_bounds`). The coefficient-sum bound sqrt(sum_ak sup |d g_a / dq_k|^2) is the
+    fallback when dg/dq is not symmetric in the ring (it always is for a potential).
+    """
+    where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
+    coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
+    b = gravity_gradient_bounds(robot)
+    return (coeff if b is None else min(b["k_g"], coeff)), where
+
+
+#: box budget of the k_g search (its matrix depends on fewer joints than D)
+GRAVITY_BOXES = 6000
+
+
+def gravity_gradient_bounds(robot, *, tol=0.02, max_boxes=GRAVITY_BOXES):
+    """Certified bounds of the spectrum of dg/dq (k_g = the larger magnitude), with the extremes seen;
+    None when dg/dq is not symmetric."""
+    if robot in _GRAVITY:
+        return _GRAVITY[robot]
+    R = robot.ring
+    g = numeric_polys(robot, robot.g_poly)
+    K = [[R.diff(g[a], k) for k in range(robot.n)] for a in range(robot.n)]
+    try:
+        enc = InertiaEnclosure(robot, K, name="dg/dq")
+    except ModelError:
+        out = None
+    else:
+        b = spectrum_bounds(enc, tol=tol, max_boxes=min(max_boxes, default_max_boxes(enc)), samples=1000)
+        kg = max(abs(b["d_min"]), abs(b["d_max"]))
+        seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
+        out = {**b, "k_g": kg, "k_g_seen": seen}
+    _GRAVITY[robot] = out
+    return out
 
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
-    """All certified robot bounds, with the extremes seen on random samples."""
+    """All certified robot bounds, with the extremes seen on random samples (floats, compiled polynomials)."""
+    from .polyeval import PolyArray
+
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
     kc = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
     kg, _ = gravity_gradient_k(robot)
+    gb = gravity_gradient_bounds(robot)
+    n, R = robot.n, robot.ring
+    names = R.ctx.names()
     rng = np.random.default_rng(seed)
-    kc_seen = kg_seen = 0.0
-    R = robot.ring
-    gg = [[R.diff(robot.g_poly[a], k) for k in range(robot.n)] for a in range(robot.n)]
-    for _ in range(samples):
-        q = rng.uniform(-math.pi, math.pi, robot.n)
-        for i, b in enumerate(robot.chain.bodies):
-            if b.kind == "prismatic" and b.limits:
-                q[i] = rng.uniform(float(b.limits[0]), float(b.limits[1]))
-        qd = rng.normal(size=robot.n)
-        ev = robot.evaluate(q, qd)
-        kc_seen = max(kc_seen, np.linalg.norm(ev["C"], 2) / np.linalg.norm(qd))
-        pts, _, _ = robot.state_point(q)
-        kg_seen = max(kg_seen, np.linalg.norm(robot.eval_polys(gg, pts, None, None), 2))
+    Q = rng.uniform(-math.pi, math.pi, (samples, n))
+    for i, b in enumerate(robot.chain.bodies):
+        if b.kind == "prismatic" and b.limits:
+            Q[:, i] = rng.uniform(float(b.limits[0]), float(b.limits[1]), samples)
+    QD = rng.normal(size=(samples, n))
+    X = np.zeros((samples, len(names)))
+    for i in range(n):
+        if robot.kinds[i] == "revolute":
+            X[:, names.index(f"c{i + 1}")], X[:, names.index(f"s{i + 1}")] = np.cos(Q[:, i]), np.sin(Q[:, i])
+        else:
+            X[:, names.index(f"p{i + 1}")] = Q[:, i]
+        X[:, names.index(f"qd{i + 1}")] = QD[:, i]
+    C = PolyArray([p for row in numeric_polys_rows(robot, robot.C_poly) for p in row], len(names)).evaluate(X)[0]
+    kc_seen = max(np.linalg.norm(C[s].reshape(n, n), 2) / np.linalg.norm(QD[s]) for s in range(samples))
+    kg_seen = gb["k_g_seen"] if gb is not None else 0.0
     return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}
+
+
+def numeric_polys_rows(robot, rows):
+    """Rows of polynomials with the robot's parameter values substituted."""
+    return [numeric_polys(robot, row) for row in rows]

@@ -316,15 +316,19 @@ class InertiaEnclosure:
     (:func:`_cholesky_certifies`). The vertex test is second order in h: tight for small boxes.
     """
 
-    def __init__(self, robot):
+    def __init__(self, robot, matrix=None, name="D(q)"):
         self.robot = robot
+        self.name = name
         n = self.n = robot.n
         R = self.ring = robot.ring
-        Dp = self.Dp = [numeric_polys(robot, row) for row in robot.D_poly]
+        inertia = matrix is None
+        Dp = self.Dp = [numeric_polys(robot, row) for row in (robot.D_poly if inertia else matrix)]
+        if any(Dp[i][j] != Dp[j][i] for i in range(n) for j in range(i)):
+            raise ModelError(f"{robot.name}: {name} is not symmetric: its spectrum bounds do not apply")
         flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
         self.dims = _dims(robot, flat)
         if len(self.dims) > 12:
-            raise ModelError(f"{robot.name}: D(q) depends on {len(self.dims)} joints; certified bounds are "
+            raise ModelError(f"{robot.name}: {name} depends on {len(self.dims)} joints; certified bounds are "
                              "limited to 12")
         self.ranges = configuration_box(robot, self.dims)
         names = R.ctx.names()
@@ -332,7 +336,7 @@ class InertiaEnclosure:
         for p in flat:
             for nm, e in zip(names, p.degrees()):
                 if e > 0 and not (nm[0] in "scp" and nm[1:].isdigit()):
-                    raise ModelError(f"{robot.name}: D(q) depends on {nm}: certified bounds need numeric parameters")
+                    raise ModelError(f"{robot.name}: {name} depends on {nm}: certified bounds need numeric parameters")
         # the prismatic variables enter scaled into [-1, 1] by a power of two (exact)
         self.scale = {}
         scales = [None] * self.nvars
@@ -359,14 +363,18 @@ class InertiaEnclosure:
         # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
         # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
+        # for any other symmetric matrix: |lambda| <= the largest row sum of sup |M_ij|.
         xmax = prismatic_extent(robot)
-        Jd = numeric_polys(robot, robot.J_poly)
-        self.lo_struct = min((p.leading_coefficient() if not p.is_zero() else _Q0) for p in Jd)
-        trace = Dp[0][0]
-        for i in range(1, n):
-            trace = trace + Dp[i][i]
-        self.hi_struct = min(abs_bound(robot, trace, xmax),
-                             max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n)))
+        rows = max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n))
+        if inertia:
+            Jd = numeric_polys(robot, robot.J_poly)
+            self.lo_struct = min((p.leading_coefficient() if not p.is_zero() else _Q0) for p in Jd)
+            trace = Dp[0][0]
+            for i in range(1, n):
+                trace = trace + Dp[i][i]
+            self.hi_struct = min(abs_bound(robot, trace, xmax), rows)
+        else:
+            self.lo_struct, self.hi_struct = -rows, rows
 
     def _fourier_bounds(self, flat, max_work=60_000_000):
         """Global bounds of the second and third derivatives of the entries from their Fourier series.
@@ -522,7 +530,7 @@ class InertiaEnclosure:
         A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
         ev, vec = np.linalg.eigh(A0)
         diag = np.diagonal(A0, axis1=1, axis2=2)
-        S = 1.0 / np.sqrt(np.maximum(diag, 1e-300))
+        S = 1.0 / np.sqrt(np.maximum(np.abs(diag), 1e-300 + 1e-9 * np.abs(diag).max(axis=1, keepdims=True)))
         SS = S[:, :, None] * S[:, None, :]
         sgn = -1.0 if upper else 1.0
         idx = np.arange(n)
