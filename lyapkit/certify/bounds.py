@@ -434,12 +434,51 @@ def gravity_gradient_bounds(robot, *, tol=0.02, max_boxes=GRAVITY_BOXES):
     return out
 
 
+_CORIOLIS = weakref.WeakKeyDictionary()
+
+
+def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
+    """k_c >= ||C(q, qd)||_2 / ||qd|| on the configuration box (exact), and what was seen.
+
+    With C(q, qd) = sum_i qd_i C_i(q): ||C x|| = ||[C_1 x ... C_n x] qd|| <= ||qd|| sqrt(x^T M x) with
+    M = sum_i C_i^T C_i, so k_c <= sqrt(lambda_max(M(q))) maximised over the box by the branch and bound
+    of the inertia bounds; the coefficient-sum bound caps it. Returns (k_c, sqrt of the largest
+    lambda_max(M) seen).
+    """
+    if robot in _CORIOLIS:
+        return _CORIOLIS[robot]
+    n, R = robot.n, robot.ring
+    coeff = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
+    Cp = [numeric_polys(robot, row) for row in robot.C_poly]
+    Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
+    M = [[None] * n for _ in range(n)]
+    for a in range(n):
+        for b in range(a, n):
+            acc = R.zero
+            for i in range(n):
+                for k in range(n):
+                    acc = acc + Ci[i][k][a] * Ci[i][k][b]
+            M[a][b] = M[b][a] = R.reduce(acc)
+    out = (coeff, None)
+    try:
+        enc = InertiaEnclosure(robot, M, name="sum_i C_i^T C_i")
+    except ModelError:
+        pass
+    else:
+        seen_lo, seen_hi = enc.seen(1000)
+        d_max, _, _, _ = _one_bound(enc, seen_hi, True, tol, min(max_boxes, default_max_boxes(enc)), None,
+                                    [seen_lo, seen_hi])
+        out = (min(coeff, round_outward(sqrt_up(d_max), up=True)), math.sqrt(max(seen_hi, 0.0)))
+    _CORIOLIS[robot] = out
+    return out
+
+
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
     """All certified robot bounds, with the extremes seen on random samples (floats, compiled polynomials)."""
     from .polyeval import PolyArray
 
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
-    kc = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
+    kc, _ = coriolis_k(robot)
     kg, _ = gravity_gradient_k(robot)
     gb = gravity_gradient_bounds(robot)
     n, R = robot.n, robot.ring

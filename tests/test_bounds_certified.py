@@ -1,0 +1,110 @@
+"""The certified D(q) bounds (bb3) against an independent oracle, under sabotage, and run twice.
+
+* Pinocchio's ``crba`` (no code shared with lyapkit: DESIGN.md decision 8) at 100,000 random
+  configurations of planar2, planar3, the PUMA 560 (built in Pinocchio from the textbook DH transforms,
+  :mod:`test_oracle`), the UR5 and the Panda with its fingers fixed (read by Pinocchio from
+  example-robot-data's URDFs): no eigenvalue is outside the certified [d_min, d_max].
+* A sabotaged enclosure (its Taylor remainder and gradients shrunk) proves the same bounds on a coarser
+  partition; the honest recheck refuses that partition.
+* The same robot gives byte-identical bounds and partitions on two runs.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import lyapkit as lk
+from lyapkit.certify import enclosure as enclosure_module
+from lyapkit.certify.bounds import check_inertia_partition, inertia_bounds
+from conftest import real_urdf_path
+from test_oracle import DH_FILES, needs_pin, pin, pinocchio_from_dh
+
+SAMPLES = 100_000
+
+
+def panda7(tmp_path):
+    """example-robot-data's Panda with the two finger joints made fixed (7 DOF)."""
+    text = real_urdf_path("panda").read_text()
+    for j in ("panda_finger_joint1", "panda_finger_joint2"):
+        text = text.replace(f'<joint name="{j}" type="prismatic">', f'<joint name="{j}" type="fixed">')
+    text = text.replace('<mimic joint="panda_finger_joint1"/>', "")
+    path = tmp_path / "panda7.urdf"
+    path.write_text(text)
+    return path
+
+
+def _robot_and_model(name, tmp_path):
+    if name in DH_FILES:
+        return lk.load_robot(name), pinocchio_from_dh(DH_FILES[name])
+    path = real_urdf_path("ur5") if name == "ur5" else panda7(tmp_path)
+    return lk.load_robot(str(path)), pin.buildModelFromUrdf(str(path))
+
+
+@needs_pin
+@pytest.mark.parametrize("name, boxes", [("planar2", None), ("planar3", None), ("puma560", None),
+                                         ("ur5", 6000), ("panda7", 1000)])
+def test_certified_bounds_hold_against_pinocchio(name, boxes, tmp_path):
+    robot, model = _robot_and_model(name, tmp_path)
+    assert model.nv == robot.n
+    b = inertia_bounds(robot, max_boxes=boxes)
+    data = model.createData()
+    rng = np.random.default_rng(2026)
+    Q = rng.uniform(-np.pi, np.pi, (SAMPLES, robot.n))
+    M = np.empty((SAMPLES, robot.n, robot.n))
+    for k in range(SAMPLES):
+        m = pin.crba(model, data, Q[k])
+        M[k] = np.triu(m) + np.triu(m, 1).T
+    ev = np.linalg.eigvalsh(M)
+    scale = 1e-12 * max(1.0, ev[:, -1].max())
+    assert ev[:, 0].min() >= float(b["d_min"]) - scale, (ev[:, 0].min(), b["d_min"])
+    assert ev[:, -1].max() <= float(b["d_max"]) + scale, (ev[:, -1].max(), b["d_max"])
+    assert float(b["d_min"]) <= b["d_min_seen"] and b["d_max_seen"] <= float(b["d_max"])
+    if name in ("planar2", "planar3", "puma560"):  # the targets of the issue: within 5 % of what is seen
+        assert b["d_min_seen"] - float(b["d_min"]) <= 0.05 * b["d_min_seen"]
+        assert float(b["d_max"]) - b["d_max_seen"] <= 0.05 * b["d_max_seen"]
+
+
+def test_ur5_inertia_depends_on_joints_2_to_6_only():
+    """D(q) of a serial arm does not depend on q1; a zero entry of D (UR5's D_56) depends on nothing
+    (its polynomial's degrees are -1, which once made every joint a dimension of the search)."""
+    enc = enclosure_module.InertiaEnclosure(lk.load_robot(str(real_urdf_path("ur5"))))
+    assert enc.dims == [1, 2, 3, 4, 5]
+
+
+def test_a_sabotaged_enclosure_is_refused_by_the_honest_recheck(monkeypatch):
+    robot = lk.load_robot("planar3")
+    honest = inertia_bounds(robot)
+    real = enclosure_module.InertiaEnclosure._matrices
+
+    def shrunk(self, C, H):
+        A0, E0, G, EG, Rem, Hk = real(self, C, H)
+        return A0, E0 * 0, G * 1e-3, EG * 0, Rem * 1e-3, Hk * 1e-3
+
+    monkeypatch.setattr(enclosure_module.InertiaEnclosure, "_matrices", shrunk)
+    enclosure_module._ENCLOSURES.clear()
+    lied = inertia_bounds(robot)
+    monkeypatch.undo()
+    enclosure_module._ENCLOSURES.clear()
+    assert lied["leaves"] < honest["leaves"]  # the shrunk radius "proves" the bounds on coarser boxes
+    ok, detail = check_inertia_partition(robot, lied["d_min"], lied["d_max"], lied["partition"])
+    assert not ok and "does not prove" in detail
+    assert check_inertia_partition(robot, honest["d_min"], honest["d_max"], honest["partition"])[0]
+
+
+def test_the_same_robot_gives_byte_identical_bounds():
+    def run():
+        enclosure_module._ENCLOSURES.clear()
+        b = inertia_bounds(lk.load_robot("puma560"))
+        return json.dumps({k: str(v) for k, v in b.items()}, sort_keys=True)
+
+    assert run() == run()
+
+
+@pytest.mark.parametrize("partition", ["|", ".|", "|.", "a..", "a..|a..|.", "..|a..", "b..|a.."])
+def test_malformed_partitions_are_refused(partition):
+    robot = lk.load_robot("planar2")
+    b = inertia_bounds(robot)
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], partition)[0]
