@@ -45,9 +45,9 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
 METHOD = ("bb3: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Jacobi-scaled "
           "vertex test, certified float Cholesky; one partition per bound")
 #: work budget of one search: boxes x polynomial terms evaluated per box
-BOX_WORK = 240_000_000
+BOX_WORK = 500_000_000
 #: most boxes a search may use (each bound), and a stored partition may have
-MAX_BOXES = 200_000
+MAX_BOXES = 400_000
 #: boxes tested together
 BATCH = 512
 _Q0 = flint.fmpq(0)
@@ -55,8 +55,8 @@ _DIGITS = 6  # significant digits of the targets (so float noise in the sampling
 
 
 def default_max_boxes(enc) -> int:
-    """The box budget of a robot (both bounds): BOX_WORK / (terms per box), between 200 and 60000."""
-    return int(max(200, min(60_000, BOX_WORK // max(1, enc.cost))))
+    """The box budget of a robot (both bounds): BOX_WORK / (terms per box), between 200 and 150000."""
+    return int(max(200, min(150_000, BOX_WORK // max(1, enc.cost))))
 
 
 def _float_bound(d, upper):
@@ -80,8 +80,8 @@ def _search(enc, d, upper, budget, progress, seen):
     nxt, splits, leaves, used = 2, {}, [], 0
     df = _float_bound(d, upper)
     while frontier:
-        if used + len(frontier) > budget:
-            return splits, leaves, frontier, used, None
+        if used + len(frontier) > budget or (not leaves and used >= budget // 4 and used > 0):
+            return splits, leaves, frontier, used, None  # out of budget, or a quarter of it proved nothing
         C = np.array([f[1] for f in frontier])
         H = np.array([f[2] for f in frontier])
         ok, score, lo, hi = _test(enc, C, H, df, upper)
@@ -132,26 +132,29 @@ def _all_pass(enc, C, H, d, upper, limit):
 def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
     """(certified exact bound, partition string, boxes used, complete) for one side.
 
-    Two searches: for the target at ``tol / 2`` (two fifths of the budget), then at ``5 tol / 2`` (two
-    fifths, and what the first left). If neither completes, the last partition's boxes are tested at
-    weaker bounds with the last fifth (the weakest first: the bound is monotone in d, so a failure there
-    ends it), else the structural bound holds.
+    First a loose target (``5 tol`` inside the extreme seen) with up to three quarters of the budget,
+    then the tight one (``tol / 2``) with the rest, unless 30 times what the loose one took would exceed
+    it; the tighter bound proved is kept. An attempt in
+    which not one box is proved after a quarter of its budget is abandoned. If neither target is
+    proved, the loose attempt's boxes are tested at weaker bounds (the weakest first: the bound is
+    monotone in d, so a failure there ends it), else the structural bound holds.
     """
     struct = enc.hi_struct if upper else enc.lo_struct
 
     def weaker(a, b):  # a is no better than b
         return a >= b if upper else a <= b
 
-    used_total, last = 0, None
-    shares = (2 * budget // 5, 2 * budget // 5)  # and a fifth for the weaker bounds
-    # the targets sit halfway inside the tolerance, so the rounding to six digits never leaves it
-    for attempt, t in enumerate((tol / 2, 5 * tol / 2)):
+    used_total, best, last = 0, None, None
+    for attempt, (t, share) in enumerate(((5 * tol, 3 * budget // 4), (tol / 2, budget))):
         target = _target(extreme, upper, t)
         if weaker(target, struct):  # the structural bound is as good
-            return struct, "", used_total, attempt == 0
+            best = best if best is not None and not weaker(best[0], struct) else (struct, "")
+            if attempt == 1:
+                return best[0], best[1], used_total, True
+            continue
         beyond = None
         for _ in range(4):  # a centre beyond the target (the sampling missed the extreme): retarget
-            limit = sum(shares[:attempt + 1]) - used_total  # what an earlier attempt left is passed on
+            limit = share - used_total
             splits, leaves, open_, used, beyond = _search(enc, target, upper, limit, progress, seen)
             used_total += used
             if beyond is None:
@@ -160,8 +163,18 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
         if beyond is not None:
             continue
         if not open_:
-            return target, _encode(splits, 1), used_total, attempt == 0
-        last = (target, splits, leaves + open_)
+            best = (target, _encode(splits, 1))
+            if attempt == 1:
+                return target, best[1], used_total, True
+            if 30 * used_total > budget - used_total:  # ten times tighter costs far more boxes than that
+                break
+            continue
+        if attempt == 0:
+            last = (target, splits, leaves + open_) if leaves else None
+            if last is None:  # not one box proved the loose target: the tight one will not do better
+                break
+    if best is not None:
+        return best[0], best[1], used_total, False
     if last is None:
         return struct, "", used_total, False
     target, splits, boxes = last
@@ -361,9 +374,10 @@ def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):
         return False, f"malformed bounds data ({exc.__class__.__name__}: {exc})", None
     if not ok:
         return False, detail, None
+    if "d_min_seen" not in stats:  # structural bounds on both sides: what the record shows as seen
+        stats["d_min_seen"], stats["d_max_seen"] = enclosure(robot).seen(500)
     return True, detail, {"d_min": d_min, "d_max": d_max, "partition": partition, "leaves": stats["leaves"],
-                          "d_min_seen": stats.get("d_min_seen", float(d_min)),
-                          "d_max_seen": stats.get("d_max_seen", float(d_max)), "method": METHOD,
+                          "d_min_seen": stats["d_min_seen"], "d_max_seen": stats["d_max_seen"], "method": METHOD,
                           "domain": box_text(robot), "dims": [d + 1 for d in enclosure(robot).dims]}
 
 

@@ -319,6 +319,7 @@ class InertiaEnclosure:
     def __init__(self, robot, matrix=None, name="D(q)"):
         self.robot = robot
         self.name = name
+        self._trig_cache, self._bound_cache = {}, {}
         n = self.n = robot.n
         R = self.ring = robot.ring
         inertia = matrix is None
@@ -459,6 +460,28 @@ class InertiaEnclosure:
                 h.append(half)
         return np.array(c, float), np.array(h, float)
 
+    def _trig(self, c):
+        """(cos c, sin c, radius) for a float c: arb balls rounded to floats, the radius covering both."""
+        got = self._trig_cache.get(c)
+        if got is None:
+            x = flint.arb(c)
+            cs, sn = x.cos(), x.sin()
+            got = self._trig_cache[c] = (float(cs.mid()), float(sn.mid()),
+                                         max(_up(float(cs.rad())), _up(float(sn.rad()))) + 2.0 ** -52)
+        return got
+
+    def _trig_bound(self, c, h):
+        """Upper bounds of |cos| and |sin| on [c - h, c + h] (arb)."""
+        got = self._bound_cache.get((c, h))
+        if got is None:
+            if h >= 3.2:
+                got = (1.0, 1.0)
+            else:
+                ball = flint.arb(c, h)
+                got = (min(1.0, _arb_upper(ball.cos())), min(1.0, _arb_upper(ball.sin())))
+            self._bound_cache[(c, h)] = got
+        return got
+
     def _inputs(self, C, H):
         """Ring inputs at box centres (B x V), their radius (B,), and bounds of |input| over the boxes."""
         B = C.shape[0]
@@ -469,17 +492,15 @@ class InertiaEnclosure:
             v = self.var[k]
             if len(v) == 2:
                 ic, is_ = v
-                for b in range(B):
-                    x = flint.arb(float(C[b, a]))
-                    cs, sn = x.cos(), x.sin()
-                    X[b, ic], X[b, is_] = float(cs.mid()), float(sn.mid())
-                    r[b] = max(r[b], _up(float(cs.rad())) + 2.0 ** -52, _up(float(sn.rad())) + 2.0 ** -52)
-                    if H[b, a] >= 3.2:
-                        Ub[b, ic] = Ub[b, is_] = 1.0
-                    else:
-                        ball = flint.arb(float(C[b, a]), float(H[b, a]))
-                        Ub[b, ic] = min(1.0, _arb_upper(ball.cos()))
-                        Ub[b, is_] = min(1.0, _arb_upper(ball.sin()))
+                # boxes of one search share few centre values per joint: each is computed once (arb)
+                vals, inv = np.unique(C[:, a], return_inverse=True)
+                pts = np.array([self._trig(float(x)) for x in vals]).reshape(len(vals), 3)
+                X[:, ic], X[:, is_] = pts[inv, 0], pts[inv, 1]
+                r = np.maximum(r, pts[inv, 2])
+                pairs, pinv = np.unique(np.stack([C[:, a], H[:, a]], axis=1), axis=0, return_inverse=True)
+                ub = np.array([self._trig_bound(float(c), float(h)) for c, h in pairs]).reshape(len(pairs), 2)
+                pinv = pinv.reshape(-1)
+                Ub[:, ic], Ub[:, is_] = ub[pinv, 0], ub[pinv, 1]
             else:
                 (ip,) = v
                 sc = self.scale[k]

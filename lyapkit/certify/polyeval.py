@@ -97,6 +97,7 @@ class PolyArray:
         self.maxdeg = np.array(absc, float)
         self.used = [v for v in range(nvars) if len(index) and self.exponents[:, v].any()]
         self.top = {v: int(self.exponents[:, v].max()) for v in self.used}
+        self._nonzero = {v: np.flatnonzero(self.exponents[:, v]) for v in self.used}
 
     def _monomials(self, X):
         """Values of the distinct monomials at the rows of X (B x M), by tables of powers."""
@@ -107,7 +108,8 @@ class PolyArray:
             pw[0] = 1.0
             for e in range(1, self.top[v] + 1):
                 pw[e] = pw[e - 1] * X[:, v]
-            out *= pw[self.exponents[:, v]].T
+            idx = self._nonzero[v]  # only the monomials that contain x_v
+            out[:, idx] *= pw[self.exponents[idx, v]].T
         return out
 
     def evaluate(self, X, r=0.0, chunk=2_000_000):
