@@ -299,7 +299,7 @@ def test_polyeval_error_bound_holds_against_exact_evaluation():
 def test_revolute_root_covers_a_full_period():
     enc = enclosure(lk.load_robot("planar2"))
     c, h = enc.root()
-    assert c[0] == 0.0 and Fraction(h[0]) == PI_HI and PI_HI > Fraction(sp.Rational(sp.N(sp.pi, 40)))
+    assert c[0] == 0.0 and Fraction(h[0]) > Fraction(sp.Rational(sp.N(sp.pi, 40)))  # a full period, dyadic
 
 
 def test_same_robot_gives_identical_bounds_in_a_new_process():

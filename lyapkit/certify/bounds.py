@@ -66,6 +66,23 @@ def _float_bound(d, upper):
         math.nextafter(math.nextafter(f, math.inf), math.inf)
 
 
+def _split(c, h, pos):
+    """The two children of the box (c, h) split in dim ``pos``: exactly [c - h, c] and [c, c + h] (every
+    centre and half-width is dyadic, see InertiaEnclosure.root), or None when the floats cannot hold the
+    children exactly (then the box is not split)."""
+    from fractions import Fraction
+
+    out = []
+    for sgn in (-1, 1):
+        c2, h2 = c.copy(), h.copy()
+        h2[pos] = h[pos] / 2
+        c2[pos] = c[pos] + sgn * h[pos] / 2
+        if Fraction(c2[pos]) != Fraction(c[pos]) + sgn * Fraction(h[pos]) / 2 or Fraction(h2[pos]) * 2 != Fraction(h[pos]):
+            return None
+        out.append((c2, h2))
+    return out
+
+
 def _test(enc, C, H, d, upper):
     """enc.test over batches of boxes."""
     outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper) for a in range(0, len(C), BATCH)]
@@ -77,11 +94,11 @@ def _search(enc, d, upper, budget, progress, seen):
     the dim of largest score. Returns (splits, leaves, unresolved boxes, boxes used, infeasible)."""
     c0, h0 = enc.root()
     frontier = [(1, c0, h0)]
-    nxt, splits, leaves, used = 2, {}, [], 0
+    nxt, splits, leaves, used, stuck = 2, {}, [], 0, []
     df = _float_bound(d, upper)
     while frontier:
         if used + len(frontier) > budget or (not leaves and used >= budget // 4 and used > 0):
-            return splits, leaves, frontier, used, None  # out of budget, or a quarter of it proved nothing
+            return splits, leaves, frontier + stuck, used, None  # out of budget, or a quarter of it proved nothing
         C = np.array([f[1] for f in frontier])
         H = np.array([f[2] for f in frontier])
         ok, score, lo, hi = _test(enc, C, H, df, upper)
@@ -90,24 +107,25 @@ def _search(enc, d, upper, budget, progress, seen):
         if progress is not None:
             progress(len(frontier))
         if (hi.max() >= df) if upper else (lo.min() <= df):
-            return splits, leaves, frontier, used, float(hi.max() if upper else lo.min())
+            return splits, leaves, frontier + stuck, used, float(hi.max() if upper else lo.min())
         new = []
         for (nid, c, h), good, sc in zip(frontier, ok, score):
             if good:
                 leaves.append((nid, c, h))
                 continue
             pos = int(np.argmax(sc))
+            halves = _split(c, h, pos)
+            if halves is None:  # the floats cannot split it exactly: it stays open
+                stuck.append((nid, c, h))
+                continue
             kids = []
-            for sgn in (-1, 1):
-                c2, h2 = c.copy(), h.copy()
-                h2[pos] = h[pos] / 2
-                c2[pos] = c[pos] + sgn * h[pos] / 2
+            for c2, h2 in halves:
                 kids.append((nxt, c2, h2))
                 nxt += 1
             splits[nid] = (pos, kids[0][0], kids[1][0])
             new += kids
         frontier = new
-    return splits, leaves, [], used, None
+    return splits, leaves, stuck, used, None
 
 
 def _target(x, upper, tol):
@@ -279,6 +297,8 @@ def _decode(enc, tree):
         return None, "the stored partition is not a string of splits over the joints D depends on"
     if tree.count(".") > MAX_BOXES:
         return None, f"the stored partition has more than {MAX_BOXES} leaves"
+    if len(tree) != 2 * tree.count(".") - 1:  # a binary tree has one leaf more than splits
+        return None, "the stored partition is not a tree of splits (leaves and splits do not match)"
     if not dims and tree != ".":
         return None, "D(q) is constant: a partition must be a single box"
     stack = [enc.root()]
@@ -291,13 +311,9 @@ def _decode(enc, tree):
             C.append(c)
             H.append(h)
             continue
-        k = ord(ch) - 97
-        kids = []
-        for sgn in (-1, 1):
-            c2, h2 = c.copy(), h.copy()
-            h2[k] = h[k] / 2
-            c2[k] = c[k] + sgn * h[k] / 2
-            kids.append((c2, h2))
+        kids = _split(c, h, ord(ch) - 97)
+        if kids is None:
+            return None, f"the stored partition splits a box the floats cannot split exactly (position {pos})"
         stack += [kids[1], kids[0]]
     if stack:
         return None, "the stored partition does not cover the configuration box (it ends early)"
@@ -317,6 +333,8 @@ def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, st
     """
     enc = enclosure(robot)
     d_min, d_max = flint.fmpq(d_min), flint.fmpq(d_max)
+    if not all(abs(d) <= 10 ** 300 for d in (d_min, d_max)):
+        return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"
     if not isinstance(partition, str) or partition.count("|") != 1:
         return False, "the stored partition is not two split strings 'lower|upper'"
     total = 0
@@ -370,7 +388,7 @@ def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):
         partition = data["partition"]
         with progress(str(partition).count("."), label) as advance:
             ok, detail = check_inertia_partition(robot, d_min, d_max, partition, progress=advance, stats=stats)
-    except (KeyError, TypeError, ValueError, ZeroDivisionError) as exc:
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError) as exc:
         return False, f"malformed bounds data ({exc.__class__.__name__}: {exc})", None
     if not ok:
         return False, detail, None

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from fractions import Fraction
 
 import flint
 import numpy as np
@@ -168,6 +169,23 @@ def sqrt_up(x) -> flint.fmpq:
 
 # -- the batched box enclosure ---------------------------------------------------------------------
 
+def sp_sympify(x):
+    import sympy as sp
+
+    return sp.sympify(x)  # safe: a joint limit of the model (an exact number), not user text
+
+
+def _exact_below(x) -> Fraction:
+    """A rational <= the exact real x (a model number: rational, or e.g. pi), within 1e-30."""
+    import sympy as sp
+
+    x = sp.sympify(x)  # safe: an exact model number, not user text
+    if x.is_Rational:
+        return Fraction(int(x.p), int(x.q))
+    v = sp.Rational(sp.N(x, 50)) - sp.Rational(1, 10**30)
+    return Fraction(int(v.p), int(v.q))
+
+
 def _up(x: float, k: int = 2) -> float:
     """x moved k floats towards +inf (an upper bound of a value x approximates to within k/2 ulp)."""
     for _ in range(k):
@@ -288,11 +306,13 @@ def _precond_certifies(Mm, R):
     idx = np.arange(n)
     L[~ok] = np.eye(n)
     X = np.transpose(np.linalg.inv(L), (0, 2, 1))
-    B = np.einsum("bki,bkl,blj->bij", X, Mm, X)
-    B = (B + np.transpose(B, (0, 2, 1))) / 2  # the mean of two floats: within the same error bound
+    Xt = np.transpose(X, (0, 2, 1))
+    B = np.matmul(np.matmul(Xt, Mm), X)  # two products: error <= (2 gamma_n + gamma_n^2) |X|^T |Mm| |X|
+    B = (B + np.transpose(B, (0, 2, 1))) / 2  # the mean of two floats: one more rounding per entry
     aX = np.abs(X)
-    err = np.einsum("bki,bkl,blj->bij", aX, R + 3 * gamma(n) * np.abs(Mm), aX)
-    shift = err.sum(axis=2).max(axis=1) * (1 + gamma(2 * n + 2)) * BLANKET + gamma(1) * np.abs(B).max(axis=(1, 2))
+    err = np.matmul(np.matmul(np.transpose(aX, (0, 2, 1)), R + 3 * gamma(n) * np.abs(Mm)), aX)
+    shift = (err.sum(axis=2).max(axis=1) * (1 + gamma(2 * n + 2)) * BLANKET
+             + n * gamma(2) * np.abs(B).max(axis=(1, 2)))
     return ok & _cholesky_certifies(B, shift)
 
 
@@ -341,9 +361,10 @@ class InertiaEnclosure:
         # the prismatic variables enter scaled into [-1, 1] by a power of two (exact)
         self.scale = {}
         scales = [None] * self.nvars
-        for i in self.dims:
-            if robot.kinds[i] == "prismatic":
-                top = max(abs(float(v)) for v in self.ranges[i]) * (1 + 1e-12) + 1e-300
+        rc, rh = self.root()
+        for a, i in enumerate(self.dims):
+            if robot.kinds[i] == "prismatic":  # the whole root box (it contains the limits) maps into [-1, 1]
+                top = (abs(float(rc[a])) + float(rh[a])) * (1 + 1e-12) + 1e-300
                 self.scale[i] = 2.0 ** max(0, math.ceil(math.log2(top)))
                 scales[names.index(f"p{i + 1}")] = flint.fmpq(int(self.scale[i]))
         self.var = {}  # joint -> ring variable indices (cos, sin) or (p,)
@@ -443,21 +464,33 @@ class InertiaEnclosure:
     def root(self):
         """Centre and half-widths (float arrays over the dims) of a box covering the configuration box.
 
-        A revolute joint's box is [-h, h] with h the float just above pi (a full period); a prismatic
-        joint's box is a float interval that contains its exact limits.
+        Every centre and half-width of the search is then a dyadic rational exactly representable in
+        floats (children split at c +- h/2 exactly, so the leaves cover their parent exactly): a revolute
+        joint's box is [-h, h] with h = 3217/1024 > pi (a full period, 12 bits); a prismatic joint's
+        box is centred at a multiple of a power of two u with a half-width that is a multiple of u,
+        chosen in exact rationals to contain the exact limits.
         """
         c, h = [], []
         for k in self.dims:
             if self.robot.kinds[k] == "revolute":
                 c.append(0.0)
-                h.append(math.nextafter(math.pi, math.inf))
+                h.append(3217 / 1024)
             else:
-                lo, hi = (self.robot.chain.bodies[k].limits[0], self.robot.chain.bodies[k].limits[1])
-                lo_f, hi_f = float(lo), float(hi)
-                mid = (lo_f + hi_f) / 2
-                half = _up(max(mid - lo_f, hi_f - mid), 4) * (1 + 1e-12) + 1e-300  # float(lo) may round
-                c.append(mid)
-                h.append(half)
+                lo = _exact_below(self.robot.chain.bodies[k].limits[0])
+                hi = -_exact_below(-sp_sympify(self.robot.chain.bodies[k].limits[1]))
+                half = (hi - lo) / 2
+                mid = (hi + lo) / 2
+                # the quantum: 2^-8 of the half-width, but coarse enough that centres keep 20 spare bits
+                top = math.ceil(math.log2(float(abs(mid) + half) + 1e-300))
+                e = math.floor(math.log2(float(half))) - 8 if half > 0 else top - 30
+                u = Fraction(2) ** max(e, top - 30)
+                cc = round(mid / u) * u
+                hh = math.ceil((half + abs(cc - mid)) / u) * u
+                if hh == 0:
+                    hh = u
+                c.append(float(cc))
+                h.append(float(hh))
+                assert Fraction(c[-1]) == cc and Fraction(h[-1]) == hh, "a prismatic root box that is not dyadic"
         return np.array(c, float), np.array(h, float)
 
     def _trig(self, c):

@@ -19,7 +19,7 @@ import sympy as sp
 from ..exact import to_fraction
 from ..errors import InputError
 
-__all__ = ["Manipulator", "recombine"]
+__all__ = ["Manipulator", "NumericDynamics", "recombine"]
 
 # Entries with more operations than this are not recombined into angle sums.
 _COMPACT_OPS_LIMIT = 400
@@ -210,12 +210,26 @@ class Manipulator:
             return np.array([[float(to_fraction(x)) for x in row] for row in out])
         return out
 
-    def evaluate(self, q, qd=None, qdd=None) -> dict:
+    def numeric(self):
+        """The model's D, C, g as a compiled CasADi function (built once per model, the C cached on disk):
+        a :class:`NumericDynamics`. Without a C compiler (or with ``LYAPKIT_NO_COMPILE=1``) the CasADi
+        function is interpreted."""
+        if getattr(self, "_numeric", None) is None:
+            self._numeric = NumericDynamics(self)
+        return self._numeric
+
+    def evaluate(self, q, qd=None, qdd=None, *, exact=None) -> dict:
         """Float values of D, C, g, C qd (and tau if qdd is given) at a state.
 
-        Evaluation is exact in rationals at the float cos/sin of q, then
-        rounded once, so the values are correct to about 1e-16 relative.
+        A state of floats is evaluated by compiled code (:meth:`numeric`, about 1e-16 relative). A state
+        given in exact numbers (int, Fraction, sympy Rational; or ``exact=True``) is evaluated exactly in
+        rationals at the float cos/sin of q and rounded once.
         """
+        if exact is None:
+            vals = [*q, *(() if qd is None else qd), *(() if qdd is None else qdd)]
+            exact = not any(isinstance(v, (float, np.floating)) for v in vals)
+        if not exact:
+            return self.numeric()(q, qd, qdd)
         if qd is None:
             qd = [0] * self.n
         pts, qd_, qdd_ = self.state_point(q, qd, qdd)
@@ -228,3 +242,59 @@ class Manipulator:
         if qdd is not None:
             out["tau"] = self.eval_polys([[p] for p in self.tau_poly], pts, qd_, qdd_)[:, 0]
         return out
+
+
+class NumericDynamics:
+    """D(q), C(q, qd), g(q) and C qd of a model with numeric parameters, as one compiled function.
+
+    ``nd(q, qd, qdd)`` gives the dict of :meth:`Manipulator.evaluate` for one state (the cost of a
+    CasADi call, about 25 us on a 6-joint arm); ``nd.batch(Q, QD)`` evaluates many states at once
+    (a mapped function, a few us per state).
+    """
+
+    def __init__(self, robot):
+        import casadi as ca
+
+        from ..simulate.compile import compiled
+        from ..simulate.translate import PolySX
+
+        n = self.n = robot.n
+        q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+        P = PolySX(robot.ring, robot.params, q, qd)
+        D = ca.vertcat(*[ca.horzcat(*[P(p) for p in row]) for row in robot.D_poly])
+        C = ca.vertcat(*[ca.horzcat(*[P(p) for p in row]) for row in robot.C_poly])
+        g = ca.vertcat(*[P(p) for p in robot.g_poly])
+        B = ca.vertcat(*[P(p) for p in robot.B_poly])
+        fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
+                         [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), B)])
+        self.fn, self.compiled, self.note = compiled(fn)
+        self._maps = {}
+
+    def _split(self, out):
+        n = self.n
+        D = out[:n * n].reshape(n, n)
+        C = out[n * n:2 * n * n].reshape(n, n)
+        g, cqd, b = out[2 * n * n:2 * n * n + n], out[2 * n * n + n:2 * n * n + 2 * n], out[2 * n * n + 2 * n:]
+        return D, C, g, cqd, b
+
+    def __call__(self, q, qd=None, qdd=None):
+        n = self.n
+        q = np.asarray(q, dtype=float).reshape(n)
+        qd = np.zeros(n) if qd is None else np.asarray(qd, dtype=float).reshape(n)
+        D, C, g, cqd, b = self._split(np.asarray(self.fn(np.concatenate([q, qd]))).ravel())
+        out = {"D": D, "C": C, "g": g, "Cqd": cqd}
+        if qdd is not None:
+            out["tau"] = D @ np.asarray(qdd, dtype=float).reshape(n) + cqd + b * qd + g
+        return out
+
+    def batch(self, Q, QD=None):
+        """D, C, g, C qd at the rows of Q (and QD): arrays with a leading axis of states."""
+        Q = np.asarray(Q, dtype=float)
+        m, n = Q.shape
+        QD = np.zeros_like(Q) if QD is None else np.asarray(QD, dtype=float)
+        if m not in self._maps:
+            self._maps[m] = self.fn.map(m)
+        out = np.asarray(self._maps[m](np.concatenate([Q, QD], axis=1).T)).T  # m x outputs
+        D = out[:, :n * n].reshape(m, n, n)
+        C = out[:, n * n:2 * n * n].reshape(m, n, n)
+        return {"D": D, "C": C, "g": out[:, 2 * n * n:2 * n * n + n], "Cqd": out[:, 2 * n * n + n:2 * n * n + 2 * n]}
