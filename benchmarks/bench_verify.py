@@ -8,6 +8,8 @@ on it. With ``--baseline DIR`` (a checkout of an earlier lyapkit, e.g. made by
 "before" and "after" come from one run on one machine.
 Also prints the tightness of the certified D(q) bounds (certified vs the extremes seen).
 
+Also planar3, the UR5 and the Panda with its fingers fixed (issue 15), from example-robot-data's URDFs.
+
 Run: python benchmarks/bench_verify.py [--repeat 3] [--baseline DIR]
 """
 
@@ -24,7 +26,10 @@ import time
 from pathlib import Path
 
 CASES = (("planar2", ["--gain", "Kd=100", "--gain", "Lambda=20"]),
-         ("puma560", ["--gain", "Kd=50", "--gain", "Lambda=5"]))
+         ("planar3", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
+         ("puma560", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
+         ("ur5", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
+         ("panda7", ["--gain", "Kd=50", "--gain", "Lambda=5"]))
 
 
 def _run(args, env):
@@ -55,7 +60,15 @@ def main():
     floor = statistics.median(_run([sys.executable, "-c", "import sympy"], dict(os.environ))[0]
                               for _ in range(args.repeat))
     print(f"baseline `python -c 'import sympy'`: median {floor:.3g} s")
-    for robot, gains in CASES:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_bounds import _urdf
+
+    urdfs = tempfile.mkdtemp()
+    for name, gains in CASES:
+        robot = _urdf(name, urdfs) if name in ("ur5", "panda7") else name
+        if robot is None:
+            print(f"{name}: example-robot-data not found, skipped")
+            continue
         with tempfile.TemporaryDirectory() as tmp:
             cert = Path(tmp) / "cert.json"
             first, cached, data = _verify_times(robot, gains, args.repeat, cert=cert)
@@ -66,7 +79,7 @@ def main():
             verdict = json.loads(rc[0][1].stdout)["verdict"]
             size = cert.stat().st_size
         b = data["bounds"]
-        print(f"verify li-slotine --robot {robot}: verdict {data['verdict']}, rate {data['rate']}")
+        print(f"verify li-slotine --robot {name}: verdict {data['verdict']}, rate {data['rate']}")
         print(f"   first run {first:.3g} s, cached median {cached:.3g} s (ratio cached / sympy floor "
               f"{cached / floor:.2f})")
         print(f"   certificate {size / 1024:.1f} KiB ({b.get('leaves')} stored boxes); `lyapkit recheck` median "

@@ -47,7 +47,7 @@ def test_the_pdf_text_has_the_key_results(li_slotine):
     reader = pypdf.PdfReader(str(pdf))
     first = reader.pages[0].extract_text()
     text = " ".join(p.extract_text() for p in reader.pages)
-    assert "Verdict: ✓ certified" in first and "alpha = 14.5644" in first  # the verdict and the rate, page 1
+    assert "Verdict: ✓ certified" in first and "alpha = 14.561" in first  # the verdict and the rate, page 1
     assert "Q > 0" in text and "pivots 40000, 40000, 100, 100" in text  # Q on the robot, decided exactly
     assert "Λ(" in text and "Vdot = -z^T Q z" in text  # the Q blocks of the derivation
 

@@ -150,49 +150,46 @@ def _all_pass(enc, C, H, d, upper, limit):
 def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
     """(certified exact bound, partition string, boxes used, complete) for one side.
 
-    First a loose target (``5 tol`` inside the extreme seen) with up to three quarters of the budget,
-    then the tight one (``tol / 2``) with the rest, unless 30 times what the loose one took would exceed
-    it; the tighter bound proved is kept. An attempt in
-    which not one box is proved after a quarter of its budget is abandoned. If neither target is
-    proved, the loose attempt's boxes are tested at weaker bounds (the weakest first: the bound is
-    monotone in d, so a failure there ends it), else the structural bound holds.
+    Targets ever closer to the extreme seen: ``5 tol`` (with up to three quarters of the budget), then
+    ``tol / 2`` with the rest and ``tol / 20`` with an eighth more, each tried only while 30 times what
+    the previous one took fits in what it would get; the tightest bound proved is kept, and ``complete`` says whether it is within
+    ``tol``. An attempt in which not one box is proved after a quarter of its budget is abandoned. If
+    not even the loose target is proved, its boxes are tested at weaker bounds (the weakest first: the
+    bound is monotone in d, so a failure there ends it), else the structural bound holds.
     """
     struct = enc.hi_struct if upper else enc.lo_struct
 
     def weaker(a, b):  # a is no better than b
         return a >= b if upper else a <= b
 
-    used_total, best, last = 0, None, None
-    for attempt, (t, share) in enumerate(((5 * tol, 3 * budget // 4), (tol / 2, budget))):
+    used_total, best, level, last = 0, None, -1, None
+    for attempt, (t, share) in enumerate(((5 * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
+        if attempt == 2:
+            share = used_total + share  # the last refinement gets an eighth of the budget on top
         target = _target(extreme, upper, t)
-        if weaker(target, struct):  # the structural bound is as good
-            best = best if best is not None and not weaker(best[0], struct) else (struct, "")
-            if attempt == 1:
-                return best[0], best[1], used_total, True
+        if weaker(target, struct):  # the structural bound is as good as this target
+            best, level = (struct, ""), attempt
             continue
         beyond = None
         for _ in range(4):  # a centre beyond the target (the sampling missed the extreme): retarget
-            limit = share - used_total
-            splits, leaves, open_, used, beyond = _search(enc, target, upper, limit, progress, seen)
+            splits, leaves, open_, used, beyond = _search(enc, target, upper, share - used_total, progress, seen)
             used_total += used
+            this = used
             if beyond is None:
                 break
             target = _target(beyond, upper, t)
         if beyond is not None:
-            continue
+            break
         if not open_:
-            best = (target, _encode(splits, 1))
-            if attempt == 1:
-                return target, best[1], used_total, True
-            if 30 * used_total > budget - used_total:  # ten times tighter costs far more boxes than that
-                break
+            best, level = (target, _encode(splits, 1)), attempt
+            if 30 * this > (budget - used_total if attempt == 0 else budget // 8):
+                break  # ten times tighter costs far more boxes than this attempt took: not affordable
             continue
-        if attempt == 0:
-            last = (target, splits, leaves + open_) if leaves else None
-            if last is None:  # not one box proved the loose target: the tight one will not do better
-                break
+        if attempt == 0 and leaves:
+            last = (target, splits, leaves + open_)
+        break  # not proved within the budget: a tighter target will not be
     if best is not None:
-        return best[0], best[1], used_total, False
+        return best[0], best[1], used_total, level >= 1
     if last is None:
         return struct, "", used_total, False
     target, splits, boxes = last

@@ -156,7 +156,7 @@ class _Solve:
             detail += ": the certified d_min is not positive within the budget of boxes"
         data = {k: b[k] for k in ("partition", "leaves", "max_boxes", "method", "domain", "dims")}
         data.update(d_min=str(b["d_min"]), d_max=str(b["d_max"]))
-        claim = Claim(name, "inertia_bounds", HOLDS if ok else INCONCLUSIVE, "branch and bound, exact LDL^T",
+        claim = Claim(name, "inertia_bounds", HOLDS if ok else INCONCLUSIVE, "branch and bound, certified Cholesky tests",
                       None, data, None, detail)
         return claim, b
 
