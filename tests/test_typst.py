@@ -338,3 +338,15 @@ def test_wide_equations_are_scaled_to_the_page():
     assert _rightmost_text(typst.compile(src.encode())) < a4_width - 40
     unscaled = src.replace("#let lk-fit(body) = layout", "#let lk-fit(body) = body\n#let unused(body) = layout")
     assert _rightmost_text(typst.compile(unscaled.encode())) > a4_width
+
+
+def test_pdf_output_is_reproducible(tmp_path):
+    """No creation date in the PDF: the same document gives the same bytes (the gallery's PDFs do not churn)."""
+    import time
+
+    doc = Document("Same", (Paragraph("bytes"), Equation("x", sp.Symbol("y"))))
+    write_pdf(doc, tmp_path / "a.pdf")
+    time.sleep(1.1)
+    write_pdf(doc, tmp_path / "b.pdf")
+    a = (tmp_path / "a.pdf").read_bytes()
+    assert a == (tmp_path / "b.pdf").read_bytes() and b"CreationDate" not in a

@@ -210,6 +210,12 @@ class Manipulator:
             return np.array([[float(to_fraction(x)) for x in row] for row in out])
         return out
 
+    def _terms(self):
+        if getattr(self, "_n_terms", None) is None:
+            self._n_terms = (sum(len(p) for row in self.D_poly for p in row)
+                             + sum(len(p) for row in self.C_poly for p in row) + sum(len(p) for p in self.g_poly))
+        return self._n_terms
+
     def numeric(self):
         """The model's D, C, g as a compiled CasADi function (built once per model, the C cached on disk):
         a :class:`NumericDynamics`. Without a C compiler (or with ``LYAPKIT_NO_COMPILE=1``) the CasADi
@@ -228,6 +234,10 @@ class Manipulator:
         if exact is None:
             vals = [*q, *(() if qd is None else qd), *(() if qdd is None else qdd)]
             exact = not any(isinstance(v, (float, np.floating)) for v in vals)
+            # a very large model (the Panda: 5 10^4 terms) takes seconds to build its numeric function:
+            # one-off calls stay exact unless it was built (robot.numeric()) already
+            if not exact and getattr(self, "_numeric", None) is None and self._terms() > NUMERIC_TERMS:
+                exact = True
         if not exact:
             return self.numeric()(q, qd, qdd)
         if qd is None:
@@ -242,6 +252,13 @@ class Manipulator:
         if qdd is not None:
             out["tau"] = self.eval_polys([[p] for p in self.tau_poly], pts, qd_, qdd_)[:, 0]
         return out
+
+
+#: largest model (polynomial terms of D, C, g) :meth:`Manipulator.evaluate` builds a numeric function for
+#: on its own (the UR5 has 4347, the Panda 52349)
+NUMERIC_TERMS = 20_000
+#: largest function (CasADi instructions) :class:`NumericDynamics` compiles to C (the UR5 has about 10^4)
+COMPILE_INSTRUCTIONS = 40_000
 
 
 class NumericDynamics:
@@ -267,7 +284,12 @@ class NumericDynamics:
         B = ca.vertcat(*[P(p) for p in robot.B_poly])
         fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
                          [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), B)])
-        self.fn, self.compiled, self.note = compiled(fn)
+        if fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes (Panda with fingers)
+            self.fn, self.compiled = fn, False
+            self.note = (f"interpreted CasADi function ({fn.n_instructions()} instructions, more than the "
+                         f"{COMPILE_INSTRUCTIONS} compiled for a quick evaluate)")
+        else:
+            self.fn, self.compiled, self.note = compiled(fn)
         self._maps = {}
 
     def _split(self, out):

@@ -662,7 +662,7 @@ def typst_length(width: str) -> str:
 _VERDICT_FILLS = {"holds": "rgb(\"#1a7f37\")", "fails": "rgb(\"#cf222e\")", "inconclusive": "rgb(\"#9a6700\")"}
 _MARKS = {"holds": "✓", "fails": "✗", "inconclusive": "?"}
 
-_PREAMBLE = """#set document(title: {title})
+_PREAMBLE = """#set document(title: {title}, date: none)
 #set page(paper: "a4", margin: 2.2cm, numbering: "1")
 #set text(size: 10.5pt)
 #set par(justify: false)
