@@ -130,7 +130,7 @@ def main():
             if args.baseline:
                 env = dict(os.environ, PYTHONPATH=str(args.baseline), LYAPKIT_PROGRESS="0")
                 out = subprocess.run([sys.executable, "-c", WORKER, src], env=env, capture_output=True, text=True,
-                                     timeout=900, check=False)
+                                     timeout=900, check=False, cwd=str(args.baseline))  # its lyapkit, not ours
                 if out.returncode:
                     print(f"   baseline tree failed: {out.stderr.strip()[-300:]}")
                 else:

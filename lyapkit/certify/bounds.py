@@ -464,6 +464,9 @@ def gravity_gradient_bounds(robot, *, tol=0.02, max_boxes=GRAVITY_BOXES):
 
 
 _CORIOLIS = weakref.WeakKeyDictionary()
+#: largest C (polynomial terms) whose sum_i C_i^T C_i is searched; beyond it (the PUMA has 1,193, the UR5
+#: 3,776) the products take long and the search does not close: the coefficient sum is the bound
+CORIOLIS_TERMS = 600
 
 
 def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
@@ -478,6 +481,9 @@ def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
         return _CORIOLIS[robot]
     n, R = robot.n, robot.ring
     coeff = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
+    if sum(len(p) for row in robot.C_poly for p in row) > CORIOLIS_TERMS:  # M would be huge (UR5, Panda)
+        _CORIOLIS[robot] = (coeff, None)
+        return _CORIOLIS[robot]
     Cp = [numeric_polys(robot, row) for row in robot.C_poly]
     Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
     M = [[None] * n for _ in range(n)]
