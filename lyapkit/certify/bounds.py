@@ -70,15 +70,18 @@ def _split(c, h, pos):
     """The two children of the box (c, h) split in dim ``pos``: exactly [c - h, c] and [c, c + h] (every
     centre and half-width is dyadic, see InertiaEnclosure.root), or None when the floats cannot hold the
     children exactly (then the box is not split)."""
-    from fractions import Fraction
-
+    a, half = float(c[pos]), float(h[pos]) / 2
+    if half == 0 or half * 2 != float(h[pos]):  # halving is exact except below the normal range
+        return None
     out = []
     for sgn in (-1, 1):
-        c2, h2 = c.copy(), h.copy()
-        h2[pos] = h[pos] / 2
-        c2[pos] = c[pos] + sgn * h[pos] / 2
-        if Fraction(c2[pos]) != Fraction(c[pos]) + sgn * Fraction(h[pos]) / 2 or Fraction(h2[pos]) * 2 != Fraction(h[pos]):
+        b = sgn * half
+        s_ = a + b
+        bb = s_ - a  # Knuth's TwoSum: (a - (s_ - bb)) + (b - bb) is the exact rounding error of a + b
+        if (a - (s_ - bb)) + (b - bb) != 0:
             return None
+        c2, h2 = c.copy(), h.copy()
+        c2[pos], h2[pos] = s_, half
         out.append((c2, h2))
     return out
 

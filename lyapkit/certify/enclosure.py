@@ -403,7 +403,7 @@ class InertiaEnclosure:
 
         A revolute-only D entry is a trigonometric polynomial p(q) = sum_k F_k exp(i k.q) with |k_j| <= K_j
         (its degree in c_j, s_j), so |d^a p| <= sum_k |F_k| |k^a| everywhere. The F_k are the discrete
-        Fourier transform of p on the grid of N_j >= 2 K_j + 1 points per joint (exact: no aliasing),
+        Fourier transform of p on the grid of N_j = 2 K_j + 1 points per joint (exact: no aliasing),
         computed by FFT from values with rigorous error bounds; the FFT's own rounding is bounded by
         Higham's bound for the Cooley-Tukey FFT (Accuracy and Stability, Theorem 24.2:
         ||y~ - y|| <= log2(N) eta / (1 - log2(N) eta) ||y||, eta ~ 5u), taken 100 times over. Unlike the
@@ -419,7 +419,7 @@ class InertiaEnclosure:
         for k in dims:
             ic, is_ = names.index(f"c{k + 1}"), names.index(f"s{k + 1}")
             K.append(max((int(m[ic]) + int(m[is_]) for p in flat for m in p.monoms()), default=0))
-        N = [1 << max(1, math.ceil(math.log2(2 * kk + 1))) for kk in K]
+        N = [2 * kk + 1 for kk in K]  # odd: the frequencies -K..K, each once (no Nyquist term)
         total = int(np.prod(N))
         if total * max(1, self.flat_d.exponents.shape[0]) > max_work:
             return None
