@@ -37,11 +37,11 @@ EXCEPTIONS = {
     ("certify", "report"): "VerifyResult._repr_markdown_ uses report.verify (lazy)",
     ("derivation", "report"): "CheckedDerivation._repr_markdown_ uses report.check (lazy)",
     ("simulate", "report"): "Trajectory._repr_markdown_ uses report.simulate (lazy)",
-    # Manipulator.evaluate at float states (issue 15) builds its numeric function from simulate's PolySX
-    # (CasADi values of the ring polynomials) and compiles it with simulate.compile, lazily inside
-    # NumericDynamics. Moving PolySX and the C-compile cache to a kernel module below models (they use
-    # nothing of simulate) would remove this entry.
-    ("models", "simulate"): "NumericDynamics uses simulate.translate.PolySX and simulate.compile (lazy)",
+    # Manipulator.evaluate at float states (issue 15) builds its numeric function from the simulator's SX
+    # values of the model (simulate.system.model_values, on simulate.translate.PolySX) and compiles it with
+    # simulate.compile, lazily inside NumericDynamics. Moving those and the C-compile cache to a kernel
+    # module below models would remove this entry.
+    ("models", "simulate"): "NumericDynamics uses simulate.system.model_values and simulate.compile (lazy)",
 }
 
 

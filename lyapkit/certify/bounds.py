@@ -42,11 +42,12 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb3: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Jacobi-scaled "
-          "vertex test, certified float Cholesky; one partition per bound")
+METHOD = ("bb3: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
+          "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; one partition "
+          "per bound")
 #: work budget of one search: boxes x polynomial terms evaluated per box
 BOX_WORK = 500_000_000
-#: most boxes a search may use (each bound), and a stored partition may have
+#: most boxes a search may use (both bounds together), and a stored partition may have
 MAX_BOXES = 400_000
 #: boxes tested together
 BATCH = 512
@@ -86,10 +87,10 @@ def _split(c, h, pos):
     return out
 
 
-def _test(enc, C, H, d, upper):
+def _test(enc, C, H, d, upper, scores=True):
     """enc.test over batches of boxes."""
-    outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper) for a in range(0, len(C), BATCH)]
-    return tuple(np.concatenate([o[k] for o in outs]) for k in range(4))
+    outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=scores) for a in range(0, len(C), BATCH)]
+    return tuple(None if outs[0][k] is None else np.concatenate([o[k] for o in outs]) for k in range(4))
 
 
 def _search(enc, d, upper, budget, progress, seen):
@@ -143,7 +144,7 @@ def _all_pass(enc, C, H, d, upper, limit):
     if len(C) > limit:
         return False, 0
     for a in range(0, len(C), BATCH):
-        ok = enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper)[0]
+        ok = enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=False)[0]
         used += len(ok)
         if not ok.all():
             return False, used
@@ -155,8 +156,8 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
 
     Targets ever closer to the extreme seen: ``5 tol`` (with up to three quarters of the budget), then
     ``tol / 2`` with the rest and ``tol / 20`` with an eighth more, each tried only while 30 times what
-    the previous one took fits in what it would get; the tightest bound proved is kept, and ``complete`` says whether it is within
-    ``tol``. An attempt in which not one box is proved after a quarter of its budget is abandoned. If
+    the previous one took fits in what it would get; the tightest bound proved is kept, and ``complete``
+    says whether it is within ``tol``. An attempt in which not one box is proved after a quarter of its budget is abandoned. If
     not even the loose target is proved, its boxes are tested at weaker bounds (the weakest first: the
     bound is monotone in d, so a failure there ends it), else the structural bound holds.
     """
@@ -230,8 +231,8 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     ----------
     robot : Manipulator
     tol : float
-        The targets: d_min = (1 - tol) x the smallest eigenvalue seen, d_max = (1 + tol) x the largest
-        (rounded outwards to six digits); the search proves them box by box.
+        The tolerance: targets 5 tol, tol / 2 and tol / 20 inside the extremes seen (rounded outwards to
+        six digits) are proved box by box while the budget allows (see :func:`_one_bound`).
     max_boxes : int, optional
         Budget of boxes of both bounds together (default :func:`default_max_boxes`, a fixed amount of
         work); the lower bound may use half, the upper bound the rest.
@@ -350,7 +351,7 @@ def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, st
         if boxes is None:
             return False, why
         C, H = boxes
-        ok, _, lo, hi = _test(enc, C, H, _float_bound(d, upper), upper)
+        ok, _, lo, hi = _test(enc, C, H, _float_bound(d, upper), upper, scores=False)
         if stats is not None:
             stats["d_min_seen"] = min(stats.get("d_min_seen", math.inf), float(lo.min()))
             stats["d_max_seen"] = max(stats.get("d_max_seen", -math.inf), float(hi.max()))
@@ -432,8 +433,8 @@ def gravity_gradient_k(robot):
 
     dg/dq is the Hessian of the potential energy, a symmetric matrix, so ||dg/dq||_2 is its largest
     |eigenvalue|: the branch and bound of the inertia bounds proves -k I <= dg/dq <= k I (see
-    :func:`gravity_gradient_bounds`). The coefficient-sum bound sqrt(sum_ak sup |d g_a / dq_k|^2) is the
-    fallback when dg/dq is not symmetric in the ring (it always is for a potential).
+    :func:`gravity_gradient_bounds`). The coefficient-sum bound sqrt(sum_ak sup |d g_a / dq_k|^2) caps it
+    (and is all there is when dg/dq is not symmetric in the ring, which it always is for a potential).
     """
     where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
     coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
@@ -445,9 +446,9 @@ def gravity_gradient_k(robot):
 GRAVITY_BOXES = 6000
 
 
-def gravity_gradient_bounds(robot, *, tol=0.02, max_boxes=GRAVITY_BOXES):
+def gravity_gradient_bounds(robot):
     """Certified bounds of the spectrum of dg/dq (k_g = the larger magnitude), with the extremes seen;
-    None when dg/dq is not symmetric."""
+    None when dg/dq is not symmetric. Computed once per model (tolerance 0.02, :data:`GRAVITY_BOXES`)."""
     if robot in _GRAVITY:
         return _GRAVITY[robot]
     R = robot.ring
@@ -458,7 +459,7 @@ def gravity_gradient_bounds(robot, *, tol=0.02, max_boxes=GRAVITY_BOXES):
     except ModelError:
         out = None
     else:
-        b = spectrum_bounds(enc, tol=tol, max_boxes=min(max_boxes, default_max_boxes(enc)), samples=1000)
+        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(GRAVITY_BOXES, default_max_boxes(enc)), samples=1000)
         kg = max(abs(b["d_min"]), abs(b["d_max"]))
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
@@ -472,13 +473,17 @@ _CORIOLIS = weakref.WeakKeyDictionary()
 CORIOLIS_TERMS = 600
 
 
-def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
+#: box budget of the k_c search
+CORIOLIS_BOXES = 3000
+
+
+def coriolis_k(robot):
     """k_c >= ||C(q, qd)||_2 / ||qd|| on the configuration box (exact), and what was seen.
 
     With C(q, qd) = sum_i qd_i C_i(q): ||C x|| = ||[C_1 x ... C_n x] qd|| <= ||qd|| sqrt(x^T M x) with
     M = sum_i C_i^T C_i, so k_c <= sqrt(lambda_max(M(q))) maximised over the box by the branch and bound
     of the inertia bounds; the coefficient-sum bound caps it. Returns (k_c, sqrt of the largest
-    lambda_max(M) seen).
+    lambda_max(M) seen), computed once per model (tolerance 0.02, :data:`CORIOLIS_BOXES`).
     """
     if robot in _CORIOLIS:
         return _CORIOLIS[robot]
@@ -504,7 +509,7 @@ def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
         pass
     else:
         seen_lo, seen_hi = enc.seen(1000)
-        d_max, _, _, _ = _one_bound(enc, seen_hi, True, tol, min(max_boxes, default_max_boxes(enc)), None,
+        d_max, _, _, _ = _one_bound(enc, seen_hi, True, 0.02, min(CORIOLIS_BOXES, default_max_boxes(enc)), None,
                                     [seen_lo, seen_hi])
         out = (min(coeff, round_outward(sqrt_up(d_max), up=True)), math.sqrt(max(seen_hi, 0.0)))
     _CORIOLIS[robot] = out
@@ -512,34 +517,19 @@ def coriolis_k(robot, *, tol=0.02, max_boxes=3000):
 
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
-    """All certified robot bounds, with the extremes seen on random samples (floats, compiled polynomials)."""
-    from .polyeval import PolyArray
-
+    """All certified robot bounds, with the extremes seen on random samples (the model's numeric function)."""
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
     kc, _ = coriolis_k(robot)
     kg, _ = gravity_gradient_k(robot)
     gb = gravity_gradient_bounds(robot)
-    n, R = robot.n, robot.ring
-    names = R.ctx.names()
+    n = robot.n
     rng = np.random.default_rng(seed)
     Q = rng.uniform(-math.pi, math.pi, (samples, n))
     for i, b in enumerate(robot.chain.bodies):
         if b.kind == "prismatic" and b.limits:
             Q[:, i] = rng.uniform(float(b.limits[0]), float(b.limits[1]), samples)
     QD = rng.normal(size=(samples, n))
-    X = np.zeros((samples, len(names)))
-    for i in range(n):
-        if robot.kinds[i] == "revolute":
-            X[:, names.index(f"c{i + 1}")], X[:, names.index(f"s{i + 1}")] = np.cos(Q[:, i]), np.sin(Q[:, i])
-        else:
-            X[:, names.index(f"p{i + 1}")] = Q[:, i]
-        X[:, names.index(f"qd{i + 1}")] = QD[:, i]
-    C = PolyArray([p for row in numeric_polys_rows(robot, robot.C_poly) for p in row], len(names)).evaluate(X)[0]
-    kc_seen = max(np.linalg.norm(C[s].reshape(n, n), 2) / np.linalg.norm(QD[s]) for s in range(samples))
+    C = robot.numeric().batch(Q, QD)["C"]
+    kc_seen = max(np.linalg.norm(C[s], 2) / np.linalg.norm(QD[s]) for s in range(samples))
     kg_seen = gb["k_g_seen"] if gb is not None else 0.0
     return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}
-
-
-def numeric_polys_rows(robot, rows):
-    """Rows of polynomials with the robot's parameter values substituted."""
-    return [numeric_polys(robot, row) for row in rows]

@@ -170,20 +170,15 @@ def sqrt_up(x) -> flint.fmpq:
 
 # -- the batched box enclosure ---------------------------------------------------------------------
 
-def _sympify_limit(x):
+def _exact_bound(x, above=False) -> Fraction:
+    """A rational <= the exact real x (>= x when ``above``), within 1e-30: x a model number (rational,
+    or e.g. pi)."""
     import sympy as sp
 
-    return sp.sympify(x)  # safe: a joint limit of the model (an exact number), not user text
-
-
-def _exact_below(x) -> Fraction:
-    """A rational <= the exact real x (a model number: rational, or e.g. pi), within 1e-30."""
-    import sympy as sp
-
-    x = sp.sympify(x)  # safe: an exact model number, not user text
+    x = sp.sympify(x)  # safe: an exact model number (a joint limit), not user text
     if x.is_Rational:
         return Fraction(int(x.p), int(x.q))
-    v = sp.Rational(sp.N(x, 50)) - sp.Rational(1, 10**30)
+    v = sp.Rational(sp.N(x, 50)) + sp.Rational(1 if above else -1, 10**30)
     return Fraction(int(v.p), int(v.q))
 
 
@@ -201,23 +196,26 @@ def _arb_upper(a) -> float:
 
 
 class InertiaEnclosure:
-    """Certified spectrum tests of D(q) on batches of boxes of the configuration box.
+    """Certified spectrum tests of D(q) (or another symmetric polynomial matrix: ``matrix``) on batches of
+    boxes of the configuration box.
 
     On a box with (float) centre c and half-widths h, Taylor's theorem gives for every q in it
     D(q) = D(c) + sum_k G_k(c) (q_k - c_k) + R(q), |R_ij| <= 1/2 sum_kl H_ijkl h_k h_l, where
-    H_ijkl >= sup over the box of |d^2 D_ij / dq_k dq_l| (the absolute-coefficient polynomial of the
-    second derivative at the box's bounds of |cos|, |sin|, |x|, enclosed in ball arithmetic). With a
-    diagonal scaling S = diag(D(c))^-1/2 (a congruence, so it changes no sign of an eigenvalue):
+    H_ijkl >= sup over the box of |d^2 D_ij / dq_k dq_l|: the smallest of the absolute-coefficient
+    polynomial of the second derivative at the box's bounds of |cos|, |sin|, |x| (ball arithmetic), its
+    global Fourier bound, and its value at c plus the Fourier bound of the third derivatives
+    (:meth:`_fourier_bounds`). :meth:`test` proves D(q) - d I > 0 on a box (for the upper bound,
+    d I - D(q) > 0 the same way) by the first of:
 
-    * the cheap test: lambda_min(S (D(c) - d I) S) > ||S (sum_k |G_k| h_k + R) S||;
-    * the vertex test: lambda_min of the affine part is concave in q - c, so its minimum over the box is
-      at a vertex: lambda_min(S (D(c) + sum_k G_k (+-h_k) - d I) S) > ||S R S|| at all 2^d vertices.
+    * a Jacobi-scaled test (S = diag(D(c))^-1/2, a congruence):
+      lambda_min(S (D(c) - d I) S) > ||S (sum_k |G_k| h_k + R) S||;
+    * the interval Cholesky factorisation of D(c) - d I +- (sum_k |G_k| h_k + R);
+    * the vertex test: lambda_min of the affine part is concave in q - c, so D(q) - d I lies in the convex
+      hull of the vertex matrices plus [-R, R], each of which is proved by the preconditioned test.
 
-    Either proves D(q) - d I > 0 on the box (for the upper bound, d I - D(q) > 0 the same way). D(c),
-    G_k(c) are evaluated in floats with rigorous error bounds (:mod:`lyapkit.certify.polyeval`), the
-    cosines and sines of the centre in ball arithmetic (python-flint ``arb``), and each test matrix is
-    certified by a floating-point Cholesky factorisation with its backward error bound
-    (:func:`lyapkit.certify.psd.cholesky_certifies`). The vertex test is second order in h: tight for small boxes.
+    D(c), G_k(c) are evaluated in floats with rigorous error bounds (:mod:`lyapkit.certify.polyeval`), the
+    cosines and sines of the centre in ball arithmetic (python-flint ``arb``), and every test is certified
+    as :mod:`lyapkit.certify.psd` describes. The vertex test is second order in h: tight for small boxes.
     """
 
     def __init__(self, robot, matrix=None, name="D(q)"):
@@ -245,7 +243,8 @@ class InertiaEnclosure:
         # the prismatic variables enter scaled into [-1, 1] by a power of two (exact)
         self.scale = {}
         scales = [None] * self.nvars
-        rc, rh = self.root()
+        self._root = self._make_root()
+        rc, rh = self._root
         for a, i in enumerate(self.dims):
             if robot.kinds[i] == "prismatic":  # the whole root box (it contains the limits) maps into [-1, 1]
                 top = (abs(float(rc[a])) + float(rh[a])) * (1 + 1e-12) + 1e-300
@@ -326,11 +325,10 @@ class InertiaEnclosure:
         freqs = np.meshgrid(*[np.fft.fftfreq(nn, 1.0 / nn) for nn in N], indexing="ij")
         absk = [np.abs(f).reshape(-1) for f in freqs]
         coef = np.empty((m, total))
+        eta = 100 * (math.log2(total) if total > 1 else 1.0) * 5 * U
         for e in range(m):
             f = vals[:, e]
             F = np.fft.fftn(f.reshape(N)).reshape(-1) / total
-            lg = math.log2(total) if total > 1 else 1.0
-            eta = 100 * lg * 5 * U
             fft_err = eta / (1 - eta) * np.sqrt(np.sum(f * f)) / math.sqrt(total)
             eps = (fft_err + np.sqrt(np.sum(errs[:, e] ** 2)) / math.sqrt(total)) * 2 * BLANKET
             coef[e] = (np.abs(F) + eps) * BLANKET
@@ -346,6 +344,10 @@ class InertiaEnclosure:
 
     # -- boxes -----------------------------------------------------------------------------------
     def root(self):
+        """Centre and half-widths (copies: the search changes them) of the root box, see :meth:`_make_root`."""
+        return self._root[0].copy(), self._root[1].copy()
+
+    def _make_root(self):
         """Centre and half-widths (float arrays over the dims) of a box covering the configuration box.
 
         Every centre and half-width of the search is then a dyadic rational exactly representable in
@@ -360,8 +362,8 @@ class InertiaEnclosure:
                 c.append(0.0)
                 h.append(3217 / 1024)
             else:
-                lo = _exact_below(self.robot.chain.bodies[k].limits[0])
-                hi = -_exact_below(-_sympify_limit(self.robot.chain.bodies[k].limits[1]))
+                lo = _exact_bound(self.robot.chain.bodies[k].limits[0])
+                hi = _exact_bound(self.robot.chain.bodies[k].limits[1], above=True)
                 half = (hi - lo) / 2
                 mid = (hi + lo) / 2
                 # the quantum: 2^-8 of the half-width, but coarse enough that centres keep 20 spare bits
@@ -374,7 +376,8 @@ class InertiaEnclosure:
                     hh = u
                 c.append(float(cc))
                 h.append(float(hh))
-                assert Fraction(c[-1]) == cc and Fraction(h[-1]) == hh, "a prismatic root box that is not dyadic"
+                if Fraction(c[-1]) != cc or Fraction(h[-1]) != hh:
+                    raise ArithmeticError(f"{self.robot.name}: joint {k + 1}'s root box is not exact in floats")
         return np.array(c, float), np.array(h, float)
 
     def _trig(self, c):
@@ -432,10 +435,9 @@ class InertiaEnclosure:
         B = C.shape[0]
         X, r, Ub = self._inputs(C, H)
         vals, errs = self.first.evaluate(X, r)
-        if self.fourier is not None:
-            hv, he = self.second.evaluate(X, r)
         hs = self.second.abs_bound(Ub)
         if self.fourier is not None:  # the Hessian at the centre plus the Fourier bound of the third derivatives
+            hv, he = self.second.evaluate(X, r)
             centred = (np.abs(hv) + he + np.einsum("bk,pke->bpe", H, self.fourier[1]).reshape(B, -1)) * BLANKET
             hs = np.minimum(np.minimum(hs, centred), self.fourier[0].reshape(1, -1))
 
@@ -460,13 +462,14 @@ class InertiaEnclosure:
         Rem *= (1 + gamma(3 * len(self.hpairs) + 4)) * BLANKET
         return A0, E0, G, EG, Rem, Hk
 
-    def test(self, C, H, d, upper=False, vertices=True):
-        """Which boxes certify D(q) > d I (``upper``: D(q) < d I) everywhere in them (bool array), and per
-        box the split score of each dim (how much its width costs the bound) and the centre's spectrum."""
+    def test(self, C, H, d, upper=False, vertices=True, scores=True):
+        """Which boxes certify D(q) > d I (``upper``: D(q) < d I) everywhere in them (bool array), per box
+        the split score of each dim (how much its width costs the bound; None without ``scores``) and the
+        extremes of the centre's spectrum."""
         n, dd = self.n, len(self.dims)
         B = C.shape[0]
         A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
-        ev, vec = np.linalg.eigh(A0)
+        ev = np.linalg.eigvalsh(A0)
         diag = np.diagonal(A0, axis1=1, axis2=2)
         S = 1.0 / np.sqrt(np.maximum(np.abs(diag), 1e-300 + 1e-9 * np.abs(diag).max(axis=1, keepdims=True)))
         SS = S[:, :, None] * S[:, None, :]
@@ -502,15 +505,16 @@ class InertiaEnclosure:
                 # a convex combination of positive definite matrices is positive definite
                 good = precond_certifies(Av.reshape(-1, n, n), rad.reshape(-1, n, n))
                 ok[t] = good.reshape(len(t), len(signs)).all(axis=1)
+        if not scores:
+            return ok, None, ev[:, 0], ev[:, -1]
         # split where the width costs the test most: dim k's share h_k (|G_k| + H_k) of the radius, in the
         # coordinates of the preconditioned test (X = L^-T of the centre's shifted matrix; any X will do
-        # for a heuristic), measured by its largest row sum
-        Mc = sgn * (A0 - dI)
-        Mc = Mc + np.eye(n)[None] * np.maximum(0.0, 1e-9 - (ev[:, :1] * sgn - sgn * d))[:, :, None]
+        # for a heuristic, the Jacobi scaling where that matrix is not positive definite), by its largest
+        # row sum
         try:
-            X = np.transpose(np.linalg.inv(np.linalg.cholesky(Mc)), (0, 2, 1))
-        except np.linalg.LinAlgError:
-            X = SS * 0 + np.eye(n)[None] * S[:, :, None]
+            X = np.transpose(np.linalg.inv(np.linalg.cholesky(sgn * (A0 - dI))), (0, 2, 1))
+        except np.linalg.LinAlgError:  # a centre beyond the target (the search then retargets)
+            X = np.eye(n)[None] * S[:, :, None]
         aX = np.abs(X)
         share = (np.abs(G) + Hk) * H[:, :, None, None]
         score = np.einsum("bki,bdkl,blj->bdij", aX, share, aX).sum(axis=3).max(axis=2)

@@ -19,27 +19,15 @@ import numpy as np
 
 from .polyeval import BLANKET, U, gamma
 
-__all__ = ["cholesky_certifies", "interval_cholesky_certifies", "precond_certifies", "down", "up"]
+__all__ = ["factor", "cholesky_certifies", "interval_cholesky_certifies", "precond_certifies", "down", "up"]
 
 
-def cholesky_certifies(M, shift):
-    """Which of the float symmetric matrices M (N x n x n, taken as exact) have lambda_min > shift (N,).
+def factor(A):
+    """Float Cholesky factors L of the symmetric matrices A (N x n x n), and which ran to completion (N,).
 
-    A floating-point Cholesky factorisation of A = fl(M - t I), t = fl(shift + c), and Higham's backward
-    error bound (Accuracy and Stability of Numerical Algorithms, 2nd ed., Theorem 10.3: L L^T = A + Delta,
-    |Delta| <= gamma_{n+1} |L| |L^T|, so ||Delta||_2 <= gamma_{n+1} sum_i ||L_i||^2) give
-    M - shift I = L L^T - Delta - E + (t - shift) I with E the rounding of the diagonal subtraction,
-    positive definite when t - shift > ||Delta||_2 + max |E_ii|, which is checked after the factorisation.
-    The factorisation is written out (no LAPACK), so its summation order, and so its result, is the same
-    on every IEEE machine.
-    """
-    N, n, _ = M.shape
-    scale = np.abs(np.diagonal(M, axis1=1, axis2=2)).sum(axis=1) + n * np.abs(shift)
-    c = 1e-12 * scale + 1e-300
-    t = shift + c
-    A = M.copy()
-    idx = np.arange(n)
-    A[:, idx, idx] -= t[:, None]
+    The textbook algorithm, written out (no LAPACK): the same summation order, and so the same result, on
+    every IEEE machine. Where it fails L is unusable (its later columns are garbage)."""
+    N, n, _ = A.shape
     L = np.zeros_like(A)
     ok = np.isfinite(A).all(axis=(1, 2))
     for j in range(n):
@@ -54,6 +42,26 @@ def cholesky_certifies(M, shift):
             for k in range(j):
                 v = v - L[:, i, k] * L[:, j, k]
             L[:, i, j] = v / d
+    return L, ok
+
+
+def cholesky_certifies(M, shift):
+    """Which of the float symmetric matrices M (N x n x n, taken as exact) have lambda_min > shift (N,).
+
+    A floating-point Cholesky factorisation (:func:`factor`) of A = fl(M - t I), t = fl(shift + c), and
+    Higham's backward error bound (Accuracy and Stability of Numerical Algorithms, 2nd ed., Theorem 10.3:
+    L L^T = A + Delta, |Delta| <= gamma_{n+1} |L| |L^T|, so ||Delta||_2 <= gamma_{n+1} sum_i ||L_i||^2) give
+    M - shift I = L L^T - Delta - E + (t - shift) I with E the rounding of the diagonal subtraction,
+    positive definite when t - shift > ||Delta||_2 + max |E_ii|, which is checked after the factorisation.
+    """
+    N, n, _ = M.shape
+    scale = np.abs(np.diagonal(M, axis1=1, axis2=2)).sum(axis=1) + n * np.abs(shift)
+    c = 1e-12 * scale + 1e-300
+    t = shift + c
+    A = M.copy()
+    idx = np.arange(n)
+    A[:, idx, idx] -= t[:, None]
+    L, ok = factor(A)
     need = (gamma(n + 1) * (L * L).sum(axis=(1, 2)) + U * np.abs(A[:, idx, idx]).max(axis=1)) * BLANKET
     have = (t - shift) * (1 - 4 * U)
     return ok & (have > need)
@@ -111,7 +119,8 @@ def precond_certifies(Mm, R):
     """Which interval matrices [Mm - R, Mm + R] (N x n x n, symmetric) contain only positive definite
     symmetric matrices: a preconditioned test, tight when Mm is nearly singular.
 
-    With X = L^-T for a float Cholesky factor L of Mm (no rigour needed: X is any nonsingular matrix),
+    With X = L^-T for a float Cholesky factor L of Mm (:func:`factor`; no rigour needed: X is any
+    nonsingular matrix),
     every M in the interval matrix is congruent to X^T M X = X^T Mm X + X^T (M - Mm) X, and
     |X^T (M - Mm) X| <= |X|^T R |X|; X^T Mm X (about I) is computed in floats, whose error is at most
     3 gamma_n |X|^T |Mm| |X| (two products, Higham's bound for each). So M > 0 for all of them if
@@ -119,16 +128,7 @@ def precond_certifies(Mm, R):
     :func:`cholesky_certifies` decides rigorously.
     """
     N, n, _ = Mm.shape
-    L = np.zeros_like(Mm)
-    ok = np.isfinite(Mm).all(axis=(1, 2))
-    for j in range(n):
-        s = Mm[:, j, j] - (L[:, j, :j] ** 2).sum(axis=1)
-        ok &= s > 1e-300
-        dj = np.sqrt(np.where(ok, s, 1.0))
-        L[:, j, j] = dj
-        if j + 1 < n:
-            L[:, j + 1:, j] = (Mm[:, j + 1:, j] - np.einsum("bik,bk->bi", L[:, j + 1:, :j], L[:, j, :j])) / dj[:, None]
-    idx = np.arange(n)
+    L, ok = factor(Mm)
     L[~ok] = np.eye(n)
     X = np.transpose(np.linalg.inv(L), (0, 2, 1))
     Xt = np.transpose(X, (0, 2, 1))

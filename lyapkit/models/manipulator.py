@@ -273,17 +273,16 @@ class NumericDynamics:
         import casadi as ca
 
         from ..simulate.compile import compiled
-        from ..simulate.translate import PolySX
+        from ..simulate.system import model_values
 
         n = self.n = robot.n
         q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
-        P = PolySX(robot.ring, robot.params, q, qd)
-        D = ca.vertcat(*[ca.horzcat(*[P(p) for p in row]) for row in robot.D_poly])
-        C = ca.vertcat(*[ca.horzcat(*[P(p) for p in row]) for row in robot.C_poly])
-        g = ca.vertcat(*[P(p) for p in robot.g_poly])
-        B = ca.vertcat(*[P(p) for p in robot.B_poly])
+        v = model_values(robot, q, qd)  # the simulator's SX values of D, C, B, g
+        D, C = (ca.vertcat(*[ca.horzcat(*row) for row in v[k]]) for k in ("D", "C"))
+        g = ca.vertcat(*[row[0] for row in v["g"]])
+        b = ca.vertcat(*[v["B"][i][i] for i in range(n)])
         fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
-                         [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), B)])
+                         [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), b)])
         if fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes (Panda with fingers)
             self.fn, self.compiled = fn, False
             self.note = (f"interpreted CasADi function ({fn.n_instructions()} instructions, more than the "
@@ -293,10 +292,11 @@ class NumericDynamics:
         self._maps = {}
 
     def _split(self, out):
-        n = self.n
-        D = out[:n * n].reshape(n, n)
-        C = out[n * n:2 * n * n].reshape(n, n)
-        g, cqd, b = out[2 * n * n:2 * n * n + n], out[2 * n * n + n:2 * n * n + 2 * n], out[2 * n * n + 2 * n:]
+        """D, C, g, C qd, diag B from the function's outputs (the last axis of ``out``)."""
+        n, lead = self.n, out.shape[:-1]
+        D = out[..., :n * n].reshape(*lead, n, n)
+        C = out[..., n * n:2 * n * n].reshape(*lead, n, n)
+        g, cqd, b = (out[..., 2 * n * n + k * n:2 * n * n + (k + 1) * n] for k in range(3))
         return D, C, g, cqd, b
 
     def __call__(self, q, qd=None, qdd=None):
@@ -316,7 +316,5 @@ class NumericDynamics:
         QD = np.zeros_like(Q) if QD is None else np.asarray(QD, dtype=float)
         if m not in self._maps:
             self._maps[m] = self.fn.map(m)
-        out = np.asarray(self._maps[m](np.concatenate([Q, QD], axis=1).T)).T  # m x outputs
-        D = out[:, :n * n].reshape(m, n, n)
-        C = out[:, n * n:2 * n * n].reshape(m, n, n)
-        return {"D": D, "C": C, "g": out[:, 2 * n * n:2 * n * n + n], "Cqd": out[:, 2 * n * n + n:2 * n * n + 2 * n]}
+        D, C, g, cqd, _ = self._split(np.asarray(self._maps[m](np.concatenate([Q, QD], axis=1).T)).T)
+        return {"D": D, "C": C, "g": g, "Cqd": cqd}

@@ -41,7 +41,7 @@ from .reference import TaskLine, line_sx
 #: the default force reference of a force controller against a wall (N, into the wall along -n)
 DEFAULT_FORCE = 10.0
 
-__all__ = ["Reference", "ClosedLoopSystem"]
+__all__ = ["Reference", "ClosedLoopSystem", "model_values"]
 
 
 @dataclass(frozen=True)
@@ -146,7 +146,7 @@ def _ldl_solve(D, b):
     return x
 
 
-def _model_values(robot, q, qd):
+def model_values(robot, q, qd):
     """D, C, B, g, P of a model as SX lists (parameters folded to the model's values)."""
     import casadi as ca
 
@@ -301,8 +301,8 @@ class ClosedLoopSystem:
         gains = {g: mat(blocks[g], self.sizes[g]) for g in ctrl.gains}
         for name, (rows, cols) in self.extras.items():
             gains[name] = [[blocks[name][i * cols + j] for j in range(cols)] for i in range(rows)]
-        mine = _model_values(model, q, qd)
-        truth = mine if plant is model else _model_values(plant, q, qd)
+        mine = model_values(model, q, qd)
+        truth = mine if plant is model else model_values(plant, q, qd)
         h = [sum((truth["C"][i][j] * qd[j] + truth["B"][i][j] * qd[j] for j in range(n)), truth["g"][i][0])
              for i in range(n)]
         law_values, V_values = {**mine, **signals, **gains}, {**truth, **signals, **gains}
