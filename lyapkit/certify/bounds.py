@@ -37,7 +37,7 @@ from ..errors import ModelError
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, configuration_box, enclosure, numeric_polys,
                         prismatic_extent, round_outward, sqrt_up, uses_prismatic)
 
-__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "reverify_bounds", "coriolis_bound",
+__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "reverify_bounds", "coriolis_bound",
            "gravity_gradient_bound", "robot_bounds", "configuration_box", "box_text", "default_max_boxes",
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
@@ -273,7 +273,7 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
     return {"d_min": d_min, "d_max": d_max, "d_min_seen": float(seen_lo), "d_max_seen": float(seen_hi),
             "boxes": used_lo + used_hi, "leaves": partition.count("."), "max_boxes": budget,
             "dims": [d + 1 for d in enc.dims], "complete": bool(done_lo and done_hi), "tol": tol,
-            "method": METHOD, "domain": box_text(robot), "partition": partition}
+            "method": METHOD, "domain": enc.domain(), "partition": partition}
 
 
 def _encode(splits, root):
@@ -332,7 +332,11 @@ def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, st
     (bool, str)
         Whether every leaf proves its bound, and a detail.
     """
-    enc = enclosure(robot)
+    return check_spectrum_partition(enclosure(robot), d_min, d_max, partition, progress=progress, stats=stats)
+
+
+def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, stats=None):
+    """:func:`check_inertia_partition` for the symmetric matrix (and box) of any :class:`InertiaEnclosure`."""
     d_min, d_max = flint.fmpq(d_min), flint.fmpq(d_max)
     if not all(abs(d) <= 10 ** 300 for d in (d_min, d_max)):
         return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"

@@ -182,6 +182,19 @@ def _exact_bound(x, above=False) -> Fraction:
     return Fraction(int(v.p), int(v.q))
 
 
+def dyadic_interval(lo: Fraction, hi: Fraction):
+    """(centre, half-width) of an interval containing [lo, hi] (exact rationals), both multiples of a power
+    of two u: 2^-8 of the half-width, but coarse enough that centres keep 20 spare bits of a float."""
+    half = (hi - lo) / 2
+    mid = (hi + lo) / 2
+    top = math.ceil(math.log2(float(abs(mid) + half) + 1e-300))
+    e = math.floor(math.log2(float(half))) - 8 if half > 0 else top - 30
+    u = Fraction(2) ** max(e, top - 30)
+    cc = round(mid / u) * u
+    hh = math.ceil((half + abs(cc - mid)) / u) * u
+    return cc, (hh if hh != 0 else u)
+
+
 def _up(x: float, k: int = 2) -> float:
     """x moved k floats towards +inf (an upper bound of a value x approximates to within k/2 ulp)."""
     for _ in range(k):
@@ -218,8 +231,13 @@ class InertiaEnclosure:
     as :mod:`lyapkit.certify.psd` describes. The vertex test is second order in h: tight for small boxes.
     """
 
-    def __init__(self, robot, matrix=None, name="D(q)"):
+    def __init__(self, robot, matrix=None, name="D(q)", box=None):
         self.robot = robot
+        # joint index -> exact (lo, hi): a sub-box of the configuration box the bounds are proved on
+        self.box = {int(k): (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in (box or {}).items()}
+        for k, (lo, hi) in self.box.items():
+            if not (0 <= k < robot.n) or not lo < hi:
+                raise ModelError(f"{robot.name}: the box of joint {k + 1} must have lower < upper")
         self.name = name
         self._trig_cache, self._bound_cache = {}, {}
         n = self.n = robot.n
@@ -234,6 +252,7 @@ class InertiaEnclosure:
             raise ModelError(f"{robot.name}: {name} depends on {len(self.dims)} joints; certified bounds are "
                              "limited to 12")
         self.ranges = configuration_box(robot, self.dims)
+        self.ranges.update({k: (float(lo), float(hi)) for k, (lo, hi) in self.box.items() if k in self.ranges})
         names = R.ctx.names()
         self.nvars = len(names)
         for p in flat:
@@ -280,6 +299,13 @@ class InertiaEnclosure:
             self.hi_struct = min(abs_bound(robot, trace, xmax), rows)
         else:
             self.lo_struct, self.hi_struct = -rows, rows
+
+    def domain(self) -> str:
+        """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
+        if not self.box:
+            return box_text(self.robot)
+        parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
+        return "the box " + ", ".join(parts) + " (other joints over their whole range)"
 
     def _fourier_bounds(self, flat, max_work=60_000_000):
         """Global bounds of the second and third derivatives of the entries from their Fourier series.
@@ -352,32 +378,23 @@ class InertiaEnclosure:
 
         Every centre and half-width of the search is then a dyadic rational exactly representable in
         floats (children split at c +- h/2 exactly, so the leaves cover their parent exactly): a revolute
-        joint's box is [-h, h] with h = 3217/1024 > pi (a full period, 12 bits); a prismatic joint's
-        box is centred at a multiple of a power of two u with a half-width that is a multiple of u,
-        chosen in exact rationals to contain the exact limits.
+        joint's box is [-h, h] with h = 3217/1024 > pi (a full period, 12 bits); a prismatic joint's box
+        (and a revolute joint's given a range in ``box``) is centred at a multiple of a power of two u with
+        a half-width that is a multiple of u, chosen in exact rationals to contain the exact limits.
         """
         c, h = [], []
         for k in self.dims:
-            if self.robot.kinds[k] == "revolute":
-                c.append(0.0)
-                h.append(3217 / 1024)
+            if k in self.box:
+                cc, hh = dyadic_interval(*self.box[k])
+            elif self.robot.kinds[k] == "revolute":
+                cc, hh = Fraction(0), Fraction(3217, 1024)
             else:
-                lo = _exact_bound(self.robot.chain.bodies[k].limits[0])
-                hi = _exact_bound(self.robot.chain.bodies[k].limits[1], above=True)
-                half = (hi - lo) / 2
-                mid = (hi + lo) / 2
-                # the quantum: 2^-8 of the half-width, but coarse enough that centres keep 20 spare bits
-                top = math.ceil(math.log2(float(abs(mid) + half) + 1e-300))
-                e = math.floor(math.log2(float(half))) - 8 if half > 0 else top - 30
-                u = Fraction(2) ** max(e, top - 30)
-                cc = round(mid / u) * u
-                hh = math.ceil((half + abs(cc - mid)) / u) * u
-                if hh == 0:
-                    hh = u
-                c.append(float(cc))
-                h.append(float(hh))
-                if Fraction(c[-1]) != cc or Fraction(h[-1]) != hh:
-                    raise ArithmeticError(f"{self.robot.name}: joint {k + 1}'s root box is not exact in floats")
+                lims = self.robot.chain.bodies[k].limits
+                cc, hh = dyadic_interval(_exact_bound(lims[0]), _exact_bound(lims[1], above=True))
+            c.append(float(cc))
+            h.append(float(hh))
+            if Fraction(c[-1]) != cc or Fraction(h[-1]) != hh:
+                raise ArithmeticError(f"{self.robot.name}: joint {k + 1}'s root box is not exact in floats")
         return np.array(c, float), np.array(h, float)
 
     def _trig(self, c):
