@@ -92,7 +92,9 @@ def test_numpy_eigenvalues_agree(robot, found):
     top = max(w, key=lambda z: z.real)
     lo, hi = (float(x) for x in found.eigenvalue["re"])
     assert lo - 1e-9 <= top.real <= hi + 1e-9 and abs(top.imag) < 1e-9
-    assert sum(1 for z in w if z.real > 1e-6) == 1
+    # the double eigenvalue 0 is a Jordan block: rounding A to floats splits it by about sqrt(eps ||A||)
+    # (+-1.9e-6 with numpy 2.4), so "unstable" is counted above that noise
+    assert sum(1 for z in w if z.real > 1e-4) == 1
 
 
 def test_inverse_dynamics_law_has_no_rhp_root_at_the_same_configuration(robot, found):

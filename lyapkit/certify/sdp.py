@@ -164,6 +164,8 @@ def _search(kind, mats, solver, name, fallback) -> Claim:
             if found:
                 break
             rejected.append(str(t))
+        if found is not None:
+            found = _largest_on_grid(kind, mats, found, method)
     if fallback:
         t = round_down(_trace_bound(Q, P))
         if found is None or t > Fraction(found[0]):
@@ -176,6 +178,49 @@ def _search(kind, mats, solver, name, fallback) -> Claim:
     value, detail, ev, how = found
     stats["verified"] = value
     return Claim(name, kind, HOLDS, how, value, {**data, vname: value, **ev}, stats, detail)
+
+
+def _grid(t: Fraction) -> Fraction:
+    """The spacing of DIGITS significant digits at t > 0."""
+    magnitude = math.floor(math.log10(t.numerator) - math.log10(t.denominator))
+    return Fraction(10) ** (magnitude - DIGITS + 1)
+
+
+def _largest_on_grid(kind, mats, found, method, max_steps=64):
+    """The largest value of DIGITS significant digits that verifies, from a verified one (exact bisection).
+
+    The solver's guess differs between machines in its last digits (BLAS, threads); rounding it down gives
+    a value that does too. The largest verified value on the grid of DIGITS significant digits depends on
+    the matrices alone (the claim is monotone: Q - t P >= 0 with P >= 0), so the certificate is the same on
+    every machine. An upper end is found by doubling a relative step from 1e-9; the bracket is then halved
+    on the grid.
+    """
+    lo = Fraction(found[0])
+    step, hi = Fraction(1, 10**9), None
+    for _ in range(40):
+        cand = lo + max(_grid(lo), round_down(lo * step))
+        got = _verified(kind, mats, cand, method)
+        if got is None:
+            hi = cand
+            break
+        lo, found, step = cand, got, step * 2
+    if hi is None:
+        return found
+    for _ in range(max_steps):
+        g = _grid(lo)
+        if hi - lo <= g:
+            break
+        mid = round_down(lo + (hi - lo) / 2)
+        if mid <= lo:
+            mid = lo + g
+        if mid >= hi:
+            break
+        got = _verified(kind, mats, mid, method)
+        if got is None:
+            hi = mid
+        else:
+            lo, found = mid, got
+    return found
 
 
 def _verified(kind, mats, t, method):
