@@ -73,10 +73,13 @@ def rational_configuration(robot, rng):
     :meth:`TrigRing.evaluate` takes and ``angles`` the float joint values.
     """
     pts, angles = [], []
+    # a parallel platform's pose coordinates are a chart of its workspace box (the z-y-x angles are
+    # singular at theta = +-pi/2): its angles are sampled inside the box, a serial arm's on the circle
+    platform = robot.chain.platform is not None
     for b in robot.chain.bodies:
         if b.kind == "revolute":
-            theta = rng.uniform(-math.pi, math.pi)
-            t = Fraction(math.tan(theta / 2)).limit_denominator(64)
+            theta = rng.uniform(*((float(v) for v in b.limits) if platform else (-math.pi, math.pi)))
+            t = Fraction(math.tan(theta / 2)).limit_denominator(4096 if platform else 64)
             c, s = (1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)
             pts.append((c, s))
             angles.append(2 * math.atan(float(t)))
@@ -151,6 +154,8 @@ def check_positive_definite(robot, samples=64, seed=0, D=None) -> CheckResult:
         ev = np.linalg.eigvalsh(np.array([[float(to_fraction(x)) for x in row] for row in M]))
         lo, hi = min(lo, ev[0]), max(hi, ev[-1])
     where = " at the default parameter values" if robot.param_symbols else ""
+    if robot.chain.platform is not None:
+        where += " of the workspace box (the pose angles are singular at theta = +-pi/2)"
     return CheckResult("D positive definite (sampled q)", HOLDS,
                        f"exact LDL^T has positive pivots at {samples} rational configurations{where}; "
                        f"eigenvalues seen in [{lo:.4g}, {hi:.4g}] (samples: for all q see "

@@ -32,7 +32,7 @@ import lyapkit
 ROBOTS_DIR = Path(lyapkit.__file__).parent / "models" / "robots"
 CLI = [sys.executable, "-m", "lyapkit.cli"]
 WORKERS = min(8, (os.cpu_count() or 2) + 1)
-BUILTINS = {"one-dof": 1, "planar2": 2, "planar3": 3, "rp": 2, "puma560": 6}
+BUILTINS = {"one-dof": 1, "planar2": 2, "planar3": 3, "rp": 2, "puma560": 6, "stewart": 6}
 MODES = ("subprocess", "inprocess")
 
 # ---------------------------------------------------------------------------

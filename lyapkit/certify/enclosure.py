@@ -98,6 +98,10 @@ def box_text(robot) -> str:
     """How the claims word their domain: 'all q', or the prismatic limits they hold in."""
     parts = [f"q{i + 1} in [{b.limits[0]}, {b.limits[1]}]" for i, b in enumerate(robot.chain.bodies)
              if b.kind == "prismatic" and b.limits is not None]
+    if robot.chain.platform is not None:
+        parts += [f"q{i + 1} in [{b.limits[0]}, {b.limits[1]}]" for i, b in enumerate(robot.chain.bodies)
+                  if b.kind == "revolute"]
+        return "the workspace box of poses (" + ", ".join(parts) + ")"
     return "all q" if not parts else "q in the joint-limit box (" + ", ".join(parts) + "; revolute joints free)"
 
 
@@ -302,7 +306,8 @@ class InertiaEnclosure:
 
     def domain(self) -> str:
         """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
-        if not self.box:
+        ws = workspace_box(self.robot) or {}
+        if self.box == {k: (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
             return box_text(self.robot)
         parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
         return "the box " + ", ".join(parts) + " (other joints over their whole range)"
@@ -600,5 +605,14 @@ def enclosure(robot) -> "InertiaEnclosure":
     """The :class:`InertiaEnclosure` of a model, built once per model object."""
     enc = _ENCLOSURES.get(robot)
     if enc is None:
-        enc = _ENCLOSURES[robot] = InertiaEnclosure(robot)
+        enc = _ENCLOSURES[robot] = InertiaEnclosure(robot, box=workspace_box(robot))
     return enc
+
+
+def workspace_box(robot):
+    """The box the bounds of a model are proved on beyond its prismatic limits: None for a serial arm (all
+    angles), the revolute joints' limits for a parallel platform (its pose angles are a chart of the
+    workspace box only: M(x) is singular at theta = +-pi/2)."""
+    if robot.chain.platform is None:
+        return None
+    return {k: b.limits for k, b in enumerate(robot.chain.bodies) if b.kind == "revolute"}

@@ -35,7 +35,8 @@ def canonical_model(robot) -> str:
         "ring " + repr(robot.ring.ctx.names()), "joints " + repr(joints), "params " + repr(params),
         "symbolic " + repr(bool(robot.symbolic)), "D " + rows(robot.D_poly), "C " + rows(robot.C_poly),
         "g " + repr([str(p) for p in robot.g_poly]), "J " + repr([str(p) for p in robot.J_poly]),
-        "B " + repr([str(p) for p in robot.B_poly])])
+        "B " + repr([str(p) for p in robot.B_poly])]
+        + ([] if robot.chain.platform is None else ["platform " + repr(robot.chain.platform.to_dict())]))
 
 
 def model_hash(robot) -> str:

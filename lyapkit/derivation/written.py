@@ -922,12 +922,10 @@ def check_written(wd, *, repair=True, max_edits=None) -> CheckedDerivation:
 
     t0 = time.perf_counter()
     out, first = [], None
-    chain_start = None
     budget = MAX_REPAIR_EDITS if max_edits is None else max_edits  # edits tried over the whole file
     for k, st in enumerate(wd.steps):
         if st.kind == "given":
             out.append(CheckedStep(st, None, "start" if k == 0 else "a new left side: given"))
-            chain_start = st
             continue
         prev = wd.steps[k - 1]
         verdict, detail, how, be, bad = step_holds(wd, st, prev, wd.assumptions)

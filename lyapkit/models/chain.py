@@ -105,6 +105,9 @@ class Chain:
     notes : tuple of str
         Remarks made while building it (merged fixed links, approximated
         angles), shown in reports.
+    platform : PlatformGeometry or None
+        For a parallel platform (:mod:`lyapkit.models.platform`): the legs'
+        geometry; the chain is then its task-space equivalent.
     """
 
     name: str
@@ -113,6 +116,7 @@ class Chain:
     params: dict
     source: str = ""
     notes: tuple = ()
+    platform: object = None
 
     @property
     def n(self) -> int:

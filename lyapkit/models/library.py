@@ -16,7 +16,7 @@ __all__ = ["BUILTIN_ROBOTS", "builtin_chain", "builtin_path", "planar2_chain", "
 
 _DIR = Path(__file__).with_name("robots")
 
-BUILTIN_ROBOTS = ("one-dof", "planar2", "planar3", "rp", "puma560")
+BUILTIN_ROBOTS = ("one-dof", "planar2", "planar3", "rp", "puma560", "stewart")
 
 
 def builtin_path(name: str) -> Path:
@@ -49,7 +49,10 @@ def robots_table() -> list[dict]:
     rows = []
     for name in BUILTIN_ROBOTS:
         data = tomllib.loads(builtin_path(name).read_text(encoding="utf-8"))
-        kinds = "".join("P" if j.get("type") == "prismatic" else "R" for j in data["joint"])
-        rows.append({"name": name, "n": len(data["joint"]), "joints": kinds,
+        if data.get("type") == "stewart":  # a parallel platform: its task-space chain is PPP-RRR
+            n, kinds = 6, "PPPRRR"
+        else:
+            n, kinds = len(data["joint"]), "".join("P" if j.get("type") == "prismatic" else "R" for j in data["joint"])
+        rows.append({"name": name, "n": n, "joints": kinds,
                      "description": data.get("description", "")})
     return rows

@@ -41,7 +41,7 @@ from ..parse import TomlFloat, parse_expr, parse_toml
 from .chain import PRISMATIC, REVOLUTE, validate_chain, validate_link
 from .dh import MODIFIED, STANDARD, DHRow, chain_from_dh
 
-__all__ = ["load_robot_file", "parse_robot_toml"]
+__all__ = ["load_robot_file", "parse_robot_toml", "inertia_tensor"]
 
 _RESERVED = __import__("re").compile(r"(q|qd|qdd|qdot|qddot|q_d|qdot_d|qddot_d|qdddot_d|s|c|p)\d+|_.*|pi_.*")
 
@@ -65,6 +65,15 @@ def load_robot_file(path) -> "Chain":  # noqa: F821
 def parse_robot_toml(text, source="<string>"):
     """Parse the text of a robot file into a :class:`Chain`."""
     data = parse_toml(text, source=source)  # floats stay text: read exactly, and range-checked, by _value
+    kind = data.get("type", "serial")
+    if kind == "stewart":
+        from .platform import parse_platform
+
+        return parse_platform(data, source)
+    if kind != "serial":
+        raise InputError(f"{source}: field 'type': expected 'serial' (a DH table, the default) or 'stewart' "
+                         f"(a parallel platform), got {kind!r}")
+    data = {k: v for k, v in data.items() if k != "type"}
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
@@ -123,7 +132,7 @@ def parse_robot_toml(text, source="<string>"):
         if not isinstance(com, list) or len(com) != 3:
             raise InputError(f"{source}: {where}: field 'com': expected 3 values")
         com = sp.Matrix([value(v, f"{where}: field 'com'") for v in com])
-        inertia = _inertia(j.get("inertia", [0, 0, 0]), lambda v: value(v, f"{where}: field 'inertia'"),
+        inertia = inertia_tensor(j.get("inertia", [0, 0, 0]), lambda v: value(v, f"{where}: field 'inertia'"),
                            f"{source}: {where}: field 'inertia'")
         limits = j.get("limits")
         if limits is not None:
@@ -161,7 +170,8 @@ def _value(x, names, where):
     raise InputError(f"{where}: expected a number or an expression string")
 
 
-def _inertia(raw, conv, where):
+def inertia_tensor(raw, conv, where):
+    """An inertia tensor from [Ixx, Iyy, Izz], [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] or a 3x3 list (``conv`` reads a value)."""
     if isinstance(raw, list) and len(raw) == 3 and all(isinstance(r, list) for r in raw):
         M = sp.Matrix([[conv(v) for v in r] for r in raw]) if all(len(r) == 3 for r in raw) else None
         if M is None:

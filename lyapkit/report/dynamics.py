@@ -171,6 +171,10 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto") 
         *([List(tuple(robot.chain.notes))] if robot.chain.notes else []),
     ))
     sections = [model]
+    if robot.chain.platform is not None:
+        from .platform import platform_section
+
+        sections.append(platform_section(robot))
     if values is None:
         body = list(note)
         if _fits(robot):
@@ -229,6 +233,10 @@ def dynamics_dict(robot, checks=(), values=None, state=None) -> dict:
     else:
         out.update({"D": values["D"].tolist(), "C": values["C"].tolist(), "g": values["g"].tolist(),
                     "Cqd": values["Cqd"].tolist(), "at": state})
+    if robot.chain.platform is not None:
+        from .platform import platform_dict
+
+        out["platform"] = platform_dict(robot)
     out["checks"] = [c.to_dict() for c in checks]
     out["verdict"] = worst(c.verdict for c in checks) if checks else None
     return out

@@ -311,7 +311,6 @@ def build_gallery(folder, *, pdf=True, only=None, derivations=None):
 
     from ..control import close_loop
     from ..dynamics import load_robot
-    from . import render
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -243,7 +243,7 @@ def pitfall_commuting(robot, gains=None):
         return Pitfall(title, statement, HOLDS, detail, None, tuple(nodes) + (Paragraph(detail + "."),),
                        applies=comm != sp.zeros(n))
     checks = ([_step_check(bad)] if bad is not None else []) + [_check(c) for c in conds]
-    detail = (f"Lambda K_d != K_d Lambda; " + (f"the step '{bad.justification}' fails (lyapkit analyze)"
+    detail = ("Lambda K_d != K_d Lambda; " + (f"the step '{bad.justification}' fails (lyapkit analyze)"
                                                 if bad is not None else "a gain condition fails")
               + ("; " + conds[0].name + " fails: Lambda K_d is not symmetric" if conds else ""))
     cx = {"Kd": str(Kd.tolist()), "Lambda": str(Lam.tolist()), "commutator": str(comm.tolist()),
@@ -376,7 +376,7 @@ def pitfall_pd_gravity(robot, gains=None, q_d=None):
     cx = dict(cx, steady_error=err, residual=[float(v) for v in resid], certified_box=box)
     Kp_txt = str(loop.gains["K_p"].matrix.tolist())
     outside = box is not None and any(not (lo <= float(v) <= hi) for (lo, hi), v in zip(box, qd0))
-    where = (f"; certified: exactly one equilibrium in the box "
+    where = ("; certified: exactly one equilibrium in the box "
              + " x ".join(f"[{lo:.10f}, {hi:.10f}]" for lo, hi in box) + " (Krawczyk's test in ball arithmetic)"
              + (", and q_d is outside it" if outside else "") if box is not None else
              "; the Krawczyk test did not certify the enclosure (float fixed point only)")
