@@ -387,6 +387,8 @@ def task_space(robot, coords=None, *, frame=None, tool=None) -> TaskSpace:
         idx = names.index(str(frame))
     else:
         raise _err("frame", f"{robot.name} has no body '{frame}' (bodies: {', '.join(names)})")
+    if tool is None and chain.platform is not None and idx == len(names) - 1:
+        tool = tuple(chain.platform.tool)  # a platform's tool point (the cutter), from its robot file
     tool = _parse_tool(tool)
     frames = Frames(R, chain, robot.substituted or None)
     Rw, pw = frames.world[idx]

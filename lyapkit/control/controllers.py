@@ -138,6 +138,7 @@ class Controller:
     sampled_loop: Callable | None = None
     implicit: tuple = ()
     square: bool = False  # needs an invertible (square) task Jacobian J
+    steady_spring: str | None = None  # the gain that is the spring toward x_d in contact (F̄_e in simulations)
     theorem: Callable | None = None  # tools -> (name, kind, statement): a controller's own conclusion
     force_reference: bool = False  # takes a force reference f_d (--force)
     facts: tuple = ()  # relations that hold by a checked condition: ((expr that vanishes, assumption key), ...)
@@ -181,6 +182,7 @@ REGISTRY = {
     "pd-plus": "pd_plus",
     "stiffness": "stiffness",
     "stiffness-1dof": "stiffness_1dof",
+    "stiffness-jd": "stiffness_jd",
     "joint-stiffness": "joint_stiffness",
     "joint-stiffness-frozen": "joint_stiffness_frozen",
     "impedance": "impedance",

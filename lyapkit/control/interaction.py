@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
 __all__ = ["xbar", "spring_energy", "equilibrium_derivation", "equilibrium_instances", "spring_conditions", "loop_values", "steady_state", "potential_poly",
-           "equilibrium_claims"]
+           "equilibrium_claims", "steady_state_claims", "box_vertices", "definite_at_vertices"]
 
 Kp_t = task_gain("K_p")
 #: the contact equilibrium as a symbol (its value is the definition below)
@@ -265,23 +265,13 @@ def _q_text(q):
     return "(" + ", ".join(f"{(0.0 if abs(v) < 5e-7 else v):.6f}" for v in q) + ")"
 
 
-def equilibrium_claims(t, Kp_name="K_p"):
-    """The certificate's claims on the contact equilibrium, at every vertex of the stiffness box.
-
-    With a numeric set point: x̄ and F̄_e exactly, and the equilibria of the
-    loop (the critical points of V(q, 0) = W(q)) found and certified by
-    :func:`lyapkit.certify.equilibria.critical_points`: a certified strict
-    local minimum with f(q) != x̄ is a stable rest point away from x̄ and
-    refutes x -> x̄. The search is deterministic and re-run by a recheck
-    (the absence of a stable spurious equilibrium cannot be re-verified from
-    stored boxes); it is not exhaustive, which is recorded as a hypothesis.
-    The search is ``t.critical_points`` (:class:`lyapkit.certify.verify.CertifyTools`).
-    """
+def steady_state_claims(t, Kp_name="K_p"):
+    """The claims "steady state in contact" (x̄ and F̄_e exactly) at every vertex of the stiffness box; returns
+    the non-singular records of :func:`steady_state` (none without a numeric set point)."""
     loop = t.loop
     if loop.target is None:
-        t.out.setdefault("hypotheses", []).append(
-            "no set point was given (--target): the equilibria were not searched for spurious rest points")
-        return
+        return []
+    out = []
     for st in steady_state(loop, Kp_name):
         where = st["at"]
         if st.get("singular"):
@@ -302,6 +292,29 @@ def equilibrium_claims(t, Kp_name="K_p"):
                    f"K_p (x_d - x_e){along} = ({', '.join(f'{float(v):.6g}' for v in approx)}), off by "
                    + (f"{rel:.3g} relative" if rel is not None else "0 (no contact force)"),
             "exact rational solve"))
+        out.append(st)
+    return out
+
+
+def equilibrium_claims(t, Kp_name="K_p"):
+    """The certificate's claims on the contact equilibrium, at every vertex of the stiffness box.
+
+    With a numeric set point: x̄ and F̄_e exactly, and the equilibria of the
+    loop (the critical points of V(q, 0) = W(q)) found and certified by
+    :func:`lyapkit.certify.equilibria.critical_points`: a certified strict
+    local minimum with f(q) != x̄ is a stable rest point away from x̄ and
+    refutes x -> x̄. The search is deterministic and re-run by a recheck
+    (the absence of a stable spurious equilibrium cannot be re-verified from
+    stored boxes); it is not exhaustive, which is recorded as a hypothesis.
+    The search is ``t.critical_points`` (:class:`lyapkit.certify.verify.CertifyTools`).
+    """
+    loop = t.loop
+    if loop.target is None:
+        t.out.setdefault("hypotheses", []).append(
+            "no set point was given (--target): the equilibria were not searched for spurious rest points")
+        return
+    for st in steady_state_claims(t, Kp_name):
+        where, xb = st["at"], st["xbar"]
         S = st["S"]
         name = f"equilibria (critical points of V(q, 0)) at {where}"
         try:

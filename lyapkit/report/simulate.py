@@ -36,6 +36,14 @@ def _checks(s):
         env = (f"V(t) <= V(0) exp(-{s['rate']:.4g} t), the certified envelope, on the {s['samples']} samples",
                s["envelope_held"],
                f"max V(t) / (V(0) exp(-rate t)) = {_f(s['envelope_max_ratio'])} above the noise floor")
+    plat = s.get("platform")
+    if plat is not None:
+        lo, hi = plat["length_min"], plat["length_max"]
+        worst = max(range(len(lo)), key=lambda i: max(plat["limits"][i][0] - lo[i], hi[i] - plat["limits"][i][1]))
+        checks.append(Check(f"leg lengths within their limits on the {s['samples']} samples",
+                            "holds" if plat["within_limits"] else "fails",
+                            f"leg {worst + 1} ranges over [{lo[worst]:.6g}, {hi[worst]:.6g}] m, limits "
+                            f"[{plat['limits'][worst][0]:g}, {plat['limits'][worst][1]:g}] m (the closest to a limit)"))
     for item in (mono, env):
         if item is None:
             continue
@@ -71,6 +79,17 @@ def _task_section(s):
                  ("in contact at the end", _yes(c["in_contact_at_end"])),
                  ("final force F_e (robot on environment)", f"{_vec(c['final_force'])} N, |F_e| = "
                                                             f"{_f(c['final_force_norm'], '.6g')} N")]
+    sf = s.get("steady_force")
+    if sf is not None:
+        gap = max(abs(a - b) for a, b in zip(sf["final"], sf["derived"]))
+        rows.append(("steady force F̄_e derived at the final x_d", f"{_vec(sf['derived'])} N (final F_e differs by "
+                     f"{_f(gap, '.3g')} N)"))
+    plat = s.get("platform")
+    if plat is not None:
+        rows += [(f"leg {i + 1}: length range; peak |force|; final force",
+                  f"[{plat['length_min'][i]:.6g}, {plat['length_max'][i]:.6g}] m of [{plat['limits'][i][0]:g}, "
+                  f"{plat['limits'][i][1]:g}]; {plat['force_peak'][i]:.5g} N; {plat['force_final'][i]:.5g} N")
+                 for i in range(len(plat["length_min"]))]
     return Section(f"Task space and contact: {s['controller']}", (Table(("", s["controller"]), tuple(rows)),))
 
 

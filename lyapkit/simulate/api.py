@@ -63,6 +63,11 @@ def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
                     "simulated": env.describe(),
                     "nominal": system.environment_note or None,
                     "contact_omega": getattr(sim, "contact_omega", None)}}
+    if system.plant.chain.platform is not None:
+        task["legs"] = leg_record(system.plant, X[:, :n], u)
+    spring = system.controller.steady_spring
+    if system.task is not None and system.environment is not None and spring is not None:
+        task["steady_force"] = steady_force(system.loop, spring, o["x_d"][-1])
     # the state's error: CVODES' tolerances; fixed-step RK4 (observations only) gets CVODES' defaults
     rt, at = (sim.reltol, sim.abstol) if sim.integrator == "cvodes" else (1e-10, 1e-12)
     slack = dV.ravel() * NOISE * (rt * np.max(np.abs(X), axis=1) + at)
@@ -76,6 +81,39 @@ def _trajectory(system, sim, raw, b, p, certificate=None, gains=None):
     tr.applicable = _not_applicable(system, sim, tr)
     tr.V_partial = V_partial(system, X[0], p)
     return tr
+
+
+def leg_record(robot, Q, U):
+    """A platform's leg lengths l_i(x) and leg forces f = J(x)^-T u at the samples (u the generalized forces)."""
+    from ..parallel import platform_kinematics
+
+    pk = platform_kinematics(robot)
+    N = Q.shape[0]
+    L, F = np.full((N, 6), np.nan), np.full((N, 6), np.nan)
+    for k in range(N):
+        if not (np.all(np.isfinite(Q[k])) and np.all(np.isfinite(U[k]))):
+            continue
+        L[k] = pk.lengths(Q[k])
+        J = pk.jacobian(Q[k])
+        if np.linalg.cond(J) < 1e12:
+            F[k] = np.linalg.solve(J.T, U[k])
+    return {"lengths": L, "forces": F, "limits": pk.limits}
+
+
+def steady_force(loop, spring, x_d):
+    """F̄_e = K_e (K + K_e)^-1 K (x_d - x_e) at the set point x_d, K the law's spring ``spring`` toward x_d (the
+    steady state of :func:`lyapkit.control.interaction.steady_state`; interval stiffnesses at their nominal)."""
+    vals = loop.task_values()
+    env = loop.environment
+    nominal = env.nominal() if env is not None else {}
+    K = np.array(loop.gains[spring].matrix.tolist(), dtype=float)
+    Ke = np.array(vals["K_e"].xreplace(nominal).tolist(), dtype=float)
+    xe = np.array(vals["x_e"].tolist(), dtype=float).ravel()
+    S = K + Ke
+    if abs(np.linalg.det(S)) < 1e-300:
+        return None
+    xbar = np.linalg.solve(S, K @ np.asarray(x_d, float) + Ke @ xe)
+    return (Ke @ (xbar - xe)).tolist()
 
 
 def V_partial(system, x0, p):

@@ -212,7 +212,7 @@ def _task_figure(runs):
 
     run = runs[0]
     env = run.environment
-    rows = 6 if env is not None else 5
+    rows = (6 if env is not None else 5) + (run.legs is not None)
     fig = Figure(figsize=(8, 2.4 * rows))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True)
@@ -252,6 +252,11 @@ def _task_figure(runs):
                 ax.fill_between(t, 0, 1, where=touching > 0, transform=ax.get_xaxis_transform(), color="0.9",
                                 lw=0, zorder=0, label="in contact" if ax is ax_F else None)
         ax_F.set_ylabel("contact force F_e [N]\n(robot on environment)")
+    if run.legs is not None:  # a parallel platform: the actuators' forces f = J^-T u
+        ax_f = axes[-1]
+        for i in range(run.legs["forces"].shape[1]):
+            ax_f.plot(t, run.legs["forces"][idx, i], color=f"C{i % 10}", label=f"f{i + 1} [N]")
+        ax_f.set_ylabel("leg force f = J^-T u [N]")
     axes[-1].set_xlabel("t [s]")
     for ax in shown:
         ax.grid(True, alpha=0.3)

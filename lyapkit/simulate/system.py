@@ -211,8 +211,10 @@ class ClosedLoopSystem:
         self.loop, self.model, self.plant, self.n = loop, model, plant, n
         self.controller = ctrl = loop.controller
         self.candidate = ctrl.candidate(candidate)
-        self.limits = [None if b.kind == "revolute" or b.limits is None else (float(b.limits[0]), float(b.limits[1]))
-                       for b in model.chain.bodies]
+        # the box the bounds are certified on: prismatic limits, and a platform's angles (its workspace box)
+        box = model.chain.platform is not None
+        self.limits = [None if (b.kind == "revolute" and not box) or b.limits is None
+                       else (float(b.limits[0]), float(b.limits[1])) for b in model.chain.bodies]
         # a task-space law (stiffness, impedance, ...): x_d(t) instead of q_d(t), the contact force in the plant;
         # a joint-space law may touch an environment too (``environment`` with ``task``): position control in contact
         self.law_task = ctrl.task_space
@@ -512,7 +514,7 @@ class ClosedLoopSystem:
         return np.concatenate([x0, np.zeros(self.nx - x0.size)]) if x0.size == 2 * self.n else x0
 
     def outside_limits(self, q):
-        """Joints whose (prismatic) limits the samples q (N, n) leave: [(index, limits)]."""
+        """Joints whose limits (prismatic; a platform's workspace box) the samples q (N, n) leave: [(index, limits)]."""
         out = []
         for i, lim in enumerate(self.limits):
             if lim is not None and (np.nanmin(q[:, i]) < lim[0] or np.nanmax(q[:, i]) > lim[1]):

@@ -125,6 +125,8 @@ class Trajectory:
     states: dict | None = None  # the law's own states by name, each (N, k): e.g. xi, the force-error integral
     force_reference: dict | None = None  # f_d of a force controller and how it was chosen
     V_partial: str | None = None  # why V does not measure the whole state (then a bounded V bounds nothing else)
+    legs: dict | None = None  # a parallel platform: leg lengths and forces per sample, their limits
+    steady_force: list | None = None  # the derived steady contact force at the final set point (spring laws)
 
     @property
     def task(self):
@@ -240,6 +242,18 @@ class Trajectory:
             out.update(self._task_summary(ok))
         if self.force_reference is not None:
             out["force_reference"] = self.force_reference
+        if self.legs is not None:
+            L, F, lim = self.legs["lengths"][ok], self.legs["forces"][ok], self.legs["limits"]
+            inside = bool(np.all(L >= lim[:, 0]) and np.all(L <= lim[:, 1]))
+            out["platform"] = {"length_min": L.min(axis=0).tolist(), "length_max": L.max(axis=0).tolist(),
+                               "limits": lim.tolist(), "within_limits": inside,
+                               "force_peak": np.abs(F).max(axis=0).tolist(), "force_final": F[-1].tolist()}
+            if not inside and verdict == HOLDS:
+                out["verdict"] = FAILS
+        if self.steady_force is not None and self.task:
+            out["steady_force"] = {"derived": list(self.steady_force),
+                                   "final": [float(v) for v in self.F_e[ok][-1]],
+                                   "x_d": [float(v) for v in self.x_d[ok][-1]]}
         return _finite(out)
 
     def _task_summary(self, ok):

@@ -135,5 +135,5 @@ def controller() -> Controller:
                "configuration dependent; the law is stiffness control with (K_p, K_v) = (K_d, B_d)",),
         task_gains=("K_d", "B_d"), external=external, target="x",
         analysis_conditions=lambda t: spring_conditions(t, "K_d", "B_d"), invariant_set=_invariant,
-        derivations=_derivations, certificate_claims=lambda t: equilibrium_claims(t, "K_d"),
+        derivations=_derivations, certificate_claims=lambda t: equilibrium_claims(t, "K_d"), steady_spring="K_d",
     )

@@ -110,5 +110,5 @@ def controller() -> Controller:
                "completed square (derived below)"),
         task_gains=("K_p", "K_v"), external=external, target="x",
         analysis_conditions=spring_conditions, invariant_set=invariant_set, derivations=_derivations,
-        certificate_claims=equilibrium_claims,
+        steady_spring="K_p", certificate_claims=equilibrium_claims,
     )
