@@ -278,7 +278,7 @@ def test_derive_documents_compile_on_every_robot(robot):
 VERIFY_GAINS = {
     "pd": {"Kp": "100", "Kd": "20"}, "pd-gravity": {"Kp": "100", "Kd": "20"},
     "computed-torque": {"Kp": "100", "Kv": "20"}, "li-slotine": {"Kd": "100", "Lambda": "20"},
-    "pd-plus": {"Kp": "100", "Kd": "20"}, "stiffness": {"Kp": "500", "Kv": "50"},
+    "pd-plus": {"Kp": "100", "Kd": "20"}, "stiffness": {"Kp": "500", "Kv": "50"}, "stiffness-jd": {"Kp": "500", "Kv": "50"},
     "stiffness-1dof": {"Kp": "400", "Kv": "40"}, "joint-stiffness": {"Kx": "500", "Kv": "50"},
     "joint-stiffness-frozen": {"Kx": "500", "Kv": "50"}, "impedance": {"Md": "1", "Bd": "40", "Kd": "400"},
     "impedance-nofs": {"Kd": "400", "Bd": "40"},
