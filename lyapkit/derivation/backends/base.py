@@ -82,8 +82,14 @@ class Values:
 
 
 def evaluate(expr, be, _cache=None):
-    """Value of a matrix expression as a list of rows of backend elements."""
-    cache = {} if _cache is None else _cache
+    """Value of a matrix expression as a list of rows of backend elements.
+
+    A backend with an ``eval_cache`` dict (the robot backend, one per loop and cited assumptions) keeps the
+    values of every subexpression across the steps it checks: the steps of a derivation share most of them.
+    """
+    cache = _cache if _cache is not None else getattr(be, "eval_cache", None)
+    if cache is None:
+        cache = {}
     key = expr
     if key in cache:
         return cache[key]

@@ -18,6 +18,7 @@ class RobotBackend:
         from ...algebra import TrigRing
 
         robot = loop.robot
+        self.eval_cache = {}  # matrix expression -> its value here (evaluate reuses them across steps)
         self.n = n = robot.n
         self.robot = robot
         self.loop, self.uses = loop, tuple(uses)
