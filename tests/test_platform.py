@@ -207,3 +207,10 @@ def test_a_platform_file_loads_from_disk(tmp_path):
     r = lk.load_robot(str(p))
     assert r.name == "hexapod" and r.chain.platform is not None
     assert r.evaluate([0, 0, 0.5, 0, 0, 0])["D"][0, 0] == pytest.approx(12)
+
+
+def test_the_handout_draws_the_platform(robot, tmp_path):
+    from lyapkit.report.handout import arm_figure
+
+    out = arm_figure(robot, tmp_path / "platform.png")
+    assert out.stat().st_size > 20_000

@@ -57,6 +57,46 @@ def _arm_points(robot, q):
     return out
 
 
+def _platform_figure(robot, path):
+    """A parallel platform from the side (x-z) and from above (x-y): base, legs and platform at the home pose
+    and at two corners of its workspace box, the tool point marked."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ..parallel import platform_kinematics
+
+    pk = platform_kinematics(robot)
+    home = pk.home
+    lo = np.array([float(a) for a, _ in robot.chain.platform.workspace])
+    hi = np.array([float(b) for _, b in robot.chain.platform.workspace])
+    poses = [("home", home), ("box corner (upper)", hi), ("box corner (lower)", lo)]
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    for (label, x), colour in zip(poses, ("C0", "C1", "C2")):
+        top = pk.legs(x) + pk.base  # the platform anchors in the base frame
+        tool = pk.tool_point(x)
+        for ax, (a, b) in zip(axes, ((0, 2), (0, 1))):
+            for i in range(6):
+                ax.plot([pk.base[i, a], top[i, a]], [pk.base[i, b], top[i, b]], "-", color=colour, lw=1)
+            ring = np.vstack([top, top[:1]])
+            ax.plot(ring[:, a], ring[:, b], "-", color=colour, lw=2, label=f"{label}: x = (" +
+                    ", ".join(f"{v:.2g}" for v in x) + ")" if a == 0 and b == 2 else None)
+            ax.plot([tool[a]], [tool[b]], "x", color=colour, ms=7)
+    for ax, (a, b) in zip(axes, ((0, 2), (0, 1))):
+        ring = np.vstack([pk.base, pk.base[:1]])
+        ax.plot(ring[:, a], ring[:, b], "-k", lw=2)
+        ax.set_xlabel("xyz"[a] + " [m]")
+        ax.set_ylabel("xyz"[b] + " [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=6, loc="lower center")
+    fig.suptitle(f"{robot.name}: base (black), legs and platform at three poses, tool point x (side and top views)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None} if str(path).endswith(".png") else None)
+    plt.close(fig)
+    return path
+
+
 def arm_figure(robot, path, configurations=None):
     """Draw the arm at a few configurations (its frame origins joined) and save the figure to ``path``."""
     import matplotlib
@@ -64,6 +104,8 @@ def arm_figure(robot, path, configurations=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if robot.chain.platform is not None and configurations is None:
+        return _platform_figure(robot, path)
     n = robot.n
     if configurations is None:
         configurations = [[0.0] * n, [0.5] * n, [0.9 * (-1) ** i for i in range(n)]]
