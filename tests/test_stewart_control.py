@@ -131,3 +131,24 @@ def test_cli_derive_and_simulate(tmp_path):
     assert run.code == 0, run.stderr + run.stdout
     assert "leg lengths within their limits" in run.stdout and "steady force" in run.stdout
     assert png.stat().st_size > 10_000
+
+
+def test_every_verdict_on_a_platform_is_bounded_to_its_workspace_box(robot):
+    v = lk.verify(close_loop(robot, "pd-gravity", {"Kp": "100", "Kd": "20"}))
+    assert v["verdict"] == "holds"
+    assert any("workspace box" in h for h in v.to_dict()["hypotheses"])
+
+
+def test_a_platform_certificate_rechecks_and_an_edited_one_fails(robot, tmp_path):
+    from conftest import run_inprocess as cli_run
+
+    cert = tmp_path / "c.json"
+    run = cli_run(["verify", "stiffness-jd", "--robot", "stewart", "--environment", ENV, "--gain", "K_p=2000",
+                   "--gain", "K_v=400", "--target", "0,0,0.73", "--certificate", str(cert)])
+    assert run.code == 0, run.stderr
+    assert cli_run(["recheck", str(cert)]).code == 0
+    bad = tmp_path / "bad.json"
+    text = cert.read_text()
+    assert "200/11" in text
+    bad.write_text(text.replace("200/11", "200/10"))  # the steady cutting force, edited
+    assert cli_run(["recheck", str(bad)]).code == 1

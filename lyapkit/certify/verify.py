@@ -459,6 +459,10 @@ def _assemble(loop, a, make, max_boxes=None):
         if theorem.invariant_verdict == FAILS:
             t.counterexample(theorem.invariant_counterexample)
     statement = theorem.statement
+    if out["domain"] is None and loop.robot.chain.platform is not None:
+        from .bounds import box_text  # a platform's coordinates and model hold in its workspace box only
+
+        out["domain"] = box_text(loop.robot)
     if _box_hypothesis(out["domain"]):
         statement += f"; on the hypothesis that {_box_hypothesis(out['domain'])}"
     t.add(make.analysis(f"theorem: {theorem.name}", theorem.verdict, statement, "theorem selection"))

@@ -39,6 +39,9 @@ GALLERY = {
     "impedance-planar2": ("impedance", "planar2", {"Md": "diag(1,1)", "Bd": "diag(40,40)", "Kd": "diag(400,400)"},
                           {"environment": "wall:normal=0,1,offset=0.4,k=5e3..2e4", "target": "0.5,0.395",
                            "options": {"approach_speed": "0.1"}}, False),
+    "stiffness-jd-stewart": ("stiffness-jd", "stewart", {"Kp": "2000", "Kv": "400"},
+                             {"environment": "spring:K=diag(0,0,20000),x=0,0,0.72,B=diag(200,200,0)",
+                              "target": "0,0,0.73"}, False),
 }
 
 
