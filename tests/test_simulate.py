@@ -221,6 +221,34 @@ def test_codegen_cache_and_fallbacks(planar2, monkeypatch, tmp_path):
     assert compiled(system.ode)[1] is False
 
 
+def test_entry_point_calls_the_generated_c(monkeypatch, tmp_path):
+    import casadi as ca
+
+    from lyapkit.simulate.compile import EntryPoint, compile_function, find_compiler
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2)
+    fn = ca.Function("lk_entry_test", [x, y], [ca.vertcat(ca.sin(x[0]) * y[1], x[1] + x[2]), x * y[0]])
+    path, note = compile_function(fn)
+    assert path is not None, note
+    ep = EntryPoint(path, fn)
+    ep.inputs[0][:] = [0.3, 1.0, 2.0]
+    ep.inputs[1][:] = [-2.0, 5.0]
+    ep.run()
+    want = fn([0.3, 1.0, 2.0], [-2.0, 5.0])
+    assert np.array_equal(ep.outputs[0], np.array(want[0]).ravel())
+    assert np.array_equal(ep.outputs[1], np.array(want[1]).ravel())
+    # the library must be the function's: another name is not in it, another signature is refused
+    z = ca.SX.sym("z", 3)
+    with pytest.raises(OSError, match="lk_other"):
+        EntryPoint(path, ca.Function("lk_other", [x, y], [x, x]))
+    with pytest.raises(ValueError, match="2 inputs and 2 outputs, lk_entry_test has 1"):
+        EntryPoint(path, ca.Function("lk_entry_test", [z], [z, z]))
+    assert compile_function(fn, enabled=False) == (None, "compilation switched off")
+
+
 def test_reference_and_option_errors(planar2):
     loop = close_loop(planar2, "li-slotine", LS)
     with pytest.raises(InputError, match="--rate"):

@@ -218,8 +218,8 @@ class Manipulator:
 
     def numeric(self):
         """The model's D, C, g as a compiled CasADi function (built once per model, the C cached on disk):
-        a :class:`NumericDynamics`. Without a C compiler (or with ``LYAPKIT_NO_COMPILE=1``) the CasADi
-        function is interpreted."""
+        a :class:`NumericDynamics`, which calls the compiled C through its entry point. Without a C
+        compiler (or with ``LYAPKIT_NO_COMPILE=1``) the CasADi function is interpreted."""
         if getattr(self, "_numeric", None) is None:
             self._numeric = NumericDynamics(self)
         return self._numeric
@@ -227,13 +227,16 @@ class Manipulator:
     def evaluate(self, q, qd=None, qdd=None, *, exact=None) -> dict:
         """Float values of D, C, g, C qd (and tau if qdd is given) at a state.
 
-        A state of floats is evaluated by compiled code (:meth:`numeric`, about 1e-16 relative). A state
+        A state of floats is evaluated by compiled code (:meth:`numeric`, about 1e-16 relative; a few
+        us a call once built: 3.6 us on the UR5, against about 20 us through CasADi's call). A state
         given in exact numbers (int, Fraction, sympy Rational; or ``exact=True``) is evaluated exactly in
         rationals at the float cos/sin of q and rounded once.
         """
         if exact is None:
-            vals = [*q, *(() if qd is None else qd), *(() if qdd is None else qdd)]
-            exact = not any(isinstance(v, (float, np.floating)) for v in vals)
+            # a float array holds floats (the common case, decided without a loop over its entries)
+            exact = not (any(isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size for v in (q, qd, qdd))
+                         or any(isinstance(v, (float, np.floating))
+                                for v in (*q, *(() if qd is None else qd), *(() if qdd is None else qdd))))
             # a very large model (the Panda: 5 10^4 terms) takes seconds to build its numeric function:
             # one-off calls stay exact unless it was built (robot.numeric()) already
             if not exact and getattr(self, "_numeric", None) is None and self._terms() > NUMERIC_TERMS:
@@ -264,15 +267,35 @@ COMPILE_INSTRUCTIONS = 40_000
 class NumericDynamics:
     """D(q), C(q, qd), g(q) and C qd of a model with numeric parameters, as one compiled function.
 
-    ``nd(q, qd, qdd)`` gives the dict of :meth:`Manipulator.evaluate` for one state (the cost of a
-    CasADi call, about 25 us on a 6-joint arm); ``nd.batch(Q, QD)`` evaluates many states at once
-    (a mapped function, a few us per state).
+    ``nd(q, qd, qdd)`` gives the dict of :meth:`Manipulator.evaluate` for one state: the compiled C is
+    called through its entry point (:class:`lyapkit.simulate.compile.EntryPoint`, a few us on a
+    6-joint arm), or, without a compiler, the interpreted CasADi function is (about 15 us more).
+    ``nd.batch(Q, QD)`` evaluates many states at once (a mapped function, a few us per state).
+
+    Parameters
+    ----------
+    robot : Manipulator
+        A model with numeric parameters.
+    direct : bool
+        Call compiled code through its C entry point (default); False calls the CasADi external
+        loaded from the same library (the comparison the tests and benchmarks make).
+
+    Attributes
+    ----------
+    fn : casadi.Function
+        The function of the stacked state (q, qd): the compiled external, or the interpreted function.
+    compiled : bool
+        Whether ``fn`` is compiled C.
+    direct : bool
+        Whether single states go through the C entry point.
+    note : str
+        What is used, and why.
     """
 
-    def __init__(self, robot):
+    def __init__(self, robot, direct=True):
         import casadi as ca
 
-        from ..simulate.compile import compiled
+        from ..simulate.compile import EntryPoint, compile_function
         from ..simulate.system import model_values
 
         n = self.n = robot.n
@@ -283,13 +306,29 @@ class NumericDynamics:
         b = ca.vertcat(*[v["B"][i][i] for i in range(n)])
         fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
                          [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), b)])
+        self.fn, self.compiled, self.direct, self._entry, self._maps = fn, False, False, None, {}
         if fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes (Panda with fingers)
-            self.fn, self.compiled = fn, False
             self.note = (f"interpreted CasADi function ({fn.n_instructions()} instructions, more than the "
                          f"{COMPILE_INSTRUCTIONS} compiled for a quick evaluate)")
-        else:
-            self.fn, self.compiled, self.note = compiled(fn)
-        self._maps = {}
+            return
+        path, why = compile_function(fn)
+        if path is None:
+            self.note = f"interpreted CasADi function ({why})"
+            return
+        try:
+            self.fn, self.compiled = ca.external(fn.name(), str(path)), True
+        except RuntimeError as exc:
+            self.note = f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"
+            return
+        self.note = f"compiled C ({why}), called through the CasADi external"
+        if direct:
+            try:
+                self._entry = EntryPoint(path, fn)
+            except (OSError, ValueError) as exc:
+                self.note += f" (its C entry point could not be used: {str(exc)[:120]})"
+            else:
+                self.direct = True
+                self.note = f"compiled C ({why}), called through its C entry point"
 
     def _split(self, out):
         """D, C, g, C qd, diag B from the function's outputs (the last axis of ``out``)."""
@@ -299,15 +338,38 @@ class NumericDynamics:
         g, cqd, b = (out[..., 2 * n * n + k * n:2 * n * n + (k + 1) * n] for k in range(3))
         return D, C, g, cqd, b
 
+    def _vector(self, v, what):
+        v = np.asarray(v, dtype=float)
+        if v.shape != (self.n,):
+            if v.size != self.n:
+                raise InputError(f"{what}: expected {self.n} values, got {v.size}")
+            v = v.reshape(self.n)
+        return v
+
     def __call__(self, q, qd=None, qdd=None):
         n = self.n
-        q = np.asarray(q, dtype=float).reshape(n)
-        qd = np.zeros(n) if qd is None else np.asarray(qd, dtype=float).reshape(n)
-        D, C, g, cqd, b = self._split(np.asarray(self.fn(np.concatenate([q, qd]))).ravel())
-        out = {"D": D, "C": C, "g": g, "Cqd": cqd}
+        q = self._vector(q, "q")
+        qd = None if qd is None else self._vector(qd, "qd")
+        entry = self._entry
+        if entry is not None:
+            with entry.lock:
+                x = entry.inputs[0]
+                x[:n] = q
+                if qd is None:
+                    x[n:] = 0.0
+                else:
+                    x[n:] = qd
+                entry.run()
+                out = entry.outputs[0].copy()
+        else:
+            out = np.asarray(self.fn(np.concatenate([q, np.zeros(n) if qd is None else qd]))).ravel()
+        nn = n * n
+        D, C = out[:nn].reshape(n, n), out[nn:2 * nn].reshape(n, n)
+        res = {"D": D, "C": C, "g": out[2 * nn:2 * nn + n], "Cqd": out[2 * nn + n:2 * nn + 2 * n]}
         if qdd is not None:
-            out["tau"] = D @ np.asarray(qdd, dtype=float).reshape(n) + cqd + b * qd + g
-        return out
+            b = out[2 * nn + 2 * n:]
+            res["tau"] = D @ self._vector(qdd, "qdd") + res["Cqd"] + (0.0 if qd is None else b * qd) + res["g"]
+        return res
 
     def batch(self, Q, QD=None):
         """D, C, g, C qd at the rows of Q (and QD): arrays with a leading axis of states."""
