@@ -39,16 +39,20 @@ __all__ = ["derive_dynamics", "load_robot", "planar2", "puma560", "resolve_param
 #: Chains with more joints than this are refused before any derivation. D, C
 #: and g are built as expanded trigonometric polynomials, whose size grows
 #: exponentially with the joints of a spatial chain (about 2.5x per joint;
-#: on a 2-core machine a 10-joint chain takes ~6 s for derivation and checks,
-#: 12 joints ~25 s, 13 joints over 3 minutes). Numeric evaluation (``--at``)
-#: evaluates the same polynomials, so it has the same limit.
+#: 12 joints ~25 s, 13 joints over 3 minutes). ``lyapkit dynamics`` (derivation
+#: and checks, a whole process) on a 2-core machine: a 10-joint spatial arm
+#: (alternating twists, d offsets, D 28,070 terms) 6.0-7.3 s, tested to finish
+#: within 20 s (tests/test_limits.py); a 10-joint planar chain 3.9 s. Numeric
+#: evaluation (``--at``) evaluates the same polynomials, so it has the same limit.
 MAX_SYMBOLIC_JOINTS = 10
 
 #: Budget of the derivation, in polynomial terms of D(q) (upper triangle).
 #: C has about 10-20 times as many terms as D and is what the checks, the
 #: numeric evaluation and the printers pay for; the derivation stops as soon
-#: as D exceeds this (the Franka Panda URDF, 9 joints: 14,300; a generic
-#: 10-joint spatial chain: 24,000; 11 joints: 77,000).
+#: as D exceeds this (the Franka Panda URDF, 9 joints: 14,300; a 10-joint
+#: chain with joint axes z, y, x and centres of mass on the axis: 14,374; a
+#: 10-joint DH arm with alternating twists and d offsets: 28,070, with a and d
+#: offsets and centres of mass off the axes: 86,541, refused; 11 joints: 77,000).
 MAX_INERTIA_TERMS = 40_000
 
 
@@ -203,19 +207,33 @@ def _add_body(ring, frames, D, P, gvec, i, b, conv, convm):
     return P - m * (gvec[0] * pc[0] + gvec[1] * pc[1] + gvec[2] * pc[2])
 
 
-def _check_budget(D, where, symbolic, reduced=False):
+def _check_budget(D, where, symbolic, ring=None):
     """Refuse a model whose D(q) has more terms than MAX_INERTIA_TERMS.
 
-    Before the final reduction the entries are not in normal form; they are
-    then allowed four times the budget, so the check only stops a runaway.
+    With ``ring`` (while bodies are being added) the entries are not yet in
+    normal form and may hold several times the terms they reduce to: past
+    four times the budget they are reduced in place (with ``ring``) and
+    counted again, and only a reduced D over four times the budget stops the
+    derivation there (a runaway). Without ``ring`` D is reduced and held to the
+    budget itself.
     """
     n = len(D)
-    terms = sum(len(D[a][b]) for a in range(n) for b in range(a, n))
-    limit = MAX_INERTIA_TERMS if reduced else 4 * MAX_INERTIA_TERMS
+
+    def count():
+        return sum(len(D[a][b]) for a in range(n) for b in range(a, n))
+
+    terms = count()
+    limit = MAX_INERTIA_TERMS if ring is None else 4 * MAX_INERTIA_TERMS
+    if terms > limit and ring is not None:
+        # a 10-joint arm with a = 0 (KUKA-like) has 170,000 terms before reduction and 28,070 after
+        for a in range(n):
+            for b in range(a, n):
+                D[a][b] = ring.reduce(D[a][b])  # the upper triangle, the only one filled so far
+        terms = count()
     if terms > limit:
         hint = " (try --numeric: symbolic parameters multiply the terms)" if symbolic else ""
         raise ModelError(f"{where}: dynamics refused: D(q) has more than {MAX_INERTIA_TERMS:,} polynomial "
-                         f"terms ({terms:,}{'' if reduced else ' so far'}), and C would be 10-20 times "
+                         f"terms ({terms:,}{'' if ring is None else ' so far'}), and C would be 10-20 times "
                          f"larger{hint}")
 
 
@@ -286,14 +304,14 @@ def derive_dynamics(chain: Chain, params=None, *, symbolic=None, name=None):
     with progress(n, f"dynamics of {chain.name}: bodies") as advance:
         for i, b in enumerate(chain.bodies):
             P = _add_body(ring, frames, D, P, gvec, i, b, conv, convm)
-            _check_budget(D, where, symbolic)
+            _check_budget(D, where, symbolic, ring)
             advance()
     for a in range(n):
         for b in range(a, n):
             D[a][b] = ring.reduce(D[a][b])
             D[b][a] = D[a][b]
     P = ring.reduce(P)
-    _check_budget(D, where, symbolic, reduced=True)
+    _check_budget(D, where, symbolic)
     Jrot = [conv(b.reflected_inertia) for b in chain.bodies]
     Bfric = [conv(b.friction) for b in chain.bodies]
     g = [ring.diff(P, k) for k in range(n)]

@@ -199,3 +199,51 @@ def test_progress_never_reaches_json_stdout(tmp_path):
                          capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["n"] == 3
+
+
+def arm10_toml():
+    """A 10-joint spatial arm in DH (alternating twists +-pi/2, offsets along z), with real inertial data.
+
+    Joint offsets d of 10 to 5.5 cm, a = 0 (as in KUKA-like arms); masses 4.0 to 1.3 kg; centres of mass
+    off the joint axis in y and z; diagonal inertia tensors about the centre of mass, unequal on the three
+    axes (0.030 to 0.006 kg m^2) and satisfying the triangle inequality. D(q) has 28,070 terms.
+    """
+    out = ['name = "arm10"', 'convention = "standard"', "gravity = [0, 0, -9.81]", ""]
+    for i in range(10):
+        out += ["[[joint]]", f"d = {0.100 - 0.005 * i:.3f}", f'alpha = "{"" if i % 2 == 0 else "-"}pi/2"',
+                f"mass = {4.0 - 0.3 * i:.1f}", f"com = [0, 0.01, {0.030 + 0.001 * i:.3f}]",
+                f"inertia = [{0.030 - 0.002 * i:.3f}, {0.032 - 0.002 * i:.3f}, {0.0100 - 0.0005 * i:.4f}]",
+                'limits = ["-pi", "pi"]', ""]
+    return "\n".join(out)
+
+
+#: ``lyapkit dynamics`` (derivation and the structural checks) on :func:`arm10_toml`, in seconds:
+#: measured 6.0-7.3 s on the shared 2-core machine (load ~1), bound about 3x
+ARM10_SECONDS = 20
+
+
+def test_ten_joint_spatial_arm_finishes_dynamics(tmp_path):
+    """Issue 15: a 10-joint spatial chain finishes ``lyapkit dynamics`` in under ARM10_SECONDS = 20 s.
+
+    A real process (``python -m lyapkit.cli``), as a user runs it: 6.0-7.3 s measured (three runs,
+    2-core machine, load ~1; a 10-joint planar chain takes 3.9 s); the bound is about 3x. Before the
+    pre-reduction budget check reduced the entries it refused this arm (170,221 unreduced terms,
+    28,070 reduced).
+    """
+    from conftest import cli_subprocess
+
+    path = tmp_path / "arm10.toml"
+    path.write_text(arm10_toml())
+    run = cli_subprocess([sys.executable, "-m", "lyapkit.cli", "dynamics", str(path)], tmp_path, timeout=300)
+    assert run.code == 0, run.stderr
+    assert run.stderr == ""
+    assert "arm10: 10 joints" in run.stdout
+    checks = ("D symmetric", "D positive definite (sampled q)", "Ddot - 2C skew-symmetric",
+              "qd^T (Ddot - 2C) qd = 0", "C qd = Coriolis terms of Lagrange",
+              "tau (Lagrange) = D qdd + C qd + B qd + g")
+    lines = run.stdout.splitlines()
+    for name in checks:
+        row = [ln for ln in lines if ln.strip().startswith(name + " ")]
+        assert len(row) == 1 and "✓ holds" in row[0], (name, row)
+    assert "Overall: holds." in run.stdout
+    assert run.seconds < ARM10_SECONDS, f"{run.seconds:.1f} s"
