@@ -41,7 +41,7 @@ __all__ = ["derive_dynamics", "load_robot", "planar2", "puma560", "resolve_param
 #: exponentially with the joints of a spatial chain (about 2.5x per joint;
 #: 12 joints ~25 s, 13 joints over 3 minutes). ``lyapkit dynamics`` (derivation
 #: and checks, a whole process) on a 2-core machine: a 10-joint spatial arm
-#: (alternating twists, d offsets, D 28,070 terms) 6.0-7.3 s, tested to finish
+#: (alternating twists, d offsets, D 28,070 terms) 5.4-7.3 s, tested to finish
 #: within 20 s (tests/test_limits.py); a 10-joint planar chain 3.9 s. Numeric
 #: evaluation (``--at``) evaluates the same polynomials, so it has the same limit.
 MAX_SYMBOLIC_JOINTS = 10

@@ -218,17 +218,17 @@ def arm10_toml():
 
 
 #: ``lyapkit dynamics`` (derivation and the structural checks) on :func:`arm10_toml`, in seconds:
-#: measured 6.0-7.3 s on the shared 2-core machine (load ~1), bound about 3x
+#: measured 5.4-7.3 s (median 5.9 s, eight runs; 2-core machine, load 1-2), bound about 3x
 ARM10_SECONDS = 20
 
 
 def test_ten_joint_spatial_arm_finishes_dynamics(tmp_path):
     """Issue 15: a 10-joint spatial chain finishes ``lyapkit dynamics`` in under ARM10_SECONDS = 20 s.
 
-    A real process (``python -m lyapkit.cli``), as a user runs it: 6.0-7.3 s measured (three runs,
-    2-core machine, load ~1; a 10-joint planar chain takes 3.9 s); the bound is about 3x. Before the
-    pre-reduction budget check reduced the entries it refused this arm (170,221 unreduced terms,
-    28,070 reduced).
+    A real process (``python -m lyapkit.cli``), as a user runs it: 5.4-7.3 s measured (median 5.9 s
+    of eight runs, 2-core machine, load 1-2; a 10-joint planar chain: median 3.9 s); the bound is
+    about 3x. Before the pre-reduction budget check reduced the entries it refused this arm (170,221
+    unreduced terms, 28,070 reduced).
     """
     from conftest import cli_subprocess
 
