@@ -265,7 +265,7 @@ COMPILE_INSTRUCTIONS = 40_000
 
 
 class NumericDynamics:
-    """D(q), C(q, qd), g(q) and C qd of a model with numeric parameters, as one compiled function.
+    """D, C, g and C qd of a numeric model as one compiled function.
 
     ``nd(q, qd, qdd)`` gives the dict of :meth:`Manipulator.evaluate` for one state: the compiled C is
     called through its entry point (:class:`lyapkit.simulate.compile.EntryPoint`, a few us on a
@@ -318,6 +318,7 @@ class NumericDynamics:
         try:
             self.fn, self.compiled = ca.external(fn.name(), str(path)), True
         except RuntimeError as exc:
+            path.unlink(missing_ok=True)  # as compiled() does: the next build compiles it afresh
             self.note = f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"
             return
         self.note = f"compiled C ({why}), called through the CasADi external"
@@ -363,12 +364,10 @@ class NumericDynamics:
                 out = entry.outputs[0].copy()
         else:
             out = np.asarray(self.fn(np.concatenate([q, np.zeros(n) if qd is None else qd]))).ravel()
-        nn = n * n
-        D, C = out[:nn].reshape(n, n), out[nn:2 * nn].reshape(n, n)
-        res = {"D": D, "C": C, "g": out[2 * nn:2 * nn + n], "Cqd": out[2 * nn + n:2 * nn + 2 * n]}
+        D, C, g, cqd, b = self._split(out)
+        res = {"D": D, "C": C, "g": g, "Cqd": cqd}
         if qdd is not None:
-            b = out[2 * nn + 2 * n:]
-            res["tau"] = D @ self._vector(qdd, "qdd") + res["Cqd"] + (0.0 if qd is None else b * qd) + res["g"]
+            res["tau"] = D @ self._vector(qdd, "qdd") + cqd + (0.0 if qd is None else b * qd) + g
         return res
 
     def batch(self, Q, QD=None):

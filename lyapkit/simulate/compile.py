@@ -147,10 +147,12 @@ def switched_off(enabled=True):
 
 
 def compile_function(fn, *, enabled=True):
-    """The C code CasADi generates for ``fn``, compiled and cached: (path, note) or (None, reason).
+    """Compile the C code CasADi generates for ``fn`` (cached).
 
-    The library is named by a hash of its source (see :func:`compile_source`), so a cached file is
-    always the code of this very function, whatever other function shares its name.
+    Returns (path of the shared library, note), or (None, reason) when
+    compilation is switched off or fails. The library is named by a hash of
+    its source (see :func:`compile_source`), so a cached file is always the
+    code of this very function, whatever other function shares its name.
     """
     import casadi as ca
 
@@ -188,16 +190,19 @@ def compiled(fn, *, enabled=True, fd=False):
 
 
 class EntryPoint:
-    """The C entry point of a compiled CasADi function, called through ctypes on fixed numpy buffers.
+    """A compiled CasADi function's C entry point, called by ctypes.
 
-    CasADi's generated code exports ``int NAME(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-    casadi_real* w, int mem)`` with ``NAME_work`` giving the lengths of arg, res, iw and w, and
-    ``NAME_incref`` / ``NAME_checkout`` (and their inverses) for the function's memory. The symbols
-    are looked up through this library's own handle, and it is opened with ``RTLD_LOCAL`` (its names
-    stay out of the global scope), so a function of the same name in another loaded library (another
-    robot with as many joints) is never the one called. Write the inputs into :attr:`inputs`, call
-    :meth:`run`, read :attr:`outputs` (overwritten by the next call); hold :attr:`lock` around the
-    three when threads share the object.
+    CasADi's generated code exports ``int NAME(const casadi_real** arg,
+    casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``, with
+    ``NAME_work`` giving the lengths of arg, res, iw and w, and ``NAME_incref``
+    / ``NAME_checkout`` (and their inverses) for the function's memory. The
+    buffers are numpy arrays allocated once. The symbols are looked up through
+    this library's own handle, and it is opened with ``RTLD_LOCAL`` (its names
+    stay out of the global scope), so a function of the same name in another
+    loaded library (another robot with as many joints) is never the one
+    called. Write the inputs into :attr:`inputs`, call :meth:`run`, read
+    :attr:`outputs` (overwritten by the next call); hold :attr:`lock` around
+    the three when threads share the object.
 
     Parameters
     ----------
@@ -259,6 +264,9 @@ class EntryPoint:
         self._res = (ctypes.c_void_p * sz_res)(*[a.ctypes.data for a in self.outputs])
         incref()
         mem = checkout()
+        if mem < 0:
+            decref()
+            raise ValueError(f"{path}: {name}_checkout failed")
         self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res), self._iw.ctypes.data,
                       self._w.ctypes.data, mem)
         self._entry, self.name, self.path = entry, name, str(path)
