@@ -247,3 +247,18 @@ def test_ten_joint_spatial_arm_finishes_dynamics(tmp_path):
         assert len(row) == 1 and "✓ holds" in row[0], (name, row)
     assert "Overall: holds." in run.stdout
     assert run.seconds < ARM10_SECONDS, f"{run.seconds:.1f} s"
+
+
+def test_budget_counts_reduced_terms(monkeypatch):
+    """The running budget check reduces D before refusing: arm10 has 170,221 terms unreduced, 28,070 reduced."""
+    import lyapkit.dynamics as dyn
+    from lyapkit.errors import ModelError
+    from lyapkit.models.robotfile import parse_robot_toml
+
+    chain = parse_robot_toml(arm10_toml())
+    robot = dyn.derive_dynamics(chain)
+    assert sum(len(robot.D_poly[a][b]) for a in range(10) for b in range(a, 10)) == 28_070 <= MAX_INERTIA_TERMS
+    # the final, reduced count is still held to the budget
+    monkeypatch.setattr(dyn, "MAX_INERTIA_TERMS", 28_069)
+    with pytest.raises(ModelError, match=r"more than 28,069 polynomial terms \(28,070\)"):
+        dyn.derive_dynamics(chain)
