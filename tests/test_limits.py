@@ -199,3 +199,66 @@ def test_progress_never_reaches_json_stdout(tmp_path):
                          capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["n"] == 3
+
+
+def arm10_toml():
+    """A 10-joint spatial arm in DH (alternating twists +-pi/2, offsets along z), with real inertial data.
+
+    Joint offsets d of 10 to 5.5 cm, a = 0 (as in KUKA-like arms); masses 4.0 to 1.3 kg; centres of mass
+    off the joint axis in y and z; diagonal inertia tensors about the centre of mass, unequal on the three
+    axes (0.030 to 0.006 kg m^2) and satisfying the triangle inequality. D(q) has 28,070 terms.
+    """
+    out = ['name = "arm10"', 'convention = "standard"', "gravity = [0, 0, -9.81]", ""]
+    for i in range(10):
+        out += ["[[joint]]", f"d = {0.100 - 0.005 * i:.3f}", f'alpha = "{"" if i % 2 == 0 else "-"}pi/2"',
+                f"mass = {4.0 - 0.3 * i:.1f}", f"com = [0, 0.01, {0.030 + 0.001 * i:.3f}]",
+                f"inertia = [{0.030 - 0.002 * i:.3f}, {0.032 - 0.002 * i:.3f}, {0.0100 - 0.0005 * i:.4f}]",
+                'limits = ["-pi", "pi"]', ""]
+    return "\n".join(out)
+
+
+#: ``lyapkit dynamics`` (derivation and the structural checks) on :func:`arm10_toml`, in seconds:
+#: measured 5.4-7.3 s (median 5.9 s, eight runs; 2-core machine, load 1-2), bound about 3x
+ARM10_SECONDS = 20
+
+
+def test_ten_joint_spatial_arm_finishes_dynamics(tmp_path):
+    """Issue 15: a 10-joint spatial chain finishes ``lyapkit dynamics`` in under ARM10_SECONDS = 20 s.
+
+    A real process (``python -m lyapkit.cli``), as a user runs it: 5.4-7.3 s measured (median 5.9 s
+    of eight runs, 2-core machine, load 1-2; a 10-joint planar chain: median 3.9 s); the bound is
+    about 3x. Before the pre-reduction budget check reduced the entries it refused this arm (170,221
+    unreduced terms, 28,070 reduced).
+    """
+    from conftest import cli_subprocess
+
+    path = tmp_path / "arm10.toml"
+    path.write_text(arm10_toml())
+    run = cli_subprocess([sys.executable, "-m", "lyapkit.cli", "dynamics", str(path)], tmp_path, timeout=300)
+    assert run.code == 0, run.stderr
+    assert run.stderr == ""
+    assert "arm10: 10 joints" in run.stdout
+    checks = ("D symmetric", "D positive definite (sampled q)", "Ddot - 2C skew-symmetric",
+              "qd^T (Ddot - 2C) qd = 0", "C qd = Coriolis terms of Lagrange",
+              "tau (Lagrange) = D qdd + C qd + B qd + g")
+    lines = run.stdout.splitlines()
+    for name in checks:
+        row = [ln for ln in lines if ln.strip().startswith(name + " ")]
+        assert len(row) == 1 and "✓ holds" in row[0], (name, row)
+    assert "Overall: holds." in run.stdout
+    assert run.seconds < ARM10_SECONDS, f"{run.seconds:.1f} s"
+
+
+def test_budget_counts_reduced_terms(monkeypatch):
+    """The running budget check reduces D before refusing: arm10 has 170,221 terms unreduced, 28,070 reduced."""
+    import lyapkit.dynamics as dyn
+    from lyapkit.errors import ModelError
+    from lyapkit.models.robotfile import parse_robot_toml
+
+    chain = parse_robot_toml(arm10_toml())
+    robot = dyn.derive_dynamics(chain)
+    assert sum(len(robot.D_poly[a][b]) for a in range(10) for b in range(a, 10)) == 28_070 <= MAX_INERTIA_TERMS
+    # the final, reduced count is still held to the budget
+    monkeypatch.setattr(dyn, "MAX_INERTIA_TERMS", 28_069)
+    with pytest.raises(ModelError, match=r"more than 28,069 polynomial terms \(28,070\)"):
+        dyn.derive_dynamics(chain)
