@@ -244,10 +244,12 @@ class InertiaEnclosure:
                 raise ModelError(f"{robot.name}: the box of joint {k + 1} must have lower < upper")
         self.name = name
         self._trig_cache, self._bound_cache = {}, {}
-        n = self.n = robot.n
         R = self.ring = robot.ring
         inertia = matrix is None
         Dp = self.Dp = [numeric_polys(robot, row) for row in (robot.D_poly if inertia else matrix)]
+        n = self.n = len(Dp)  # the matrix's size (robot.n for D; 1 for a scalar polynomial [[p]])
+        if not n or any(len(row) != n for row in Dp):
+            raise ModelError(f"{robot.name}: {name} is not a square matrix: its spectrum bounds do not apply")
         if any(Dp[i][j] != Dp[j][i] for i in range(n) for j in range(i)):
             raise ModelError(f"{robot.name}: {name} is not symmetric: its spectrum bounds do not apply")
         flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
