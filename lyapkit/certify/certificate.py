@@ -17,7 +17,10 @@ A certificate's ``subject`` says what it is about. ``{"kind": "matrices"}``
 (what :func:`lyapkit.verify` writes): the claims are about a controller on a
 robot with given gains, and :func:`recheck` rebuilds that loop and recomputes
 every matrix instead of trusting the stored ones
-(:func:`lyapkit.certify.verify.recheck_loop`).
+(:func:`lyapkit.certify.verify.recheck_loop`). ``{"kind": "workspace", ...}`` (what
+:func:`lyapkit.certify.workspace.certify_workspace` writes): the legs, J(x) and M(x) of a platform on a box
+of poses, re-verified on their stored partitions and counterexample poses
+(:func:`lyapkit.certify.workspace.recheck_workspace`).
 
 Numbers are converted exactly by :func:`lyapkit.exact.to_fmpq`: ints,
 Fractions, fmpq, sympy Rationals and rational strings as they are; floats
@@ -329,6 +332,10 @@ def recheck(obj) -> Certificate:
         from .verify import recheck_loop
 
         out = recheck_loop(obj)
+    elif kind == "workspace":
+        from .workspace import recheck_workspace
+
+        out = recheck_workspace(obj)
     elif kind == "matrices":
         named = sorted({"controller", "robot", "gains", "candidate", "trajectory"} & set(obj.subject))
         out = Certificate(tuple(_recheck_claim(c) for c in obj.claims), dict(obj.subject))
@@ -338,7 +345,7 @@ def recheck(obj) -> Certificate:
                                                   "'matrices': a closed-loop certificate must be re-checked "
                                                   "against its loop"),), out.subject)
     else:
-        raise InputError(f"certificate: subject.kind {kind!r} is not 'matrices' or 'closed-loop'")
+        raise InputError(f"certificate: subject.kind {kind!r} is not 'matrices', 'closed-loop' or 'workspace'")
     if stored:  # the stored verdict and flag must be what the re-checked claims give
         expected = {"verdict": out.verdict, "certified": out.verdict == HOLDS}
         wrong = [f"{k} = {v!r}" for k, v in stored.items() if v != expected[k]]

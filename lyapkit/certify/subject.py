@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..errors import InputError
 
-__all__ = ["model_hash", "loop_subject", "rebuild_loop", "canonical_model"]
+__all__ = ["model_hash", "loop_subject", "rebuild_loop", "rebuild_robot", "robot_record", "canonical_model"]
 
 SUBJECT_KIND = "closed-loop"
 
@@ -44,7 +44,8 @@ def model_hash(robot) -> str:
     return hashlib.sha256(canonical_model(robot).encode()).hexdigest()
 
 
-def _robot_record(robot) -> dict:
+def robot_record(robot) -> dict:
+    """The subject record of a robot: its name, canonical hash and (when loaded from one) source text."""
     origin = getattr(robot, "origin", None)
     rec = {"name": robot.name, "model_sha256": model_hash(robot)}
     if origin is not None:
@@ -62,7 +63,7 @@ def loop_subject(loop, candidate: str) -> dict:
            "trajectory": "setpoint" if loop.setpoint else "tracking",
            "gains": {gain_symbol_name(k): [[str(x) for x in row] for row in G.matrix.tolist()]
                      for k, G in loop.gains.items()},
-           "robot": _robot_record(loop.robot), "lyapkit": __version__}
+           "robot": robot_record(loop.robot), "lyapkit": __version__}
     if loop.task is not None:  # an interaction loop: its task space, environment and set point
         T = loop.task
         out["interaction"] = {"coords": list(T.coords), "frame": T.frame, "tool": [str(v) for v in T.tool],
@@ -77,25 +78,17 @@ def loop_subject(loop, candidate: str) -> dict:
     return out
 
 
-def rebuild_loop(subject: dict):
-    """The closed loop a subject names, rebuilt from its robot text and exact gains.
+def rebuild_robot(rob):
+    """The robot a certificate's ``subject.robot`` record names, rebuilt from its source text.
 
     Raises
     ------
     InputError
-        When the subject is incomplete, or the rebuilt robot is not the model
-        that was certified (its canonical hash differs).
+        When the record is incomplete, or the rebuilt robot is not the model that was certified (its
+        canonical hash differs).
     """
-    from ..control import close_loop, get_controller
     from ..dynamics import load_robot
 
-    if not isinstance(subject, dict) or subject.get("kind") != SUBJECT_KIND:
-        raise InputError("certificate: subject: expected a closed-loop subject")
-    extra = set(subject) - {"kind", "controller", "candidate", "trajectory", "gains", "robot", "lyapkit",
-                            "interaction", "options"}
-    if extra:
-        raise InputError(f"certificate: subject: unknown field(s) {', '.join(sorted(extra))}")
-    rob = subject.get("robot")
     if not isinstance(rob, dict) or not isinstance(rob.get("text"), str):
         raise InputError("certificate: subject.robot: the robot's source text is missing (a model built in Python "
                          "without load_robot cannot be rebuilt)")
@@ -137,6 +130,27 @@ def rebuild_loop(subject: dict):
     if model_hash(robot) != rob.get("model_sha256"):
         raise InputError("certificate: subject.robot: the model rebuilt from the certificate's robot text differs "
                          "from the model certified (canonical hash mismatch)")
+    return robot
+
+
+def rebuild_loop(subject: dict):
+    """The closed loop a subject names, rebuilt from its robot text and exact gains.
+
+    Raises
+    ------
+    InputError
+        When the subject is incomplete, or the rebuilt robot is not the model
+        that was certified (its canonical hash differs).
+    """
+    from ..control import close_loop, get_controller
+
+    if not isinstance(subject, dict) or subject.get("kind") != SUBJECT_KIND:
+        raise InputError("certificate: subject: expected a closed-loop subject")
+    extra = set(subject) - {"kind", "controller", "candidate", "trajectory", "gains", "robot", "lyapkit",
+                            "interaction", "options"}
+    if extra:
+        raise InputError(f"certificate: subject: unknown field(s) {', '.join(sorted(extra))}")
+    robot = rebuild_robot(subject.get("robot"))
     gains = subject.get("gains")
     if not isinstance(gains, dict):
         raise InputError("certificate: subject.gains: expected a table of exact matrices")

@@ -1,0 +1,630 @@
+"""The certified workspace of a parallel platform: leg limits, a non-singular J(x), bounds of M(x).
+
+Over a box X of poses x = (x, y, z, psi, theta, phi) (default: the robot file's workspace box, the joint
+limits of its PPP-RRR chain), :func:`certify_workspace` decides three claims, each *holds* with a
+certified bound, *fails* with exact poses, or *inconclusive* with the reason:
+
+1. **Legs within their limits.** For each leg, l_i(x)^2 = |p + R p_i - b_i|^2 is a polynomial of the
+   model's ring; the branch and bound of the inertia bounds, run on the 1 x 1 matrix [[l_i^2]]
+   (:func:`lyapkit.certify.bounds.spectrum_bounds`), proves a_i <= l_i^2 <= b_i on X, and
+   lmin_i^2 <= a_i, b_i <= lmax_i^2 is compared exactly.
+2. **J(x) non-singular.** J = diag(1/l) A with A_ij = 1/2 d(l_i^2)/dx_j (:mod:`lyapkit.parallel`), so
+   det J = det A / prod l_i. det A is a polynomial of the ring too, computed exactly by the Laplace
+   expansion along the three position columns (216 terms for the built-in stewart); its certified
+   bounds [a, b] on X with a > 0 (or b < 0) prove that it keeps one sign, and then
+   |det J| >= min(|a|, |b|) / prod sqrt(b_i), rounded down exactly. (The route through
+   lambda_min(A^T A) >= delta, |det A| >= delta^3 is sound too but weak: at the built-in's home pose the
+   singular values of A run from 1.22 to 0.236 and sigma_min^6 = 1.7e-4 against |det A| = 6.0e-3.)
+3. **m_min I <= M(x) <= m_max I** on X: the spectrum bounds of D(q) = M(x) on the box, m_min > 0.
+
+Refutations are exact: a float sampling of X (random poses and the box's vertices) proposes poses,
+which are made exact (rational positions, rational (cos, sin) pairs for the angles, inside X as
+checked in ball arithmetic), and the polynomials are evaluated there in rationals. A leg outside its
+limits at such a pose, or det A of opposite signs at two such poses (X is connected, so a singular pose
+lies between them), is a *fails*.
+
+The :class:`lyapkit.certify.certificate.Certificate` (subject kind ``workspace``, bound to the model's
+canonical hash, which includes the legs' geometry) stores every bound with its partition and every
+counterexample pose; :func:`recheck_workspace` re-verifies the partitions leaf by leaf and re-evaluates
+the poses exactly, with no search.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import weakref
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import flint
+import numpy as np
+import sympy as sp
+
+from ..errors import InputError
+from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
+from .bounds import METHOD, check_spectrum_partition, spectrum_bounds
+from .certificate import Certificate, Claim
+from .enclosure import InertiaEnclosure, _exact_bound, round_outward, sqrt_up
+
+__all__ = ["certify_workspace", "recheck_workspace", "WorkspaceResult", "det_A_poly", "workspace_pose_box",
+           "SUBJECT_KIND"]
+
+SUBJECT_KIND = "workspace"
+#: float poses the refutation search samples (besides the box's 64 vertices)
+SAMPLES = 20_000
+#: tolerance of the three searches (see :func:`lyapkit.certify.bounds.inertia_bounds`)
+TOL = 0.02
+_METHOD = "branch and bound, certified Cholesky tests (" + METHOD.split(":")[0] + ")"
+_NAMES = ("x", "y", "z", "psi", "theta", "phi")
+_Q0 = flint.fmpq(0)
+
+
+# -- the box -----------------------------------------------------------------------------------------
+
+def _exact(v, name):
+    from ..parse import exact_value, parse_number
+
+    if isinstance(v, str):
+        v = parse_number(v, what=f"box {name}")
+    else:
+        v = exact_value(v, ("box", name))
+    if not isinstance(v, sp.Expr) or not v.is_number or v.free_symbols or not v.is_real or not v.is_finite:
+        raise InputError(field=("box", name), detail="expected a finite real number")
+    return v
+
+
+def workspace_pose_box(robot, box=None) -> tuple:
+    """The box of poses: ``((lo, hi), ...)`` exact, one per coordinate x, y, z, psi, theta, phi.
+
+    ``box`` maps coordinate names (or 0-based indices) to ``(lo, hi)``; the coordinates it leaves out keep
+    the robot file's workspace range.
+    """
+    geo = robot.chain.platform
+    if geo is None:
+        raise InputError(f"{robot.name} is not a parallel platform: the certified workspace needs a robot file "
+                         "with type = \"stewart\"")
+    out = [tuple(r) for r in geo.workspace]
+    for key, rng in (box or {}).items():
+        name = _NAMES[key] if isinstance(key, int) and 0 <= key < 6 else str(key)
+        if name not in _NAMES:
+            raise InputError(field=("box", name), detail=f"unknown coordinate (expected {', '.join(_NAMES)})")
+        if isinstance(rng, (str, bytes)) or not hasattr(rng, "__len__") or len(rng) != 2:
+            raise InputError(field=("box", name), detail="expected a range (lower, upper)")
+        lo, hi = (_exact(v, name) for v in rng)
+        if not lo < hi:
+            raise InputError(field=("box", name), detail=f"expected lower < upper, got {lo}..{hi}")
+        k = _NAMES.index(name)
+        if k >= 3 and not (-sp.pi <= lo and hi <= sp.pi):
+            raise InputError(field=("box", name), detail="an angle range must lie in [-pi, pi]")
+        if name == "theta" and not (-sp.pi / 2 < lo and hi < sp.pi / 2):
+            raise InputError(field=("box", name), detail="theta must stay inside (-pi/2, pi/2): the z-y-x angles "
+                             "are singular at theta = +-pi/2 (there M(x) is singular)")
+        if max(abs(lo), abs(hi)) > 10**6:
+            raise InputError(field=("box", name), detail="a range beyond 1e6 is outside what the bounds handle")
+        out[k] = (lo, hi)
+    return tuple(out)
+
+
+# -- exact polynomials ---------------------------------------------------------------------------------
+
+_DET = weakref.WeakKeyDictionary()
+
+
+def det_A_poly(robot):
+    """det A(x) as a ring polynomial, exactly (Laplace expansion along the position columns 1-3)."""
+    got = _DET.get(robot)
+    if got is not None:
+        return got
+    from ..parallel import platform_kinematics
+
+    R = robot.ring
+    A = platform_kinematics(robot).A_poly
+
+    def det3(M):
+        return (M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0])
+                + M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]))
+
+    det = R.zero
+    for rows in itertools.combinations(range(6), 3):
+        rest = [i for i in range(6) if i not in rows]
+        lead = R.reduce(det3([[A[i][j] for j in range(3)] for i in rows]))
+        tail = R.reduce(det3([[A[i][j] for j in range(3, 6)] for i in rest]))
+        sign = -1 if (sum(rows) + 3 + 6) % 2 else 1  # (-1)^(sum of the 1-based rows and columns 1, 2, 3)
+        det = det + R.reduce(lead * tail) * sign
+    got = _DET[robot] = R.reduce(det)
+    return got
+
+
+# -- exact poses ---------------------------------------------------------------------------------------
+
+def _inside(pose, box):
+    """Whether an exact pose (3 rationals, 3 (cos, sin) pairs) lies in the box (ball arithmetic)."""
+    for k in range(6):
+        lo, hi = flint.fmpq(*_frac(_exact_bound(box[k][0], above=True))), flint.fmpq(*_frac(_exact_bound(box[k][1])))
+        if k < 3:
+            if not lo <= pose[k] <= hi:
+                return False
+        else:
+            c, s = pose[k]
+            if c * c + s * s != 1:
+                return False
+            ang = flint.arb.atan2(flint.arb(s), flint.arb(c))
+            if not (ang >= flint.arb(lo) and ang <= flint.arb(hi)):
+                return False
+    return True
+
+
+def _frac(f: Fraction):
+    return int(f.numerator), int(f.denominator)
+
+
+def _exact_pose(x, box):
+    """An exact pose near the float pose x, pulled 1e-7 of the width inside the box; None if not inside."""
+    pose = []
+    for k in range(6):
+        lo, hi = float(box[k][0]), float(box[k][1])
+        w = hi - lo
+        v = min(max(float(x[k]), lo + 1e-7 * w), hi - 1e-7 * w)
+        if k < 3:
+            pose.append(flint.fmpq(*Fraction(v).limit_denominator(10**12).as_integer_ratio()))
+        else:
+            t = flint.fmpq(*Fraction(math.tan(v / 2)).limit_denominator(10**12).as_integer_ratio())
+            pose.append(((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)))
+    return pose if _inside(pose, box) else None
+
+
+def _point(pose):
+    return [pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]]
+
+
+def _pose_record(pose):
+    """JSON form of an exact pose: rational strings, angles as [cos, sin] (and the angle as a float)."""
+    out = {}
+    for k, nm in enumerate(_NAMES):
+        if k < 3:
+            out[nm] = str(pose[k])
+        else:
+            c, s = pose[k]
+            out[nm] = {"cos": str(c), "sin": str(s), "angle": math.atan2(float(s), float(c))}
+    return out
+
+
+def _pose_from_record(rec):
+    """The exact pose of :func:`_pose_record` (ValueError when malformed)."""
+    if not isinstance(rec, dict) or set(rec) != set(_NAMES):
+        raise ValueError("a pose needs exactly x, y, z, psi, theta, phi")
+    pose = []
+    for k, nm in enumerate(_NAMES):
+        v = rec[nm]
+        if k < 3:
+            pose.append(flint.fmpq(str(v)))
+        else:
+            if not isinstance(v, dict):
+                raise ValueError(f"{nm}: expected cos and sin")
+            pose.append((flint.fmpq(str(v["cos"])), flint.fmpq(str(v["sin"]))))
+    return pose
+
+
+def _pose_text(pose):
+    return "(" + ", ".join(f"{float(pose[k]):.6g}" if k < 3 else f"{math.atan2(float(pose[k][1]), float(pose[k][0])):.6g}"
+                           for k in range(6)) + ")"
+
+
+# -- float sampling (proposals only, never evidence) ---------------------------------------------------
+
+def _batch_A(pk, X):
+    """Leg vectors s (N, 6, 3) and A (N, 6, 6) at the float poses X (N, 6), vectorised."""
+    ps, th, ph = X[:, 3], X[:, 4], X[:, 5]
+    o, z = np.ones_like(ps), np.zeros_like(ps)
+    cz, sz, cy, sy, cx, sx = np.cos(ps), np.sin(ps), np.cos(th), np.sin(th), np.cos(ph), np.sin(ph)
+
+    def m(*rows):
+        return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+    Rz, Ry, Rx = m((cz, -sz, z), (sz, cz, z), (z, z, o)), m((cy, z, sy), (z, o, z), (-sy, z, cy)), \
+        m((o, z, z), (z, cx, -sx), (z, sx, cx))
+    dRz, dRy, dRx = m((-sz, -cz, z), (cz, -sz, z), (z, z, z)), m((-sy, z, cy), (z, z, z), (-cy, z, -sy)), \
+        m((z, z, z), (z, -sx, -cx), (z, cx, -sx))
+    Rm = Rz @ Ry @ Rx
+    dR = (dRz @ Ry @ Rx, Rz @ dRy @ Rx, Rz @ Ry @ dRx)
+    s = X[:, None, :3] + np.einsum("nij,lj->nli", Rm, pk.top) - pk.base[None]
+    A = np.empty((len(X), 6, 6))
+    A[:, :, :3] = s
+    for k in range(3):
+        A[:, :, 3 + k] = np.einsum("nli,nij,lj->nl", s, dR[k], pk.top)
+    return s, A
+
+
+def _sample(box, samples, seed=0):
+    lo = np.array([float(a) for a, _ in box])
+    hi = np.array([float(b) for _, b in box])
+    rng = np.random.default_rng(seed)
+    verts = np.array(list(itertools.product((0, 1), repeat=6)), float)
+    return np.concatenate([lo + verts * (hi - lo), (lo + hi)[None] / 2, rng.uniform(lo, hi, (samples, 6))])
+
+
+# -- the problem: polynomials and enclosures on one box --------------------------------------------------
+
+class _Problem:
+    def __init__(self, robot, box):
+        from ..parallel import platform_kinematics
+
+        self.robot, self.box = robot, box
+        self.pk = platform_kinematics(robot)
+        self.R = robot.ring
+        self.ibox = {k: box[k] for k in range(6)}
+        self.limits = [(flint.fmpq(int(lo.p), int(lo.q)), flint.fmpq(int(hi.p), int(hi.q)))
+                       for lo, hi in robot.chain.platform.leg_limits]
+        self.l2 = self.pk.length2_poly
+        self.det = det_A_poly(robot)
+        self._enc = {}
+
+    def enc(self, key):
+        if key not in self._enc:
+            if key == "M":
+                self._enc[key] = InertiaEnclosure(self.robot, box=self.ibox)
+            elif key == "det":
+                self._enc[key] = InertiaEnclosure(self.robot, [[self.det]], name="det A(x)", box=self.ibox)
+            else:
+                i = int(key[3:]) - 1
+                self._enc[key] = InertiaEnclosure(self.robot, [[self.l2[i]]], name=f"l{i + 1}(x)^2", box=self.ibox)
+        return self._enc[key]
+
+    def value(self, poly, pose):
+        return self.R.evaluate(poly, _point(pose))
+
+
+def _bounds_data(b):
+    return {"d_min": str(b["d_min"]), "d_max": str(b["d_max"]), "partition": b["partition"],
+            "leaves": b["partition"].count(".")}
+
+
+def _stored_bounds(prob, key, c):
+    """(d_min, d_max, partition) of a stored claim after its partition re-verified, or (None, why)."""
+    try:
+        d_min, d_max = flint.fmpq(str(c.data["d_min"])), flint.fmpq(str(c.data["d_max"]))
+        part = c.data["partition"]
+        ok, why = check_spectrum_partition(prob.enc(key), d_min, d_max, part)
+    except (KeyError, TypeError, ValueError, ZeroDivisionError) as exc:
+        return None, f"malformed bounds ({exc.__class__.__name__}: {exc})"
+    if not ok:
+        return None, why
+    return {"d_min": d_min, "d_max": d_max, "partition": part}, None
+
+
+# -- claims: one rule each, used by the search and by the recheck --------------------------------------
+
+def _sqrt_down(x):
+    return _Q0 if x <= 0 else round_outward(x / sqrt_up(x), up=False)
+
+
+def _leg_claim(prob, i, b, witness, why=None):
+    lo, hi = prob.limits[i]
+    name = f"leg {i + 1} within its limits"
+    if b is None:
+        return Claim(name, "leg_length", FAILS, _METHOD, None, {}, None, f"the stored bounds do not verify: {why}")
+    data = {**_bounds_data(b), "limits": [str(lo), str(hi)]}
+    a2, b2 = b["d_min"], b["d_max"]
+    l_lo, l_hi = _sqrt_down(a2), round_outward(sqrt_up(b2), up=True)
+    cert = f"l_{i + 1} in [{float(l_lo):.6g}, {float(l_hi):.6g}] (l^2 certified on {data['leaves']} boxes)"
+    if lo * lo <= a2 and b2 <= hi * hi:
+        return Claim(name, "leg_length", HOLDS, _METHOD, None, data, None,
+                     f"{cert}, inside the limits [{float(lo):g}, {float(hi):g}]")
+    if witness is not None:
+        pose, v = witness
+        data["witness"] = {"pose": _pose_record(pose), "l2": str(v)}
+        side = f"< {float(lo):g}" if v < lo * lo else f"> {float(hi):g}"
+        return Claim(name, "leg_length", FAILS, _METHOD + "; exact evaluation", None, data, None,
+                     f"at the pose {_pose_text(pose)} (exact, in the box) l_{i + 1} = {math.sqrt(float(v)):.6g} {side}")
+    return Claim(name, "leg_length", INCONCLUSIVE, _METHOD, None, data, None,
+                 f"{cert} is not inside the limits [{float(lo):g}, {float(hi):g}], and no pose of the box was found "
+                 "that leaves them")
+
+
+def _leg_witness(prob, i, rec=None, X=None, L2=None):
+    """An exact pose where leg i leaves its limits: checked from a record, or proposed by the sampling."""
+    lo, hi = prob.limits[i]
+
+    def out(pose):
+        v = prob.value(prob.l2[i], pose)
+        return (pose, v) if (v < lo * lo or v > hi * hi) else None
+
+    if rec is not None:
+        try:
+            pose = _pose_from_record(rec["pose"])
+        except (KeyError, TypeError, ValueError, ZeroDivisionError):
+            return None
+        got = out(pose) if _inside(pose, prob.box) else None
+        return got if got is not None and str(got[1]) == str(rec.get("l2")) else None
+    flo, fhi = float(lo) ** 2, float(hi) ** 2
+    for k in np.argsort(np.minimum(L2[:, i] - flo, fhi - L2[:, i]))[:8]:
+        if min(L2[k, i] - flo, fhi - L2[k, i]) >= 0:
+            break
+        pose = _exact_pose(X[k], prob.box)
+        got = out(pose) if pose is not None else None
+        if got is not None:
+            return got
+    return None
+
+
+def _det_claim(prob, b, legs, witness, why=None):
+    name = "J(x) non-singular"
+    if b is None:
+        return Claim(name, "jacobian", FAILS, _METHOD, None, {}, None, f"the stored bounds do not verify: {why}")
+    data = _bounds_data(b)
+    a, c = b["d_min"], b["d_max"]
+    rng = f"det A in [{float(a):.6g}, {float(c):.6g}] (certified on {data['leaves']} boxes)"
+    if a > 0 or c < 0:
+        if any(lb is None for lb in legs):
+            return Claim(name, "jacobian", FAILS, _METHOD, None, data, None,
+                         "its bound of |det J| uses leg bounds that do not verify")
+        if any(lb["d_min"] <= 0 for lb in legs):
+            return Claim(name, "jacobian", INCONCLUSIVE, _METHOD, None, data, None,
+                         f"{rng}, but a leg's certified length reaches 0, where J = diag(1/l) A is not defined")
+        prod = flint.fmpq(1)
+        for lb in legs:
+            prod *= round_outward(sqrt_up(lb["d_max"]), up=True)
+        det_j = round_outward((a if a > 0 else -c) / prod, up=False)
+        data["det_J_min"] = str(det_j)
+        return Claim(name, "jacobian", HOLDS, _METHOD, str(det_j), data, None,
+                     f"{rng}: one sign on the box, so |det J| = |det A| / prod l_i >= {float(det_j):.6g} "
+                     "(with the certified upper leg lengths)")
+    if witness is not None:
+        (p1, v1), (p2, v2) = witness
+        data["witness"] = [{"pose": _pose_record(p1), "det_A": str(v1)}, {"pose": _pose_record(p2), "det_A": str(v2)}]
+        return Claim(name, "jacobian", FAILS, _METHOD + "; exact evaluation", None, data, None,
+                     f"det A = {float(v1):.6g} at {_pose_text(p1)} and {float(v2):.6g} at {_pose_text(p2)} (exact, "
+                     "both in the box): det A changes sign, so J(x) is singular at a pose of the box between them")
+    return Claim(name, "jacobian", INCONCLUSIVE, _METHOD, None, data, None,
+                 f"{rng} contains 0, and no two poses of the box were found where det A has opposite signs")
+
+
+def _det_witness(prob, rec=None, X=None, D=None):
+    def val(pose):
+        return pose, prob.value(prob.det, pose)
+
+    if rec is not None:
+        try:
+            got = [val(_pose_from_record(r["pose"])) for r in rec]
+        except (KeyError, TypeError, ValueError, ZeroDivisionError):
+            return None
+        if len(got) != 2 or [str(v) for _, v in got] != [str(r.get("det_A")) for r in rec]:
+            return None
+    else:
+        if not (D.min() < 0 < D.max()):
+            return None
+        poses = [_exact_pose(X[int(np.argmin(D))], prob.box), _exact_pose(X[int(np.argmax(D))], prob.box)]
+        if any(p is None for p in poses):
+            return None
+        got = [val(p) for p in poses]
+    if not all(_inside(p, prob.box) for p, _ in got) or not got[0][1] * got[1][1] < 0:
+        return None
+    return tuple(got)
+
+
+def _inertia_claim(prob, b, why=None):
+    name = "m_min I <= M(x) <= m_max I"
+    if b is None:
+        return Claim(name, "inertia_box", FAILS, _METHOD, None, {}, None, f"the stored bounds do not verify: {why}")
+    data = _bounds_data(b)
+    text = (f"m_min = {float(b['d_min']):.9g}, m_max = {float(b['d_max']):.9g} on {data['leaves']} boxes")
+    if b["d_min"] > 0:
+        return Claim(name, "inertia_box", HOLDS, _METHOD, None, data, None, text)
+    return Claim(name, "inertia_box", INCONCLUSIVE, _METHOD, None, data, None,
+                 text + ": the certified m_min is not positive within the budget of boxes")
+
+
+# -- the result ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WorkspaceResult:
+    """The certified workspace of a platform on a box of poses.
+
+    Attributes
+    ----------
+    robot : str
+        The robot's name.
+    box : tuple
+        ``((lo, hi), ...)`` exact, for x, y, z, psi, theta, phi.
+    certificate : Certificate
+        The claims (legs, J, M) with their partitions and counterexample poses; subject kind ``workspace``.
+    seen : dict
+        Float extremes seen by the searches (l_i, det A, M's spectrum): a comparison, never evidence.
+    boxes : int
+        Boxes the searches evaluated (a count of work).
+    """
+
+    robot: str
+    box: tuple
+    certificate: Certificate
+    seen: dict = field(default_factory=dict)
+    boxes: int = 0
+
+    @property
+    def verdict(self) -> str:
+        """The worst verdict of the claims."""
+        return self.certificate.verdict
+
+    @property
+    def checks(self) -> tuple:
+        """The claims as :class:`~lyapkit.verdict.CheckResult` records."""
+        out = []
+        for c in self.certificate.claims:
+            w = c.data.get("witness")
+            cx = None
+            if isinstance(w, dict):
+                cx = {"pose": [v if isinstance(v, str) else v["angle"] for v in w["pose"].values()], "l^2": w["l2"]}
+            elif isinstance(w, list):
+                cx = {"poses": [[v if isinstance(v, str) else v["angle"] for v in r["pose"].values()] for r in w],
+                      "det A": [r["det_A"] for r in w]}
+            out.append(CheckResult(c.name, c.verdict, c.detail, c.method, cx))
+        return tuple(out)
+
+    def _claim(self, kind):
+        return [c for c in self.certificate.claims if c.kind == kind]
+
+    @property
+    def legs(self) -> tuple:
+        """Per leg: certified (l_min, l_max) as exact rationals (sqrt of the l^2 bounds, rounded outwards)."""
+        return tuple((_sqrt_down(flint.fmpq(c.data["d_min"])), round_outward(sqrt_up(flint.fmpq(c.data["d_max"])), up=True))
+                     for c in self._claim("leg_length"))
+
+    @property
+    def det_J_min(self):
+        """The certified lower bound of |det J| on the box (exact), or None."""
+        c = self._claim("jacobian")[0]
+        return flint.fmpq(c.data["det_J_min"]) if "det_J_min" in c.data else None
+
+    @property
+    def inertia(self) -> tuple:
+        """(m_min, m_max), exact."""
+        c = self._claim("inertia_box")[0]
+        return flint.fmpq(c.data["d_min"]), flint.fmpq(c.data["d_max"])
+
+    def to_dict(self) -> dict:
+        """JSON-ready record (the certificate included)."""
+        return {"robot": self.robot, "verdict": self.verdict,
+                "box": {nm: [str(lo), str(hi)] for nm, (lo, hi) in zip(_NAMES, self.box)},
+                "checks": [c.to_dict() for c in self.checks],
+                "legs": [{"leg": i + 1, "l_min": str(lo), "l_max": str(hi),
+                          "l_min_seen": self.seen.get("legs", [[None, None]] * 6)[i][0],
+                          "l_max_seen": self.seen.get("legs", [[None, None]] * 6)[i][1]}
+                         for i, (lo, hi) in enumerate(self.legs)],
+                "det_J_min": None if self.det_J_min is None else str(self.det_J_min),
+                "m_min": str(self.inertia[0]), "m_max": str(self.inertia[1]),
+                "seen": self.seen, "boxes": self.boxes, "certificate": self.certificate.to_dict()}
+
+
+def _subject(robot, box):
+    from .. import __version__
+    from .subject import robot_record
+
+    return {"kind": SUBJECT_KIND, "robot": robot_record(robot),
+            "box": {nm: [str(lo), str(hi)] for nm, (lo, hi) in zip(_NAMES, box)}, "method": METHOD,
+            "lyapkit": __version__}
+
+
+def certify_workspace(robot, box=None, *, tol=TOL, max_boxes=None, samples=SAMPLES, progress=None) -> WorkspaceResult:
+    """Certify the legs, a non-singular J(x) and bounds of M(x) over a box of poses.
+
+    Parameters
+    ----------
+    robot : Manipulator
+        A parallel platform (a robot file with ``type = "stewart"``).
+    box : dict, optional
+        Coordinate name (x, y, z, psi, theta, phi) -> (lower, upper): ints, floats (read as the decimal
+        they print as), Fractions, sympy numbers or text for :mod:`lyapkit.parse` (``"-pi/18"``). Left-out
+        coordinates keep the robot file's workspace range.
+    tol : float
+        Tolerance of each branch and bound (:func:`lyapkit.certify.bounds.spectrum_bounds`).
+    max_boxes : int, optional
+        Box budget of each search (default: a fixed amount of work per polynomial).
+    samples : int
+        Random float poses the refutation search proposes from (not evidence).
+    progress : callable, optional
+        Called with the number of boxes evaluated.
+
+    Returns
+    -------
+    WorkspaceResult
+
+    Examples
+    --------
+    >>> import lyapkit as lk
+    >>> r = certify_workspace(lk.load_robot("stewart"), {"psi": ("1.4", "1.7")}, samples=2000)
+    >>> r.verdict, [c.verdict for c in r.certificate.claims][-2:]
+    ('fails', ['fails', 'holds'])
+    """
+    box = workspace_pose_box(robot, box)
+    prob = _Problem(robot, box)
+    X = _sample(box, samples)
+    s, A = _batch_A(prob.pk, X)
+    L2 = np.einsum("nli,nli->nl", s, s)
+    D = np.linalg.det(A)
+    claims, seen, used, legs = [], {}, 0, []
+    for i in range(6):
+        b = spectrum_bounds(prob.enc(f"leg{i + 1}"), tol=tol, max_boxes=max_boxes, progress=progress)
+        used += b["boxes"]
+        legs.append(b)
+        lo, hi = prob.limits[i]
+        inside = lo * lo <= b["d_min"] and b["d_max"] <= hi * hi
+        claims.append(_leg_claim(prob, i, b, None if inside else _leg_witness(prob, i, X=X, L2=L2)))
+    seen["legs"] = [[math.sqrt(max(min(b["d_min_seen"], float(L2[:, i].min())), 0.0)),
+                     math.sqrt(max(b["d_max_seen"], float(L2[:, i].max())))] for i, b in enumerate(legs)]
+    b = spectrum_bounds(prob.enc("det"), tol=tol, max_boxes=max_boxes, progress=progress)
+    used += b["boxes"]
+    seen["det_A"] = [min(b["d_min_seen"], float(D.min())), max(b["d_max_seen"], float(D.max()))]
+    one_sign = b["d_min"] > 0 or b["d_max"] < 0
+    claims.append(_det_claim(prob, b, legs, None if one_sign else _det_witness(prob, X=X, D=D)))
+    b = spectrum_bounds(prob.enc("M"), tol=tol, max_boxes=max_boxes, progress=progress)
+    used += b["boxes"]
+    seen["M"] = [b["d_min_seen"], b["d_max_seen"]]
+    claims.append(_inertia_claim(prob, b))
+    cert = Certificate(tuple(claims), _subject(robot, box))
+    return WorkspaceResult(robot.name, box, cert, seen, used)
+
+
+def recheck_workspace(cert: Certificate) -> Certificate:
+    """Re-decide a workspace certificate from its subject: every partition re-verified leaf by leaf, every
+    counterexample pose re-evaluated exactly, every claim rebuilt by the rule that made it (no search).
+
+    A claim that is missing, extra, given twice or differs from the rebuilt one becomes *fails*.
+    """
+    from ..parse import parse_number
+    from .subject import rebuild_robot
+
+    subject = dict(cert.subject)
+    try:
+        extra = set(subject) - {"kind", "robot", "box", "method", "lyapkit"}
+        if extra:
+            raise InputError(f"certificate: subject: unknown field(s) {', '.join(sorted(extra))}")
+        if subject.get("method") != METHOD:
+            raise InputError("certificate: subject.method: not the branch and bound of this lyapkit")
+        robot = rebuild_robot(subject.get("robot"))
+        stored_box = subject.get("box")
+        if not isinstance(stored_box, dict) or set(stored_box) != set(_NAMES):
+            raise InputError("certificate: subject.box: expected ranges of x, y, z, psi, theta, phi")
+        box = workspace_pose_box(robot, {nm: tuple(parse_number(str(v), what=f"certificate: subject.box.{nm}")
+                                                   for v in stored_box[nm]) for nm in _NAMES})
+    except (InputError, TypeError, ValueError) as exc:
+        return Certificate((Claim("certificate subject", "subject", FAILS, "recheck", None, {}, None,
+                                  f"recheck: {exc}"),), subject)
+    prob = _Problem(robot, box)
+    stored, dup = {}, []
+    for c in cert.claims:
+        (dup.append(c.name) if c.name in stored else None)
+        stored[c.name] = c
+    fresh, legs = [], []
+    for i in range(6):
+        c = stored.get(f"leg {i + 1} within its limits")
+        b, why = _stored_bounds(prob, f"leg{i + 1}", c) if c is not None else (None, "missing from the certificate")
+        legs.append(b)
+        w = c.data.get("witness") if c is not None else None
+        fresh.append(_leg_claim(prob, i, b, None if w is None else _leg_witness(prob, i, rec=w), why))
+    c = stored.get("J(x) non-singular")
+    b, why = _stored_bounds(prob, "det", c) if c is not None else (None, "missing from the certificate")
+    w = c.data.get("witness") if c is not None else None
+    fresh.append(_det_claim(prob, b, legs, None if w is None else _det_witness(prob, rec=w), why))
+    c = stored.get("m_min I <= M(x) <= m_max I")
+    b, why = _stored_bounds(prob, "M", c) if c is not None else (None, "missing from the certificate")
+    fresh.append(_inertia_claim(prob, b, why))
+    out = []
+    for f in fresh:
+        s = stored.get(f.name)
+        if s is None:
+            why = "missing from the certificate"
+        elif (s.kind, s.verdict, s.margin, s.data, s.detail, s.method) != (f.kind, f.verdict, f.margin, f.data,
+                                                                              f.detail, f.method):
+            diff = [k for k in ("kind", "verdict", "margin", "data", "detail", "method") if getattr(s, k) != getattr(f, k)]
+            why = f"the stored {', '.join(diff)} differ(s) from the re-verified claim ({f.verdict}: {f.detail})"
+        else:
+            why = None
+        out.append(Claim(f.name, f.kind, f.verdict if why is None else FAILS, "recheck: " + f.method, f.margin,
+                         dict(f.data), None, f"recheck: {f.detail if why is None else why}"))
+    names = {f.name for f in fresh}
+    out += [Claim(c.name, c.kind, FAILS, "recheck", None, {}, None, "recheck: not a claim of a workspace certificate")
+            for c in cert.claims if c.name not in names]
+    out += [Claim(n, "subject", FAILS, "recheck", None, {}, None, "recheck: claim given twice") for n in dup]
+    return Certificate(tuple(out), subject)
+
