@@ -771,5 +771,68 @@ def _parse_state(items, n):
     return state
 
 
+
+@main.command()
+@click.argument("robot")
+@click.option("--box", "boxes", multiple=True, metavar="NAME=LO..HI,...",
+              help="Ranges of pose coordinates (x, y, z, psi, theta, phi), e.g. --box x=-0.05..0.05,theta=-pi/18..0.1; "
+                   "the others keep the robot file's workspace box.")
+@click.option("--format", "fmt", type=click.Choice(["text", "markdown", "json"]), default="text", show_default=True)
+@click.option("--cert", "cert_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="Write the workspace certificate to FILE (re-verify it with `lyapkit recheck FILE`).")
+def workspace(robot, boxes, fmt, cert_path):
+    """Certify the workspace of a parallel platform ROBOT on a box of poses.
+
+    Over the box (default: the robot file's workspace box) it proves that every
+    leg stays within its limits, that J(x) is non-singular with |det J| bounded
+    away from 0, and bounds m_min I <= M(x) <= m_max I, by branch and bound with
+    certified tests; refutations are exact poses of the box. Exit code 0 holds,
+    1 fails (with the poses), 2 bad input, 3 inconclusive.
+    """
+    from .certify.workspace import certify_workspace
+    from .dynamics import load_robot
+    from .progress import progress
+    from .verdict import EXIT_CODES
+
+    model = load_robot(robot)
+    box = _parse_box(boxes)
+    try:
+        with progress(None, f"certifying the workspace of {model.name}") as advance:
+            result = certify_workspace(model, box, progress=advance)
+    except InputError as exc:
+        raise InputError(exc.for_options({"box": "--box"})) from None
+    if cert_path:
+        try:
+            with open(cert_path, "w", encoding="utf-8") as fh:
+                fh.write(result.certificate.to_json() + "\n")
+        except OSError as exc:
+            raise InputError(f"--cert {cert_path}: cannot write ({str(exc).splitlines()[0]})") from None
+    if fmt == "json":
+        _emit(json.dumps(result.to_dict(), indent=2))
+    else:
+        from .report import render
+        from .report.workspace import workspace_document
+
+        _emit(render(workspace_document(result), fmt))
+    sys.exit(EXIT_CODES[result.verdict])
+
+
+def _parse_box(items):
+    """--box NAME=LO..HI,... items into {name: (lo, hi)} exact numbers (a name given twice is an error)."""
+    from .parse import parse_assignment, parse_number, split_top
+
+    out = {}
+    for item in items:
+        for part in split_top(item):
+            name, value = parse_assignment(part, what="--box")
+            ends = value.split("..")
+            if len(ends) != 2 or not all(e.strip() for e in ends):
+                raise InputError(f"--box {name}: expected LO..HI, got '{value[:40]}'")
+            if name in out:
+                raise InputError(f"--box {name}: given twice")
+            out[name] = tuple(parse_number(e.strip(), what=f"--box {name}") for e in ends)
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

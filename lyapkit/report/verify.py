@@ -62,6 +62,11 @@ def recheck_document(cert, path) -> Document:
         rob = s.get("robot") or {}
         what = (f"{s.get('controller')} ({s.get('candidate')}, {s.get('trajectory')}) on {rob.get('name')} "
                 f"({rob.get('format')}: {rob.get('source')}), gains {gains}")
+    elif s.get("kind") == "workspace":
+        rob = s.get("robot") or {}
+        box = ", ".join(f"{k} in [{v[0]}, {v[1]}]" for k, v in (s.get("box") or {}).items()
+                        if isinstance(v, list) and len(v) == 2)
+        what = f"the certified workspace of {rob.get('name')} ({rob.get('format')}: {rob.get('source')}) on {box}"
     else:
         what = "the stored constant matrices (no robot or controller named)"
     mark = {"holds": "✓ re-verified", "fails": "✗ does not verify", "inconclusive": "? inconclusive"}[cert.verdict]
