@@ -43,7 +43,7 @@ import sympy as sp
 
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
-from .bounds import METHOD, check_spectrum_partition, spectrum_bounds
+from .bounds import METHOD, check_spectrum_partition, default_max_boxes, spectrum_bounds
 from .certificate import Certificate, Claim
 from .enclosure import InertiaEnclosure, _exact_bound, round_outward, sqrt_up
 
@@ -259,6 +259,19 @@ class _Problem:
         self.l2 = self.pk.length2_poly
         self.det = det_A_poly(robot)
         self._enc = {}
+        mean = self.R.zero
+        for p in self.l2:
+            mean = mean + p
+        mean = self.R.reduce(mean * self.R.const(sp.Rational(1, 6)))  # S = the mean of the l_i^2
+        self.mean3 = self.R.reduce(mean * mean * mean)
+
+    def amgm(self, sign, c):
+        """The enclosure of g = sign det A - c S^3 (S the mean of the l_i^2): g > 0 gives |det J| > c."""
+        key = ("amgm", sign, str(c))
+        if key not in self._enc:
+            g = self.R.reduce(self.det * sign - self.mean3 * c)
+            self._enc[key] = InertiaEnclosure(self.robot, [[g]], name="|det A| - c S^3", box=self.ibox)
+        return self._enc[key]
 
     def enc(self, key):
         if key not in self._enc:
@@ -348,10 +361,37 @@ def _leg_witness(prob, i, rec=None, X=None, L2=None):
     return None
 
 
-def _det_claim(prob, b, legs, witness, why=None):
+def _amgm_search(prob, sign, c, budget, progress):
+    """The partition proving sign det A - c S^3 > 0 on the box, or None (a centre at or below 0, or the
+    budget ran out)."""
+    from .bounds import _encode, _search
+
+    enc = prob.amgm(sign, c)
+    seen = [math.inf, -math.inf]
+    splits, _, open_, used, beyond = _search(enc, _Q0, False, budget, progress, seen)
+    return (None if open_ or beyond is not None else _encode(splits, 1) + "|"), used
+
+
+def _amgm_verified(prob, sign, rec):
+    """(c, partition) of a stored AM-GM bound after its partition re-verified, or None."""
+    try:
+        c, part = flint.fmpq(str(rec["c"])), str(rec["partition"])
+        if not c > 0 or not part.endswith("|"):
+            return None
+        enc = prob.amgm(sign, c)
+        ok, _ = check_spectrum_partition(enc, _Q0, enc.hi_struct, part)
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return None
+    return (c, part) if ok else None
+
+
+def _det_claim(prob, b, legs, witness, why=None, amgm=None, amgm_bad=False):
     name = "J(x) non-singular"
     if b is None:
         return Claim(name, "jacobian", FAILS, _METHOD, None, {}, None, f"the stored bounds do not verify: {why}")
+    if amgm_bad:
+        return Claim(name, "jacobian", FAILS, _METHOD, None, {}, None,
+                     "the stored bound |det A| >= c S^3 does not verify on its partition")
     data = _bounds_data(b)
     a, c = b["d_min"], b["d_max"]
     rng = f"det A in [{float(a):.6g}, {float(c):.6g}] (certified on {data['leaves']} boxes)"
@@ -366,10 +406,15 @@ def _det_claim(prob, b, legs, witness, why=None):
         for lb in legs:
             prod *= round_outward(sqrt_up(lb["d_max"]), up=True)
         det_j = round_outward((a if a > 0 else -c) / prod, up=False)
+        how = "min |det A| over the product of the certified upper leg lengths"
+        if amgm is not None and amgm[0] > det_j:
+            det_j = amgm[0]
+            data["amgm"] = {"c": str(amgm[0]), "partition": amgm[1], "leaves": amgm[1].count(".")}
+            how = (f"|det A| - c S^3 > 0 certified on {amgm[1].count('.')} boxes, S the mean of the l_i^2, and "
+                   "prod l_i <= S^3 (AM-GM)")
         data["det_J_min"] = str(det_j)
         return Claim(name, "jacobian", HOLDS, _METHOD, str(det_j), data, None,
-                     f"{rng}: one sign on the box, so |det J| = |det A| / prod l_i >= {float(det_j):.6g} "
-                     "(with the certified upper leg lengths)")
+                     f"{rng}: one sign on the box, so |det J| = |det A| / prod l_i >= {float(det_j):.6g} ({how})")
     if witness is not None:
         (p1, v1), (p2, v2) = witness
         data["witness"] = [{"pose": _pose_record(p1), "det_A": str(v1)}, {"pose": _pose_record(p2), "det_A": str(v2)}]
@@ -555,8 +600,25 @@ def certify_workspace(robot, box=None, *, tol=TOL, max_boxes=None, samples=SAMPL
     b = spectrum_bounds(prob.enc("det"), tol=tol, max_boxes=max_boxes, progress=progress)
     used += b["boxes"]
     seen["det_A"] = [min(b["d_min_seen"], float(D.min())), max(b["d_max_seen"], float(D.max()))]
+    seen["det_J_min"] = float(np.min(np.abs(D) / np.sqrt(np.prod(L2, axis=1))))
     one_sign = b["d_min"] > 0 or b["d_max"] < 0
-    claims.append(_det_claim(prob, b, legs, None if one_sign else _det_witness(prob, X=X, D=D)))
+    amgm = None
+    if one_sign and all(lb["d_min"] > 0 for lb in legs):
+        # |det J| >= c where sign det A >= c S^3: c from the sampled minimum of |det A| / S^3 (a guess; the
+        # search proves it or the product bound stands)
+        sign = 1 if b["d_min"] > 0 else -1
+        ratio = float(np.min(sign * D / L2.mean(axis=1) ** 3))
+        for k in (0.9, 0.6):
+            if ratio <= 0:
+                break
+            c = round_outward(flint.fmpq(*float(k * ratio).as_integer_ratio()), up=False, digits=6)
+            part, n = _amgm_search(prob, sign, c, int(max_boxes or default_max_boxes(prob.amgm(sign, c))) // 2,
+                                   progress)
+            used += n
+            if part is not None:
+                amgm = (c, part)
+                break
+    claims.append(_det_claim(prob, b, legs, None if one_sign else _det_witness(prob, X=X, D=D), amgm=amgm))
     b = spectrum_bounds(prob.enc("M"), tol=tol, max_boxes=max_boxes, progress=progress)
     used += b["boxes"]
     seen["M"] = [b["d_min_seen"], b["d_max_seen"]]
@@ -605,7 +667,11 @@ def recheck_workspace(cert: Certificate) -> Certificate:
     c = stored.get("J(x) non-singular")
     b, why = _stored_bounds(prob, "det", c) if c is not None else (None, "missing from the certificate")
     w = c.data.get("witness") if c is not None else None
-    fresh.append(_det_claim(prob, b, legs, None if w is None else _det_witness(prob, rec=w), why))
+    amgm, bad = None, False
+    if c is not None and c.data.get("amgm") is not None and b is not None:
+        amgm = _amgm_verified(prob, 1 if b["d_min"] > 0 else -1, c.data["amgm"])
+        bad = amgm is None
+    fresh.append(_det_claim(prob, b, legs, None if w is None else _det_witness(prob, rec=w), why, amgm, bad))
     c = stored.get("m_min I <= M(x) <= m_max I")
     b, why = _stored_bounds(prob, "M", c) if c is not None else (None, "missing from the certificate")
     fresh.append(_inertia_claim(prob, b, why))

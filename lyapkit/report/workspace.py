@@ -23,7 +23,8 @@ def workspace_document(result) -> Document:
     >>> import lyapkit as lk
     >>> from lyapkit.certify.workspace import certify_workspace
     >>> from lyapkit.report import render
-    >>> r = certify_workspace(lk.load_robot("stewart"), {"psi": ("1.4", "1.7")}, samples=2000)
+    >>> small = {"x": (-0.01, 0.01), "y": (-0.01, 0.01), "psi": (1.5, 1.65), "theta": (-0.02, 0.02)}
+    >>> r = certify_workspace(lk.load_robot("stewart"), small, samples=2000)
     >>> "det A changes sign" in render(workspace_document(r), "markdown")
     True
     """
@@ -43,7 +44,8 @@ def workspace_document(result) -> Document:
              f"[{_num(da[0])}, {_num(da[1])}]).")
     if result.det_J_min is not None:
         jtext += (f" det A keeps one sign, so J(x) = diag(1/l_i) A(x) is non-singular on the whole box, with "
-                  f"|det J| >= {_num(result.det_J_min)} (|det A| over the product of the certified upper leg lengths).")
+                  f"|det J| >= {_num(result.det_J_min)} (the smallest |det J| at the sampled poses: "
+                  f"{_num(result.seen.get('det_J_min', float('nan')))}).")
     m_lo, m_hi = result.inertia
     ms = result.seen.get("M", [float("nan")] * 2)
     mtext = (f"{_num(m_lo, 9)} I <= M(x) <= {_num(m_hi, 9)} I on the box (eigenvalues seen in "
@@ -52,7 +54,8 @@ def workspace_document(result) -> Document:
         "leg lengths: certified bounds of the polynomial l_i(x)^2 = |p + R p_i - b_i|^2 by branch and bound on "
         "the box (a 1x1 spectrum bound), compared exactly with the squared limits",
         "J(x) = diag(1/l_i) A(x), A_ij = 1/2 d(l_i^2)/dx_j: det A is an exact polynomial; certified bounds of it "
-        "of one sign prove det J != 0, and |det J| >= min |det A| / prod l_max,i",
+        "of one sign prove det J != 0; |det J| >= c where |det A| - c S^3 > 0 is certified on the box (S the mean "
+        "of the l_i^2, prod l_i <= S^3 by AM-GM), else |det J| >= min |det A| / prod l_max,i",
         "M(x): the certified spectrum bounds of D(q) of the platform's PPP-RRR chain on the box",
         "a refutation is exact: a pose with rational position and rational (cos, sin) pairs, inside the box in "
         "ball arithmetic, where a leg leaves its limits, or two such poses where det A has opposite signs "
