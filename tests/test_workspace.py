@@ -92,6 +92,15 @@ def test_a_scalar_polynomial_has_an_enclosure_and_a_non_square_matrix_does_not()
         InertiaEnclosure(robot, [[l2[0], l2[1]]], name="two legs")
 
 
+def test_the_structural_bound_covers_a_box_beyond_the_prismatic_limits():
+    # z in [3, 4] lies beyond the workspace limits z in [0.45, 0.55]: the fall-back bound must be the box's
+    robot = lk.load_robot("stewart")
+    l2 = platform_kinematics(robot).length2_poly
+    enc = InertiaEnclosure(robot, [[l2[0]]], box={2: (3, 4)})
+    x = np.array([0.05, 0.05, 4.0, 0.1, 0.1, 0.1])
+    assert float(enc.hi_struct) >= platform_kinematics(robot).lengths(x)[0] ** 2 > 15
+
+
 # -- holds ---------------------------------------------------------------------------------------------
 
 def test_certificate_holds_on_the_default_box(wide):

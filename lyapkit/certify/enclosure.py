@@ -295,6 +295,9 @@ class InertiaEnclosure:
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
         # for any other symmetric matrix: |lambda| <= the largest row sum of sup |M_ij|.
         xmax = prismatic_extent(robot)
+        for k, (lo, hi) in self.box.items():  # on a given box: its extent (it may reach beyond the limits)
+            if robot.kinds[k] == "prismatic":
+                xmax[k] = max(abs(_frac_q(lo)), abs(_frac_q(hi)))
         rows = max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n))
         if inertia:
             Jd = numeric_polys(robot, robot.J_poly)
