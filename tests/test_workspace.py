@@ -143,10 +143,14 @@ def test_certified_bounds_hold_at_100000_random_poses(wide):
     assert lo - m_lo < 0.02 * lo
 
 
-def test_a_holding_certificate_rechecks_and_sabotage_fails(wide):
+def test_a_holding_certificate_rechecks_with_no_search_and_sabotage_fails(wide, monkeypatch):
+    from lyapkit.certify import bounds
+
     _, res = wide
     good = res.certificate.to_dict()
-    assert recheck(json.loads(json.dumps(good))).verdict == "holds"
+    with monkeypatch.context() as m:
+        m.setattr(bounds, "_search", lambda *a, **k: pytest.fail("recheck searched"))
+        assert recheck(json.loads(json.dumps(good))).verdict == "holds"
 
     def sabotaged(edit):
         d = json.loads(json.dumps(good))

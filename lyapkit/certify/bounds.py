@@ -37,7 +37,7 @@ from ..errors import ModelError
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, configuration_box, enclosure, numeric_polys,
                         prismatic_extent, round_outward, sqrt_up, uses_prismatic)
 
-__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "reverify_bounds", "coriolis_bound",
+__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "prove_lower", "reverify_bounds", "coriolis_bound",
            "gravity_gradient_bound", "robot_bounds", "configuration_box", "box_text", "default_max_boxes",
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
@@ -130,6 +130,16 @@ def _search(enc, d, upper, budget, progress, seen):
             new += kids
         frontier = new
     return splits, leaves, stuck, used, None
+
+
+def prove_lower(enc, d, budget, progress=None):
+    """The partition (``lower|``, the upper side left to the structural bound) proving that the matrix of
+    ``enc`` is > d I on its box, and the boxes used; None for the partition when a box centre is at or below
+    d or the budget of boxes ran out. :func:`check_spectrum_partition` re-verifies it with d_min = d and
+    d_max = ``enc.hi_struct``."""
+    seen = [math.inf, -math.inf]
+    splits, _, open_, used, beyond = _search(enc, flint.fmpq(d), False, budget, progress, seen)
+    return (None if open_ or beyond is not None else _encode(splits, 1) + "|"), used
 
 
 def _target(x, upper, tol):

@@ -30,7 +30,7 @@ from ..errors import ModelError
 from .polyeval import BLANKET, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
-__all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys",
+__all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys", "exact_bound",
            "prismatic_extent", "uses_prismatic", "sqrt_up", "round_outward"]
 
 _Q0 = flint.fmpq(0)
@@ -174,7 +174,7 @@ def sqrt_up(x) -> flint.fmpq:
 
 # -- the batched box enclosure ---------------------------------------------------------------------
 
-def _exact_bound(x, above=False) -> Fraction:
+def exact_bound(x, above=False) -> Fraction:
     """A rational <= the exact real x (>= x when ``above``), within 1e-30: x a model number (rational,
     or e.g. pi)."""
     import sympy as sp
@@ -238,7 +238,7 @@ class InertiaEnclosure:
     def __init__(self, robot, matrix=None, name="D(q)", box=None):
         self.robot = robot
         # joint index -> exact (lo, hi): a sub-box of the configuration box the bounds are proved on
-        self.box = {int(k): (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in (box or {}).items()}
+        self.box = {int(k): (exact_bound(lo), exact_bound(hi, above=True)) for k, (lo, hi) in (box or {}).items()}
         for k, (lo, hi) in self.box.items():
             if not (0 <= k < robot.n) or not lo < hi:
                 raise ModelError(f"{robot.name}: the box of joint {k + 1} must have lower < upper")
@@ -312,7 +312,7 @@ class InertiaEnclosure:
     def domain(self) -> str:
         """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
         ws = workspace_box(self.robot) or {}
-        if self.box == {k: (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
+        if self.box == {k: (exact_bound(lo), exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
             return box_text(self.robot)
         parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
         return "the box " + ", ".join(parts) + " (other joints over their whole range)"
@@ -400,7 +400,7 @@ class InertiaEnclosure:
                 cc, hh = Fraction(0), Fraction(3217, 1024)
             else:
                 lims = self.robot.chain.bodies[k].limits
-                cc, hh = dyadic_interval(_exact_bound(lims[0]), _exact_bound(lims[1], above=True))
+                cc, hh = dyadic_interval(exact_bound(lims[0]), exact_bound(lims[1], above=True))
             c.append(float(cc))
             h.append(float(hh))
             if Fraction(c[-1]) != cc or Fraction(h[-1]) != hh:

@@ -43,9 +43,9 @@ import sympy as sp
 
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
-from .bounds import METHOD, check_spectrum_partition, default_max_boxes, spectrum_bounds
+from .bounds import METHOD, check_spectrum_partition, default_max_boxes, prove_lower, spectrum_bounds
 from .certificate import Certificate, Claim
-from .enclosure import InertiaEnclosure, _exact_bound, round_outward, sqrt_up
+from .enclosure import InertiaEnclosure, exact_bound, round_outward, sqrt_up
 
 __all__ = ["certify_workspace", "recheck_workspace", "WorkspaceResult", "det_A_poly", "workspace_pose_box",
            "SUBJECT_KIND"]
@@ -141,7 +141,7 @@ def det_A_poly(robot):
 def _inside(pose, box):
     """Whether an exact pose (3 rationals, 3 (cos, sin) pairs) lies in the box (ball arithmetic)."""
     for k in range(6):
-        lo, hi = flint.fmpq(*_frac(_exact_bound(box[k][0], above=True))), flint.fmpq(*_frac(_exact_bound(box[k][1])))
+        lo, hi = flint.fmpq(*_frac(exact_bound(box[k][0], above=True))), flint.fmpq(*_frac(exact_bound(box[k][1])))
         if k < 3:
             if not lo <= pose[k] <= hi:
                 return False
@@ -364,12 +364,7 @@ def _leg_witness(prob, i, rec=None, X=None, L2=None):
 def _amgm_search(prob, sign, c, budget, progress):
     """The partition proving sign det A - c S^3 > 0 on the box, or None (a centre at or below 0, or the
     budget ran out)."""
-    from .bounds import _encode, _search
-
-    enc = prob.amgm(sign, c)
-    seen = [math.inf, -math.inf]
-    splits, _, open_, used, beyond = _search(enc, _Q0, False, budget, progress, seen)
-    return (None if open_ or beyond is not None else _encode(splits, 1) + "|"), used
+    return prove_lower(prob.amgm(sign, c), _Q0, budget, progress)
 
 
 def _amgm_verified(prob, sign, rec):
