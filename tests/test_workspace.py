@@ -206,7 +206,7 @@ def test_the_builtin_box_takes_legs_beyond_their_limits(builtin_default):
         assert c.verdict == "fails"
         w = c.data["witness"]
         x = [float(flint.fmpq(w["pose"][nm])) for nm in ("x", "y", "z")] + \
-            [w["pose"][nm]["angle"] for nm in ("psi", "theta", "phi")]
+            [float(w["pose"][nm]["angle"]) for nm in ("psi", "theta", "phi")]
         assert np.all(x >= lo) and np.all(x <= hi)
         li = pk.lengths(x)[i]
         assert li < 0.45 - 1e-6 or li > 0.75 + 1e-6
@@ -227,7 +227,7 @@ def test_a_box_containing_a_singular_pose_is_refuted_with_a_sign_change(singular
     dets = []
     for w in c.data["witness"]:
         x = [float(flint.fmpq(w["pose"][nm])) for nm in ("x", "y", "z")] + \
-            [w["pose"][nm]["angle"] for nm in ("psi", "theta", "phi")]
+            [float(w["pose"][nm]["angle"]) for nm in ("psi", "theta", "phi")]
         assert 1.4 <= x[3] <= 1.7
         dets.append(np.linalg.det(pk.jacobian(x)))
         assert float(flint.fmpq(w["det_A"])) == pytest.approx(np.linalg.det(pk.A(x)), rel=1e-9)

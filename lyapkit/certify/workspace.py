@@ -174,19 +174,16 @@ def _exact_pose(x, box):
     return pose if _inside(pose, box) else None
 
 
-def _point(pose):
-    return [pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]]
-
-
 def _pose_record(pose):
-    """JSON form of an exact pose: rational strings, angles as [cos, sin] (and the angle as a float)."""
+    """JSON form of an exact pose: rational strings; an angle as its exact cos and sin (and its value)."""
     out = {}
     for k, nm in enumerate(_NAMES):
         if k < 3:
             out[nm] = str(pose[k])
         else:
             c, s = pose[k]
-            out[nm] = {"cos": str(c), "sin": str(s), "angle": math.atan2(float(s), float(c))}
+            # the angle for reading only, 9 digits (text: the same on every machine's atan2)
+            out[nm] = {"cos": str(c), "sin": str(s), "angle": f"{math.atan2(float(s), float(c)):.9g}"}
     return out
 
 
@@ -285,7 +282,7 @@ class _Problem:
         return self._enc[key]
 
     def value(self, poly, pose):
-        return self.R.evaluate(poly, _point(pose))
+        return self.R.evaluate(poly, pose)
 
 
 def _bounds_data(b):
