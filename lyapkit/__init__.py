@@ -58,6 +58,13 @@ def analyze(loop, candidate=None):
 
     return _analyze(loop, candidate)
 
+
+def certify_workspace(robot, box=None, **kw):
+    """Certified workspace of a platform (see :func:`lyapkit.certify.workspace.certify_workspace`)."""
+    from .certify.workspace import certify_workspace as _certify_workspace
+
+    return _certify_workspace(robot, box, **kw)
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -66,5 +73,5 @@ __all__ = [
     "check_energy_identity", "check_lagrangian", "check_positive_definite", "check_regressor",
     "check_skew_symmetry", "check_symmetric", "derive_dynamics", "load_chain", "load_robot", "planar2",
     "puma560", "robots_table", "run_checks", "recheck", "verify", "close_loop", "analyze",
-    "task_space", "parse_environment",
+    "task_space", "parse_environment", "certify_workspace",
 ]
