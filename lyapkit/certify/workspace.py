@@ -520,7 +520,10 @@ class WorkspaceResult:
         return flint.fmpq(c.data["d_min"]), flint.fmpq(c.data["d_max"])
 
     def to_dict(self) -> dict:
-        """JSON-ready record (the certificate included)."""
+        """JSON-ready record: ``robot``, ``verdict``, ``box`` (name -> [lo, hi] exact text), ``checks`` (name,
+        verdict, detail, method, counterexample), ``legs`` (certified ``l_min``, ``l_max`` exact, the extremes
+        seen), ``det_J_min`` (exact or None), ``m_min``, ``m_max`` (exact), ``seen``, ``boxes`` and
+        ``certificate`` (what ``lyapkit recheck`` reads)."""
         return {"robot": self.robot, "verdict": self.verdict,
                 "box": {nm: [str(lo), str(hi)] for nm, (lo, hi) in zip(_NAMES, self.box)},
                 "checks": [c.to_dict() for c in self.checks],
