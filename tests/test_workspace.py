@@ -176,13 +176,21 @@ def test_a_holding_certificate_rechecks_with_no_search_and_sabotage_fails(wide, 
         c = d["claims"][6]
         c["data"]["det_J_min"] = c["margin"] = str(flint.fmpq(c["data"]["det_J_min"]) * 3)
 
+    def inflate_amgm(d):  # |det A| - c S^3 > 0 with a larger c: its partition cannot prove it
+        a = d["claims"][6]["data"]["amgm"]
+        a["c"] = str(flint.fmpq(a["c"]) * 2)
+
+    def drop_claim(d):
+        del d["claims"][7]
+
     def widen_box(d):
         d["subject"]["box"]["psi"] = ["-1", "1"]
 
     def other_model(d):
         d["subject"]["robot"]["model_sha256"] = "0" * 64
 
-    for edit in (tighten_leg, tighten_det, cut_partition, swap_partition, inflate_det_j, widen_box, other_model):
+    for edit in (tighten_leg, tighten_det, cut_partition, swap_partition, inflate_det_j, inflate_amgm, drop_claim,
+                 widen_box, other_model):
         out = sabotaged(edit)
         assert out.verdict == "fails", edit.__name__
     out = sabotaged(tighten_det)
