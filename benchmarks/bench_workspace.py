@@ -51,7 +51,8 @@ def main():
     import lyapkit as lk
     from lyapkit.certify import recheck
     from lyapkit.certify.bounds import inertia_bounds
-    from lyapkit.certify.workspace import _batch_A, certify_workspace
+    from lyapkit.certify.poses import batch_legs
+    from lyapkit.certify.workspace import certify_workspace
 
     print(f"load average at start: {os.getloadavg()}")
     lk.load_robot("stewart")  # imports and the chain's cache: not part of any measurement
@@ -75,7 +76,7 @@ def main():
         pk = platform_kinematics(r)
         verts = np.array(list(itertools.product((0.0, 1.0), repeat=6)))  # the legs' extremes are at vertices
         X = np.concatenate([lo + verts * (hi - lo), np.random.default_rng(1).uniform(lo, hi, (100_000 - 64, 6))])
-        s, A = _batch_A(pk, X)
+        s, A = batch_legs(pk, X)
         L = np.sqrt(np.einsum("nli,nli->nl", s, s))
         detJ = np.linalg.det(A) / L.prod(axis=1)
         ev = np.concatenate([np.linalg.eigvalsh(r.numeric().batch(X[a:a + 10_000])["D"]) for a in range(0, 100_000, 10_000)])

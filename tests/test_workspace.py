@@ -19,7 +19,8 @@ import pytest
 import lyapkit as lk
 from lyapkit.certify import recheck
 from lyapkit.certify.enclosure import InertiaEnclosure
-from lyapkit.certify.workspace import _batch_A, certify_workspace, det_A_poly, workspace_pose_box
+from lyapkit.certify.poses import batch_legs, pose_box
+from lyapkit.certify.workspace import certify_workspace, det_A_poly
 from lyapkit.errors import InputError, ModelError
 from lyapkit.models.library import builtin_path
 from lyapkit.parallel import platform_kinematics
@@ -77,10 +78,10 @@ def test_det_A_poly_is_det_of_A():
     robot = lk.load_robot("stewart")
     pk = platform_kinematics(robot)
     det = det_A_poly(robot)
-    for x in _uniform(workspace_pose_box(robot, {"psi": (-3, 3), "z": (0.3, 0.8)}), 20, 1):
+    for x in _uniform(pose_box(robot, {"psi": (-3, 3), "z": (0.3, 0.8)}), 20, 1):
         pt = [*x[:3], *((math.cos(a), math.sin(a)) for a in x[3:])]
         assert float(robot.ring.evaluate(det, pt)) == pytest.approx(np.linalg.det(pk.A(x)), rel=1e-9, abs=1e-12)
-        s, A = _batch_A(pk, x[None])
+        s, A = batch_legs(pk, x[None])
         assert np.allclose(A[0], pk.A(x), atol=1e-13) and np.allclose(s[0], pk.legs(x), atol=1e-13)
 
 
@@ -286,7 +287,7 @@ def test_inconclusive_when_the_bound_straddles_a_limit_no_pose_reaches(files):
 ])
 def test_bad_boxes_are_refused(box, match):
     with pytest.raises(InputError, match=match):
-        workspace_pose_box(lk.load_robot("stewart"), box)
+        pose_box(lk.load_robot("stewart"), box)
 
 
 def test_a_serial_arm_has_no_workspace_certificate():

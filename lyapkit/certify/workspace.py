@@ -19,9 +19,9 @@ certified bound, *fails* with exact poses, or *inconclusive* with the reason:
 
 Refutations are exact: a float sampling of X (random poses and the box's vertices) proposes poses,
 which are made exact (rational positions, rational (cos, sin) pairs for the angles, inside X as
-checked in ball arithmetic), and the polynomials are evaluated there in rationals. A leg outside its
-limits at such a pose, or det A of opposite signs at two such poses (X is connected, so a singular pose
-lies between them), is a *fails*.
+checked in ball arithmetic: :mod:`lyapkit.certify.poses`), and the polynomials are evaluated there in
+rationals. A leg outside its limits at such a pose, or det A of opposite signs at two such poses (X is
+connected, so a singular pose lies between them), is a *fails*.
 
 The :class:`lyapkit.certify.certificate.Certificate` (subject kind ``workspace``, bound to the model's
 canonical hash, which includes the legs' geometry) stores every bound with its partition and every
@@ -35,19 +35,21 @@ import itertools
 import math
 import weakref
 from dataclasses import dataclass, field
-from fractions import Fraction
 
 import flint
 import numpy as np
 import sympy as sp
 
 from ..errors import InputError
+from ..models.platform import POSE_NAMES
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 from .bounds import METHOD, check_spectrum_partition, default_max_boxes, prove_lower, spectrum_bounds
 from .certificate import Certificate, Claim
-from .enclosure import InertiaEnclosure, exact_bound, round_outward, sqrt_up
+from .enclosure import InertiaEnclosure, round_outward, sqrt_up
+from .poses import (batch_legs, exact_pose, inside, pose_box, pose_from_record, pose_record, pose_text,
+                    sample_poses)
 
-__all__ = ["certify_workspace", "recheck_workspace", "WorkspaceResult", "det_A_poly", "workspace_pose_box",
+__all__ = ["certify_workspace", "recheck_workspace", "WorkspaceResult", "det_A_poly", "pose_box",
            "SUBJECT_KIND"]
 
 SUBJECT_KIND = "workspace"
@@ -56,54 +58,8 @@ SAMPLES = 20_000
 #: tolerance of the three searches (see :func:`lyapkit.certify.bounds.inertia_bounds`)
 TOL = 0.02
 _METHOD = "branch and bound, certified Cholesky tests (" + METHOD.split(":")[0] + ")"
-_NAMES = ("x", "y", "z", "psi", "theta", "phi")
+_NAMES = POSE_NAMES
 _Q0 = flint.fmpq(0)
-
-
-# -- the box -----------------------------------------------------------------------------------------
-
-def _exact(v, name):
-    from ..parse import exact_value, parse_number
-
-    if isinstance(v, str):
-        v = parse_number(v, what=f"box {name}")
-    else:
-        v = exact_value(v, ("box", name))
-    if not isinstance(v, sp.Expr) or not v.is_number or v.free_symbols or not v.is_real or not v.is_finite:
-        raise InputError(field=("box", name), detail="expected a finite real number")
-    return v
-
-
-def workspace_pose_box(robot, box=None) -> tuple:
-    """The box of poses: ``((lo, hi), ...)`` exact, one per coordinate x, y, z, psi, theta, phi.
-
-    ``box`` maps coordinate names (or 0-based indices) to ``(lo, hi)``; the coordinates it leaves out keep
-    the robot file's workspace range.
-    """
-    geo = robot.chain.platform
-    if geo is None:
-        raise InputError(f"{robot.name} is not a parallel platform: the certified workspace needs a robot file "
-                         "with type = \"stewart\"")
-    out = [tuple(r) for r in geo.workspace]
-    for key, rng in (box or {}).items():
-        name = _NAMES[key] if isinstance(key, int) and 0 <= key < 6 else str(key)
-        if name not in _NAMES:
-            raise InputError(field=("box", name), detail=f"unknown coordinate (expected {', '.join(_NAMES)})")
-        if isinstance(rng, (str, bytes)) or not hasattr(rng, "__len__") or len(rng) != 2:
-            raise InputError(field=("box", name), detail="expected a range (lower, upper)")
-        lo, hi = (_exact(v, name) for v in rng)
-        if not lo < hi:
-            raise InputError(field=("box", name), detail=f"expected lower < upper, got {lo}..{hi}")
-        k = _NAMES.index(name)
-        if k >= 3 and not (-sp.pi <= lo and hi <= sp.pi):
-            raise InputError(field=("box", name), detail="an angle range must lie in [-pi, pi]")
-        if name == "theta" and not (-sp.pi / 2 < lo and hi < sp.pi / 2):
-            raise InputError(field=("box", name), detail="theta must stay inside (-pi/2, pi/2): the z-y-x angles "
-                             "are singular at theta = +-pi/2 (there M(x) is singular)")
-        if max(abs(lo), abs(hi)) > 10**6:
-            raise InputError(field=("box", name), detail="a range beyond 1e6 is outside what the bounds handle")
-        out[k] = (lo, hi)
-    return tuple(out)
 
 
 # -- exact polynomials ---------------------------------------------------------------------------------
@@ -134,111 +90,6 @@ def det_A_poly(robot):
         det = det + R.reduce(lead * tail) * sign
     got = _DET[robot] = R.reduce(det)
     return got
-
-
-# -- exact poses ---------------------------------------------------------------------------------------
-
-def _inside(pose, box):
-    """Whether an exact pose (3 rationals, 3 (cos, sin) pairs) lies in the box (ball arithmetic)."""
-    for k in range(6):
-        lo, hi = flint.fmpq(*_frac(exact_bound(box[k][0], above=True))), flint.fmpq(*_frac(exact_bound(box[k][1])))
-        if k < 3:
-            if not lo <= pose[k] <= hi:
-                return False
-        else:
-            c, s = pose[k]
-            if c * c + s * s != 1:
-                return False
-            ang = flint.arb.atan2(flint.arb(s), flint.arb(c))
-            if not (ang >= flint.arb(lo) and ang <= flint.arb(hi)):
-                return False
-    return True
-
-
-def _frac(f: Fraction):
-    return int(f.numerator), int(f.denominator)
-
-
-def _exact_pose(x, box):
-    """An exact pose near the float pose x, pulled 1e-7 of the width inside the box; None if not inside."""
-    pose = []
-    for k in range(6):
-        lo, hi = float(box[k][0]), float(box[k][1])
-        w = hi - lo
-        v = min(max(float(x[k]), lo + 1e-7 * w), hi - 1e-7 * w)
-        if k < 3:
-            pose.append(flint.fmpq(*Fraction(v).limit_denominator(10**12).as_integer_ratio()))
-        else:
-            t = flint.fmpq(*Fraction(math.tan(v / 2)).limit_denominator(10**12).as_integer_ratio())
-            pose.append(((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)))
-    return pose if _inside(pose, box) else None
-
-
-def _pose_record(pose):
-    """JSON form of an exact pose: rational strings; an angle as its exact cos and sin (and its value)."""
-    out = {}
-    for k, nm in enumerate(_NAMES):
-        if k < 3:
-            out[nm] = str(pose[k])
-        else:
-            c, s = pose[k]
-            # the angle for reading only, 9 digits (text: the same on every machine's atan2)
-            out[nm] = {"cos": str(c), "sin": str(s), "angle": f"{math.atan2(float(s), float(c)):.9g}"}
-    return out
-
-
-def _pose_from_record(rec):
-    """The exact pose of :func:`_pose_record` (ValueError when malformed)."""
-    if not isinstance(rec, dict) or set(rec) != set(_NAMES):
-        raise ValueError("a pose needs exactly x, y, z, psi, theta, phi")
-    pose = []
-    for k, nm in enumerate(_NAMES):
-        v = rec[nm]
-        if k < 3:
-            pose.append(flint.fmpq(str(v)))
-        else:
-            if not isinstance(v, dict):
-                raise ValueError(f"{nm}: expected cos and sin")
-            pose.append((flint.fmpq(str(v["cos"])), flint.fmpq(str(v["sin"]))))
-    return pose
-
-
-def _pose_text(pose):
-    return "(" + ", ".join(f"{float(pose[k]):.6g}" if k < 3 else f"{math.atan2(float(pose[k][1]), float(pose[k][0])):.6g}"
-                           for k in range(6)) + ")"
-
-
-# -- float sampling (proposals only, never evidence) ---------------------------------------------------
-
-def _batch_A(pk, X):
-    """Leg vectors s (N, 6, 3) and A (N, 6, 6) at the float poses X (N, 6), vectorised."""
-    ps, th, ph = X[:, 3], X[:, 4], X[:, 5]
-    o, z = np.ones_like(ps), np.zeros_like(ps)
-    cz, sz, cy, sy, cx, sx = np.cos(ps), np.sin(ps), np.cos(th), np.sin(th), np.cos(ph), np.sin(ph)
-
-    def m(*rows):
-        return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-    Rz, Ry, Rx = m((cz, -sz, z), (sz, cz, z), (z, z, o)), m((cy, z, sy), (z, o, z), (-sy, z, cy)), \
-        m((o, z, z), (z, cx, -sx), (z, sx, cx))
-    dRz, dRy, dRx = m((-sz, -cz, z), (cz, -sz, z), (z, z, z)), m((-sy, z, cy), (z, z, z), (-cy, z, -sy)), \
-        m((z, z, z), (z, -sx, -cx), (z, cx, -sx))
-    Rm = Rz @ Ry @ Rx
-    dR = (dRz @ Ry @ Rx, Rz @ dRy @ Rx, Rz @ Ry @ dRx)
-    s = X[:, None, :3] + np.einsum("nij,lj->nli", Rm, pk.top) - pk.base[None]
-    A = np.empty((len(X), 6, 6))
-    A[:, :, :3] = s
-    for k in range(3):
-        A[:, :, 3 + k] = np.einsum("nli,nij,lj->nl", s, dR[k], pk.top)
-    return s, A
-
-
-def _sample(box, samples, seed=0):
-    lo = np.array([float(a) for a, _ in box])
-    hi = np.array([float(b) for _, b in box])
-    rng = np.random.default_rng(seed)
-    verts = np.array(list(itertools.product((0, 1), repeat=6)), float)
-    return np.concatenate([lo + verts * (hi - lo), (lo + hi)[None] / 2, rng.uniform(lo, hi, (samples, 6))])
 
 
 # -- the problem: polynomials and enclosures on one box --------------------------------------------------
@@ -323,10 +174,10 @@ def _leg_claim(prob, i, b, witness, why=None):
                      f"{cert}, inside the limits [{float(lo):g}, {float(hi):g}]")
     if witness is not None:
         pose, v = witness
-        data["witness"] = {"pose": _pose_record(pose), "l2": str(v)}
+        data["witness"] = {"pose": pose_record(pose), "l2": str(v)}
         side = f"< {float(lo):g}" if v < lo * lo else f"> {float(hi):g}"
         return Claim(name, "leg_length", FAILS, _METHOD + "; exact evaluation", None, data, None,
-                     f"at the pose {_pose_text(pose)} (exact, in the box) l_{i + 1} = {math.sqrt(float(v)):.6g} {side}")
+                     f"at the pose {pose_text(pose)} (exact, in the box) l_{i + 1} = {math.sqrt(float(v)):.6g} {side}")
     return Claim(name, "leg_length", INCONCLUSIVE, _METHOD, None, data, None,
                  f"{cert} is not inside the limits [{float(lo):g}, {float(hi):g}], and no pose of the box was found "
                  "that leaves them")
@@ -342,16 +193,16 @@ def _leg_witness(prob, i, rec=None, X=None, L2=None):
 
     if rec is not None:
         try:
-            pose = _pose_from_record(rec["pose"])
+            pose = pose_from_record(rec["pose"])
         except (KeyError, TypeError, ValueError, ZeroDivisionError):
             return None
-        got = out(pose) if _inside(pose, prob.box) else None
+        got = out(pose) if inside(pose, prob.box) else None
         return got if got is not None and str(got[1]) == str(rec.get("l2")) else None
     flo, fhi = float(lo) ** 2, float(hi) ** 2
     for k in np.argsort(np.minimum(L2[:, i] - flo, fhi - L2[:, i]))[:8]:
         if min(L2[k, i] - flo, fhi - L2[k, i]) >= 0:
             break
-        pose = _exact_pose(X[k], prob.box)
+        pose = exact_pose(X[k], prob.box)
         got = out(pose) if pose is not None else None
         if got is not None:
             return got
@@ -409,9 +260,9 @@ def _det_claim(prob, b, legs, witness, why=None, amgm=None, amgm_bad=False):
                      f"{rng}: one sign on the box, so |det J| = |det A| / prod l_i >= {float(det_j):.6g} ({how})")
     if witness is not None:
         (p1, v1), (p2, v2) = witness
-        data["witness"] = [{"pose": _pose_record(p1), "det_A": str(v1)}, {"pose": _pose_record(p2), "det_A": str(v2)}]
+        data["witness"] = [{"pose": pose_record(p1), "det_A": str(v1)}, {"pose": pose_record(p2), "det_A": str(v2)}]
         return Claim(name, "jacobian", FAILS, _METHOD + "; exact evaluation", None, data, None,
-                     f"det A = {float(v1):.6g} at {_pose_text(p1)} and {float(v2):.6g} at {_pose_text(p2)} (exact, "
+                     f"det A = {float(v1):.6g} at {pose_text(p1)} and {float(v2):.6g} at {pose_text(p2)} (exact, "
                      "both in the box): det A changes sign, so J(x) is singular at a pose of the box between them")
     return Claim(name, "jacobian", INCONCLUSIVE, _METHOD, None, data, None,
                  f"{rng} contains 0, and no two poses of the box were found where det A has opposite signs")
@@ -423,7 +274,7 @@ def _det_witness(prob, rec=None, X=None, D=None):
 
     if rec is not None:
         try:
-            got = [val(_pose_from_record(r["pose"])) for r in rec]
+            got = [val(pose_from_record(r["pose"])) for r in rec]
         except (KeyError, TypeError, ValueError, ZeroDivisionError):
             return None
         if len(got) != 2 or [str(v) for _, v in got] != [str(r.get("det_A")) for r in rec]:
@@ -431,11 +282,11 @@ def _det_witness(prob, rec=None, X=None, D=None):
     else:
         if not (D.min() < 0 < D.max()):
             return None
-        poses = [_exact_pose(X[int(np.argmin(D))], prob.box), _exact_pose(X[int(np.argmax(D))], prob.box)]
+        poses = [exact_pose(X[int(np.argmin(D))], prob.box), exact_pose(X[int(np.argmax(D))], prob.box)]
         if any(p is None for p in poses):
             return None
         got = [val(p) for p in poses]
-    if not all(_inside(p, prob.box) for p, _ in got) or not got[0][1] * got[1][1] < 0:
+    if not all(inside(p, prob.box) for p, _ in got) or not got[0][1] * got[1][1] < 0:
         return None
     return tuple(got)
 
@@ -576,10 +427,10 @@ def certify_workspace(robot, box=None, *, tol=TOL, max_boxes=None, samples=SAMPL
     >>> r.verdict, [c.verdict for c in r.certificate.claims][-2:]
     ('fails', ['fails', 'holds'])
     """
-    box = workspace_pose_box(robot, box)
+    box = pose_box(robot, box)
     prob = _Problem(robot, box)
-    X = _sample(box, samples)
-    s, A = _batch_A(prob.pk, X)
+    X = sample_poses(box, samples)
+    s, A = batch_legs(prob.pk, X)
     L2 = np.einsum("nli,nli->nl", s, s)
     D = np.linalg.det(A)
     claims, seen, used, legs = [], {}, 0, []
@@ -642,7 +493,7 @@ def recheck_workspace(cert: Certificate) -> Certificate:
         stored_box = subject.get("box")
         if not isinstance(stored_box, dict) or set(stored_box) != set(_NAMES):
             raise InputError("certificate: subject.box: expected ranges of x, y, z, psi, theta, phi")
-        box = workspace_pose_box(robot, {nm: tuple(parse_number(str(v), what=f"certificate: subject.box.{nm}")
+        box = pose_box(robot, {nm: tuple(parse_number(str(v), what=f"certificate: subject.box.{nm}")
                                                    for v in stored_box[nm]) for nm in _NAMES})
     except (InputError, TypeError, ValueError) as exc:
         return Certificate((Claim("certificate subject", "subject", FAILS, "recheck", None, {}, None,
