@@ -30,7 +30,7 @@ from ..errors import ModelError
 from .polyeval import BLANKET, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
-__all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys",
+__all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys", "exact_bound",
            "prismatic_extent", "uses_prismatic", "sqrt_up", "round_outward"]
 
 _Q0 = flint.fmpq(0)
@@ -174,7 +174,7 @@ def sqrt_up(x) -> flint.fmpq:
 
 # -- the batched box enclosure ---------------------------------------------------------------------
 
-def _exact_bound(x, above=False) -> Fraction:
+def exact_bound(x, above=False) -> Fraction:
     """A rational <= the exact real x (>= x when ``above``), within 1e-30: x a model number (rational,
     or e.g. pi)."""
     import sympy as sp
@@ -238,16 +238,18 @@ class InertiaEnclosure:
     def __init__(self, robot, matrix=None, name="D(q)", box=None):
         self.robot = robot
         # joint index -> exact (lo, hi): a sub-box of the configuration box the bounds are proved on
-        self.box = {int(k): (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in (box or {}).items()}
+        self.box = {int(k): (exact_bound(lo), exact_bound(hi, above=True)) for k, (lo, hi) in (box or {}).items()}
         for k, (lo, hi) in self.box.items():
             if not (0 <= k < robot.n) or not lo < hi:
                 raise ModelError(f"{robot.name}: the box of joint {k + 1} must have lower < upper")
         self.name = name
         self._trig_cache, self._bound_cache = {}, {}
-        n = self.n = robot.n
         R = self.ring = robot.ring
         inertia = matrix is None
         Dp = self.Dp = [numeric_polys(robot, row) for row in (robot.D_poly if inertia else matrix)]
+        n = self.n = len(Dp)  # the matrix's size (robot.n for D; 1 for a scalar polynomial [[p]])
+        if not n or any(len(row) != n for row in Dp):
+            raise ModelError(f"{robot.name}: {name} is not a square matrix: its spectrum bounds do not apply")
         if any(Dp[i][j] != Dp[j][i] for i in range(n) for j in range(i)):
             raise ModelError(f"{robot.name}: {name} is not symmetric: its spectrum bounds do not apply")
         flat = [Dp[i][j] for i in range(n) for j in range(i, n)]
@@ -293,6 +295,9 @@ class InertiaEnclosure:
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
         # for any other symmetric matrix: |lambda| <= the largest row sum of sup |M_ij|.
         xmax = prismatic_extent(robot)
+        for k, (lo, hi) in self.box.items():  # on a given box: its extent (it may reach beyond the limits)
+            if robot.kinds[k] == "prismatic":
+                xmax[k] = max(abs(_frac_q(lo)), abs(_frac_q(hi)))
         rows = max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n))
         if inertia:
             Jd = numeric_polys(robot, robot.J_poly)
@@ -307,7 +312,7 @@ class InertiaEnclosure:
     def domain(self) -> str:
         """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
         ws = workspace_box(self.robot) or {}
-        if self.box == {k: (_exact_bound(lo), _exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
+        if self.box == {k: (exact_bound(lo), exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
             return box_text(self.robot)
         parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
         return "the box " + ", ".join(parts) + " (other joints over their whole range)"
@@ -395,7 +400,7 @@ class InertiaEnclosure:
                 cc, hh = Fraction(0), Fraction(3217, 1024)
             else:
                 lims = self.robot.chain.bodies[k].limits
-                cc, hh = dyadic_interval(_exact_bound(lims[0]), _exact_bound(lims[1], above=True))
+                cc, hh = dyadic_interval(exact_bound(lims[0]), exact_bound(lims[1], above=True))
             c.append(float(cc))
             h.append(float(hh))
             if Fraction(c[-1]) != cc or Fraction(h[-1]) != hh:
