@@ -183,7 +183,7 @@ def _file(**changes):
 @pytest.mark.parametrize("old,new,match", [
     ('theta = ["-pi/18", "pi/18"]', 'theta = ["-pi/2", "pi/18"]', "theta must stay inside"),
     ("mass = 10", "mass = -1", "mass must be positive"),
-    ("limits = [0.45, 0.75]", "limits = [0.75, 0.45]", "0 < lower < upper"),
+    ("limits = [0.42, 0.8]", "limits = [0.8, 0.42]", "0 < lower < upper"),
     ("home = [0, 0, 0.5, 0, 0, 0]", "home = [0, 0, 0.9, 0, 0, 0]", "outside the workspace box"),
     ("tool = [0, 0, 0.2]", "tool = [0, 0]", "expected 3 numbers"),
     ('type = "stewart"', 'type = "delta"', "field 'type'"),

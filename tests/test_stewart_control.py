@@ -114,7 +114,7 @@ def test_leaving_the_leg_limits_fails_the_run(robot, tmp_path):
                   x0=[0, 0, 0.5, 0, 0, 0] + [0] * 6, certify=False)
     s = tr.summary()
     assert not s["platform"]["within_limits"] and s["verdict"] == "fails"
-    assert max(s["platform"]["length_max"]) > 0.75
+    assert max(s["platform"]["length_max"]) > 0.8
 
 
 def test_cli_derive_and_simulate(tmp_path):

@@ -1,9 +1,9 @@
 """The certified workspace of a platform (lyapkit/certify/workspace.py, issue 16).
 
-The built-in stewart's own workspace box (+-5 cm, z in [0.45, 0.55], +-10 deg) takes every leg beyond its
-limits [0.45, 0.75] (leg 1 reaches 0.4415 and 0.7724 at vertices of the box, computed here independently
-from the float inverse kinematics), so the certificate that must hold is that of the same geometry and
-box with limits [0.43, 0.78] (``stewart-wide`` below); the built-in's own box must be refuted.
+The built-in stewart's workspace box (+-5 cm, z in [0.45, 0.55], +-10 deg) keeps its legs within their
+limits [0.42, 0.80] (leg 1 ranges over 0.4415 to 0.7724, reached at vertices of the box): its certificate
+must hold (``stewart-wide`` below is the same file). With the legs' limits [0.45, 0.75] of an earlier
+version of the file (``stewart-narrow``), the same box takes every leg beyond them, and must be refuted.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ CLI = [sys.executable, "-m", "lyapkit.cli"]
 
 def _robot_file(tmp, name, limits):
     text = builtin_path("stewart").read_text(encoding="utf-8")
-    text = text.replace('name = "stewart"', f'name = "{name}"').replace("limits = [0.45, 0.75]", f"limits = {limits}")
+    text = text.replace('name = "stewart"', f'name = "{name}"').replace("limits = [0.42, 0.8]", f"limits = {limits}")
     path = tmp / f"{name}.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -42,7 +42,8 @@ def _robot_file(tmp, name, limits):
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("workspace")
-    return {"wide": _robot_file(tmp, "stewart-wide", "[0.43, 0.78]"),
+    return {"wide": _robot_file(tmp, "stewart-wide", "[0.42, 0.8]"),
+            "narrow": _robot_file(tmp, "stewart-narrow", "[0.45, 0.75]"),
             "tight": _robot_file(tmp, "stewart-tight", "[0.43, 0.7724]"), "dir": tmp}
 
 
@@ -53,8 +54,8 @@ def wide(files):
 
 
 @pytest.fixture(scope="module")
-def builtin_default():
-    return certify_workspace(lk.load_robot("stewart"))
+def narrow(files):
+    return certify_workspace(lk.load_robot(str(files["narrow"])))
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +106,10 @@ def test_the_structural_bound_covers_a_box_beyond_the_prismatic_limits():
 # -- holds ---------------------------------------------------------------------------------------------
 
 def test_certificate_holds_on_the_default_box(wide):
+    from lyapkit.certify.subject import model_hash
+
     robot, res = wide
+    assert model_hash(robot) == model_hash(lk.load_robot("stewart"))  # the built-in, under another name
     assert res.verdict == "holds", [c.detail for c in res.certificate.claims]
     assert all(c.verdict == "holds" for c in res.certificate.claims)
     assert res.det_J_min is not None and res.det_J_min > 0
@@ -200,9 +204,9 @@ def test_a_holding_certificate_rechecks_with_no_search_and_sabotage_fails(wide, 
 
 # -- fails ---------------------------------------------------------------------------------------------
 
-def test_the_builtin_box_takes_legs_beyond_their_limits(builtin_default):
-    res = builtin_default
-    robot = lk.load_robot("stewart")
+def test_the_box_takes_legs_beyond_narrower_limits(narrow, files):
+    res = narrow
+    robot = lk.load_robot(str(files["narrow"]))
     pk = platform_kinematics(robot)
     # an independent look: the float inverse kinematics at the box's vertices
     lo = np.array([float(a) for a, _ in res.box])
@@ -254,13 +258,13 @@ def test_a_box_containing_a_singular_pose_is_refuted_with_a_sign_change(singular
 
 def test_a_box_where_the_legs_are_too_long_fails_but_j_and_m_hold():
     robot = lk.load_robot("stewart")
-    box = {"x": (-0.01, 0.01), "y": (-0.01, 0.01), "z": (0.70, 0.72), "psi": (-0.02, 0.02), "theta": (-0.02, 0.02),
+    box = {"x": (-0.01, 0.01), "y": (-0.01, 0.01), "z": (0.78, 0.80), "psi": (-0.02, 0.02), "theta": (-0.02, 0.02),
            "phi": (-0.02, 0.02)}
     res = certify_workspace(robot, box, samples=2000)
     assert res.verdict == "fails"
     legs = [c for c in res.certificate.claims if c.kind == "leg_length"]
-    assert all(c.verdict == "fails" and "> 0.75" in c.detail for c in legs)
-    assert all(float(lo) > 0.75 for lo, _ in res.legs)  # every pose of the box: the legs are beyond 0.75
+    assert all(c.verdict == "fails" and "> 0.8" in c.detail for c in legs), [c.detail for c in legs]
+    assert all(float(lo) > 0.8 for lo, _ in res.legs)  # every pose of the box: the legs are beyond 0.8
     assert _claims(res)["jacobian"].verdict == "holds"
 
 
