@@ -7,6 +7,8 @@ be loose, it may never be wrong.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -78,3 +80,19 @@ def test_structural_bound_makes_puma560_tight_below():
     b = inertia_bounds(lk.load_robot("puma560"), max_boxes=20)
     assert 0 < float(b["d_min"]) <= b["d_min_seen"] <= 1.01 * float(b["d_min"])
     assert float(b["d_max"]) >= b["d_max_seen"]
+
+
+def test_puma_k_c_is_searched_and_holds_at_random_states():
+    """k_c on the PUMA comes from the branch and bound on sum_i C_i^T C_i, not the coefficient sum (11.2)."""
+
+
+    from lyapkit.certify.bounds import coriolis_bound, coriolis_k
+
+    r = lk.load_robot("puma560")
+    kc, seen = coriolis_k(r)
+    assert seen is not None and float(kc) < 0.25 * math.sqrt(float(coriolis_bound(r)))
+    rng = np.random.default_rng(5)
+    Q, QD = rng.uniform(-math.pi, math.pi, (20000, 6)), rng.normal(size=(20000, 6))
+    C = r.numeric().batch(Q, QD)["C"]
+    ratio = np.linalg.norm(C, ord=2, axis=(1, 2)) / np.linalg.norm(QD, axis=1)
+    assert ratio.max() <= float(kc)

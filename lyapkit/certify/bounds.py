@@ -482,9 +482,10 @@ def gravity_gradient_bounds(robot):
 
 
 _CORIOLIS = weakref.WeakKeyDictionary()
-#: largest C (polynomial terms) whose sum_i C_i^T C_i is searched; beyond it (the PUMA has 1,193, the UR5
-#: 3,776) the products take long and the search does not close: the coefficient sum is the bound
-CORIOLIS_TERMS = 600
+#: largest C (polynomial terms) whose sum_i C_i^T C_i is searched; beyond it the products take long and the
+#: search does not close (the UR5, 3,776 terms: 10 s for 33.2 against 3.03 seen), and the coefficient sum is
+#: the bound. The PUMA (1,193 terms) is searched: k_c = 2.18 in 1.9 s, against the coefficient sum 11.2
+CORIOLIS_TERMS = 1500
 
 
 #: box budget of the k_c search
@@ -539,8 +540,9 @@ def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progre
     n = robot.n
     rng = np.random.default_rng(seed)
     Q = rng.uniform(-math.pi, math.pi, (samples, n))
+    box = robot.chain.platform is not None  # a platform's angles are sampled in its workspace box
     for i, b in enumerate(robot.chain.bodies):
-        if b.kind == "prismatic" and b.limits:
+        if (b.kind == "prismatic" or box) and b.limits:
             Q[:, i] = rng.uniform(float(b.limits[0]), float(b.limits[1]), samples)
     QD = rng.normal(size=(samples, n))
     C = robot.numeric().batch(Q, QD)["C"]
