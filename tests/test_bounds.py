@@ -84,8 +84,6 @@ def test_structural_bound_makes_puma560_tight_below():
 
 def test_puma_k_c_is_searched_and_holds_at_random_states():
     """k_c on the PUMA comes from the branch and bound on sum_i C_i^T C_i, not the coefficient sum (11.2)."""
-
-
     from lyapkit.certify.bounds import coriolis_bound, coriolis_k
 
     r = lk.load_robot("puma560")
