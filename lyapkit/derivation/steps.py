@@ -34,6 +34,7 @@ import sympy as sp
 
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .backends import ProbeBackend, SymbolicBackend, evaluate
+from .backends.base import dt_evaluate
 from .backends.base import matmul
 from .symbols import B, C, D, J, g, qddot, qdot, uses_task
 
@@ -169,6 +170,8 @@ def _claim(step, prev, be, law, external=None):
             return None, "a relation's multiplier has the wrong shape"
         return [a - b - r for a, b, r in zip(cur, old, rel)], ""
     if step.kind == "dt":
+        if getattr(be, "eval_cache", None) is not None:  # the robot: product rule on the expression (exact)
+            return [a - b for a, b in zip(cur, _scalar_list(dt_evaluate(prev.expr, be)))], ""
         return [a - be.dt(b) for a, b in zip(cur, old)], ""
     if step.kind == "closed_loop":
         rhs = law - C * qdot - B * qdot - g

@@ -15,7 +15,7 @@ import sympy as sp
 
 from ..symbols import DEFINITIONS
 
-__all__ = ["Instance", "Backend", "Values", "evaluate", "matmul", "gain_commutes_by_structure", "commuting_pairs"]
+__all__ = ["dt_evaluate", "Instance", "Backend", "Values", "evaluate", "matmul", "gain_commutes_by_structure", "commuting_pairs"]
 
 
 @runtime_checkable
@@ -139,6 +139,56 @@ def evaluate(expr, be, _cache=None):
     else:
         raise TypeError(f"cannot evaluate {type(expr).__name__} in a derivation step")
     cache[key] = out
+    return out
+
+
+def dt_evaluate(expr, be, _cache=None):
+    """d/dt of a matrix expression's value, by the sum and product rules down to its base symbols, whose
+    entries the backend differentiates (``be.dt``).
+
+    ``be.dt`` is a derivation of the backend's ring (linear, Leibniz; the robot's d/dt maps c^2 + s^2 - 1 to
+    0, so it is well defined on the reduced forms), so this equals ``be.dt`` of every entry of
+    :func:`evaluate`'s value exactly, at the cost of products of the expression's own size instead of
+    differentiating its expanded value (on a 7-joint arm, 1/2 r^T D r expands to 10^5 terms).
+    """
+    cache = {} if _cache is None else _cache
+    if expr in cache:
+        return cache[expr]
+
+    def entrywise(e):
+        return [[be.dt(x) for x in row] for row in evaluate(e, be)]
+
+    if isinstance(expr, sp.MatrixSymbol):
+        out = dt_evaluate(DEFINITIONS[expr.name], be, cache) if expr.name in DEFINITIONS else entrywise(expr)
+    elif isinstance(expr, sp.MatAdd):
+        parts = [dt_evaluate(a, be, cache) for a in expr.args]
+        out = [[sum((p[i][j] for p in parts[1:]), parts[0][i][j]) for j in range(len(parts[0][0]))]
+               for i in range(len(parts[0]))]
+    elif isinstance(expr, sp.MatMul):
+        coeff, factors = be.const(1), []
+        for a in expr.args:
+            if isinstance(a, sp.MatrixExpr):
+                factors.append(a)
+            elif a.is_Number:
+                coeff = coeff * be.const(a)
+            else:
+                raise TypeError(f"cannot evaluate scalar factor {a}")
+        vals = [evaluate(a, be) for a in factors]
+        out = None
+        for k in range(len(factors)):  # sum over k of A_1 ... (d/dt A_k) ... A_m
+            term = dt_evaluate(factors[k], be, cache) if k == 0 else vals[0]
+            for j in range(1, len(factors)):
+                term = matmul(term, dt_evaluate(factors[j], be, cache) if j == k else vals[j], be)
+            out = term if out is None else [[x + y for x, y in zip(r1, r2)] for r1, r2 in zip(out, term)]
+        out = [[coeff * x for x in row] for row in out]
+    elif isinstance(expr, sp.Transpose):
+        out = [list(col) for col in zip(*dt_evaluate(expr.arg, be, cache))]
+    elif isinstance(expr, (sp.Identity, sp.ZeroMatrix)):
+        val = evaluate(expr, be)
+        out = [[be.const(0)] * len(val[0]) for _ in val]
+    else:  # block matrices, powers: differentiate the value
+        out = entrywise(expr)
+    cache[expr] = out
     return out
 
 
