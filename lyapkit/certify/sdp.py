@@ -198,7 +198,8 @@ def _largest_on_grid(kind, mats, found, method, max_steps=64):
     lo = Fraction(found[0])
     step, hi = Fraction(1, 10**9), None
     for _ in range(40):
-        cand = lo + max(_grid(lo), round_down(lo * step))
+        # rounded onto the grid, so lo stays a DIGITS-digit value and the result does not depend on the guess
+        cand = max(round_down(lo + max(_grid(lo), lo * step)), lo + _grid(lo))
         got = _verified(kind, mats, cand, method)
         if got is None:
             hi = cand

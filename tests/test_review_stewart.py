@@ -1,0 +1,71 @@
+"""Review of the Stewart-platform code: one regression test per hole found (each failed on the reviewed commit).
+
+Holes fixed with their test are plain tests; holes left open are ``xfail(strict=True)`` with the reason.
+"""
+
+import random
+import re
+from fractions import Fraction
+
+import pytest
+import sympy as sp
+
+import lyapkit as lk
+
+ENV = "spring:K=diag(0,0,20000),x=0,0,0.72"
+GAINS = {"K_p": "2000", "K_v": "400"}
+TARGET = [0, 0, sp.Rational(73, 100)]
+ONE_LINE = re.compile(r"^lyapkit: error: [^\n]+\n$")
+
+
+def _file(tmp_path, name, **changes):
+    """The built-in stewart.toml with textual changes, written to tmp_path."""
+    text = lk.models.library.builtin_path("stewart").read_text()
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def _all(text, old, new):
+    return text.replace(old, new)
+
+
+def _claims(v):
+    return {c["name"]: c for c in v.to_dict()["claims"]}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return lk.load_robot("stewart")
+
+
+# -- the SDP margin on the 12-digit grid (certify/sdp.py) ---------------------------------------------------
+
+def test_sdp_margin_is_the_largest_12_digit_value_whatever_the_guess():
+    """Hole: `_largest_on_grid` stepped up from the rounded guess by lo + round_down(lo * step), which is not a
+    12-digit value; when that first step verified, the result kept ~21 significant digits and depended on the
+    solver's guess (the committed gallery held eps = 50107678647107678597/500000000000000000), so the
+    "machine-independent certified value" was not: it must be round_down(t*) from any verified start."""
+    from lyapkit.certify.certificate import rational_matrix
+    from lyapkit.certify.sdp import _largest_on_grid, _verified, round_down
+
+    rng = random.Random(1)
+    for _ in range(60):
+        t = Fraction(rng.randint(10**17, 10**18 - 1), 10**17) * Fraction(10) ** rng.randint(-6, 6)
+        mats = {"matrix": rational_matrix([[t, 0], [0, 3 * t]])}
+        want = round_down(t)
+        got = set()
+        for rel in (Fraction(1, 10**10), Fraction(15, 10**10), Fraction(1, 10**9), Fraction(1, 10**7),
+                    Fraction(1, 10**3), Fraction(1, 10)):
+            start = round_down(t * (1 - rel))
+            found = _verified("margin", mats, start, "m")
+            got.add(Fraction(_largest_on_grid("margin", mats, found, "m")[0]))
+        assert got == {want}, (t, got)
+    # margins exactly on the grid, and at powers of ten
+    for t in (Fraction(1), Fraction(10) ** 9, Fraction(1, 10**9), Fraction(123456789012, 10**11)):
+        mats = {"matrix": rational_matrix([[t]])}
+        found = _verified("margin", mats, round_down(t / 2), "m")
+        assert Fraction(_largest_on_grid("margin", mats, found, "m")[0]) == t
