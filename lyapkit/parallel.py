@@ -153,9 +153,20 @@ class PlatformKinematics:
         return out
 
     def jacobian(self, x) -> np.ndarray:
-        """The inverse Jacobian J(x) with ldot = J xdot (6 x 6)."""
+        """The inverse Jacobian J(x) with ldot = J xdot (6 x 6).
+
+        Raises
+        ------
+        ModelError
+            When a leg has zero length at x (its direction, and so J, is not defined there).
+        """
         A = self.A(x)
-        return A / np.linalg.norm(self.legs(x), axis=1)[:, None]
+        lengths = np.linalg.norm(self.legs(x), axis=1)
+        if not np.all(lengths > 0):
+            i = int(np.flatnonzero(~(lengths > 0))[0])
+            raise ModelError(f"{self.robot.name}: leg {i + 1} has zero length at x = "
+                             f"{np.round(self._pose(x), 6).tolist()}: J(x) is not defined there")
+        return A / lengths[:, None]
 
     def tool_point(self, x) -> np.ndarray:
         """The tool point x_t = p + R t in the base frame."""
@@ -176,7 +187,7 @@ class PlatformKinematics:
         """Leg forces f with J(x)^T f = F (F the generalized forces on the pose coordinates)."""
         J = self.jacobian(x)
         F = np.asarray(F, dtype=float).reshape(6)
-        if np.linalg.cond(J) > 1e12:
+        if not np.all(np.isfinite(J)) or np.linalg.cond(J) > 1e12:
             raise ModelError(f"{self.robot.name}: J(x) is singular at x = {np.round(self._pose(x), 6).tolist()}: "
                              "the leg forces are not determined")
         return np.linalg.solve(J.T, F)
@@ -197,8 +208,11 @@ class PlatformKinematics:
             r = self.lengths(x) - target
             if np.max(np.abs(r)) < FK_TOL:
                 return x
-            J = self.jacobian(x)
-            if np.linalg.cond(J) > 1e12:
+            try:
+                J = self.jacobian(x)
+            except ModelError:  # a leg of zero length: no Newton step from here
+                break
+            if not np.all(np.isfinite(J)) or np.linalg.cond(J) > 1e12:
                 break
             x = x - np.linalg.solve(J, r)
             if not np.all(np.isfinite(x)) or abs(x[4]) >= np.pi / 2:

@@ -7,10 +7,14 @@ import random
 import re
 from fractions import Fraction
 
+import numpy as np
 import pytest
 import sympy as sp
 
 import lyapkit as lk
+from conftest import run_inprocess
+from lyapkit.errors import LyapkitError
+from lyapkit.parallel import platform_kinematics
 
 ENV = "spring:K=diag(0,0,20000),x=0,0,0.72"
 GAINS = {"K_p": "2000", "K_v": "400"}
@@ -69,3 +73,39 @@ def test_sdp_margin_is_the_largest_12_digit_value_whatever_the_guess():
         mats = {"matrix": rational_matrix([[t]])}
         found = _verified("margin", mats, round_down(t / 2), "m")
         assert Fraction(_largest_on_grid("margin", mats, found, "m")[0]) == t
+
+
+# -- degenerate legs: one line and exit 2, never a traceback -----------------------------------------------
+
+def test_a_zero_length_leg_is_refused_in_one_line(tmp_path):
+    """Hole: a platform whose leg 1 has zero length at home (base anchor = platform anchor there) made
+    `lyapkit dynamics` crash with numpy's LinAlgError (J = A / l divides by l = 0, cond(J) of NaN)."""
+    p = _file(tmp_path, "zeroleg", **{"base = [0.4924, -0.0868, 0]": "base = [0.1928, -0.2298, 0.5]"})
+    run = run_inprocess(["dynamics", str(p)])
+    assert run.code == 2 and ONE_LINE.match(run.stderr), run.stderr
+    assert "leg 1 has zero length" in run.stderr
+    pk = platform_kinematics(lk.load_robot(str(p)))
+    with pytest.raises(LyapkitError, match="zero length"):
+        pk.jacobian([0, 0, 0.5, 0, 0, 0])
+    with pytest.raises(LyapkitError, match="zero length"):
+        pk.leg_forces([0, 0, 0.5, 0, 0, 0], np.zeros(6))
+
+
+def test_simulate_through_a_singular_leg_jacobian_reports_instead_of_crashing():
+    """Hole: a run that starts with the platform in the base plane (z = 0: every leg horizontal, J singular)
+    left the leg forces NaN at that sample; the summary turned them into None and the report crashed with
+    TypeError (a traceback) instead of saying that the forces are not determined there."""
+    run = run_inprocess(["simulate", "stiffness-jd", "--robot", "stewart", "--gain", "K_p=2000", "--gain",
+                         "K_v=400", "--target", "0,0,0.73", "--duration", "0.2", "--x0", "q=0,0,0,0,0,0"])
+    assert "Traceback" not in run.stderr, run.stderr
+    assert run.code == 1  # the legs leave their limits (0.33 m < 0.45 m): the run fails, and says why
+    assert "leg forces not determined" in run.stdout
+
+
+def test_x0_at_gimbal_lock_names_x0():
+    """Hole: --x0 with theta = pi/2 (M(x) singular) was refused as "--gain: the closed loop's state derivative
+    ... is not finite": the message named the wrong option."""
+    run = run_inprocess(["simulate", "stiffness-jd", "--robot", "stewart", "--gain", "K_p=2000", "--gain",
+                         "K_v=400", "--target", "0,0,0.73", "--duration", "0.2", "--x0", "q=0,0,0.5,0,pi/2,0"])
+    assert run.code == 2 and ONE_LINE.match(run.stderr), run.stderr
+    assert "--x0" in run.stderr and "--gain" not in run.stderr

@@ -87,9 +87,13 @@ def _task_section(s):
     plat = s.get("platform")
     if plat is not None:
         rows += [(f"leg {i + 1}: length range; peak |force|; final force",
-                  f"[{plat['length_min'][i]:.6g}, {plat['length_max'][i]:.6g}] m of [{plat['limits'][i][0]:g}, "
-                  f"{plat['limits'][i][1]:g}]; {plat['force_peak'][i]:.5g} N; {plat['force_final'][i]:.5g} N")
+                  f"[{_f(plat['length_min'][i], '.6g')}, {_f(plat['length_max'][i], '.6g')}] m of "
+                  f"[{plat['limits'][i][0]:g}, {plat['limits'][i][1]:g}]; {_f(plat['force_peak'][i], '.5g')} N; "
+                  f"{_f(plat['force_final'][i], '.5g')} N")
                  for i in range(len(plat["length_min"]))]
+        if plat.get("force_undetermined"):
+            rows.append(("leg forces not determined", f"at {plat['force_undetermined']} samples (J(x) singular or a "
+                         "leg of zero length: f = J^-T u does not exist there)"))
     return Section(f"Task space and contact: {s['controller']}", (Table(("", s["controller"]), tuple(rows)),))
 
 

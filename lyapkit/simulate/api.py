@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, ModelError
 from ..verdict import HOLDS
 from .run import DIVERGENCE_BOUND, Simulator
 from .system import ClosedLoopSystem
@@ -29,6 +29,9 @@ def _x0(x0, system):
     x0 = np.asarray(x0, float).ravel()
     if x0.shape not in ((2 * n,), (system.nx,)) or not np.all(np.isfinite(x0)):
         raise InputError(f"--x0: expected q and qd with {n} finite values each")
+    if system.plant.chain.platform is not None and not abs(x0[4]) < np.pi / 2:
+        raise InputError(f"--x0: theta = {x0[4]:.6g} is at or past pi/2: the platform's z-y-x angles (and M(x)) are "
+                         "singular at theta = +-pi/2")
     if np.abs(x0).max() > DIVERGENCE_BOUND / 10:
         raise InputError(f"--x0: |q|, |qd| must be below {DIVERGENCE_BOUND / 10:g} (beyond {DIVERGENCE_BOUND:g} "
                          "a run counts as diverged)")
@@ -94,8 +97,11 @@ def leg_record(robot, Q, U):
         if not (np.all(np.isfinite(Q[k])) and np.all(np.isfinite(U[k]))):
             continue
         L[k] = pk.lengths(Q[k])
-        J = pk.jacobian(Q[k])
-        if np.linalg.cond(J) < 1e12:
+        try:
+            J = pk.jacobian(Q[k])
+        except ModelError:  # a leg of zero length: its force is not determined
+            continue
+        if np.all(np.isfinite(J)) and np.linalg.cond(J) < 1e12:
             F[k] = np.linalg.solve(J.T, U[k])
     return {"lengths": L, "forces": F, "limits": pk.limits}
 

@@ -245,9 +245,11 @@ class Trajectory:
         if self.legs is not None:
             L, F, lim = self.legs["lengths"][ok], self.legs["forces"][ok], self.legs["limits"]
             inside = bool(np.all(L >= lim[:, 0]) and np.all(L <= lim[:, 1]))
+            # a leg's force is not determined where J(x) is singular (NaN there): its peak is then unknown (None)
             out["platform"] = {"length_min": L.min(axis=0).tolist(), "length_max": L.max(axis=0).tolist(),
                                "limits": lim.tolist(), "within_limits": inside,
-                               "force_peak": np.abs(F).max(axis=0).tolist(), "force_final": F[-1].tolist()}
+                               "force_peak": np.abs(F).max(axis=0).tolist(), "force_final": F[-1].tolist(),
+                               "force_undetermined": int(np.sum(~np.all(np.isfinite(F), axis=1)))}
             if not inside and verdict == HOLDS:
                 out["verdict"] = FAILS
         if self.steady_force is not None and self.task:
