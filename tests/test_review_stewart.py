@@ -13,6 +13,7 @@ import sympy as sp
 
 import lyapkit as lk
 from conftest import run_inprocess
+from lyapkit.control import close_loop
 from lyapkit.errors import LyapkitError
 from lyapkit.parallel import platform_kinematics
 
@@ -109,3 +110,80 @@ def test_x0_at_gimbal_lock_names_x0():
                          "K_v=400", "--target", "0,0,0.73", "--duration", "0.2", "--x0", "q=0,0,0.5,0,pi/2,0"])
     assert run.code == 2 and ONE_LINE.match(run.stderr), run.stderr
     assert "--x0" in run.stderr and "--gain" not in run.stderr
+
+
+# -- what verify says about the workspace and the legs -----------------------------------------------------
+
+def test_reachable_needs_the_legs_to_reach_the_pose(tmp_path):
+    """Hole: "x̄ reachable in the workspace box" held for a platform whose legs (limits [0.3, 0.35] m) cannot
+    reach the pose it names (its legs are 0.62 m long there): only the box of positions was checked."""
+    p = tmp_path / "shortlegs.toml"
+    p.write_text(_all(lk.models.library.builtin_path("stewart").read_text(), "limits = [0.45, 0.75]",
+                      "limits = [0.3, 0.35]"))
+    loop = close_loop(lk.load_robot(str(p)), "stiffness-jd", GAINS, environment=ENV, target=TARGET)
+    v = lk.verify(loop)
+    reach = next(c for n, c in _claims(v).items() if n.startswith("x̄ reachable"))
+    assert reach["verdict"] != "holds" and "leg 1" in reach["detail"]
+    assert v["verdict"] != "holds"
+
+
+def test_the_platform_hypothesis_claims_nothing_unchecked(robot):
+    """Hole: the verdict's hypothesis said "its leg lengths ... are certified there only (lyapkit workspace)":
+    nothing certifies the leg lengths on the box, and there is no command `lyapkit workspace`."""
+    v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV, target=TARGET))
+    text = " ".join(v.to_dict()["hypotheses"])
+    assert "lyapkit workspace" not in text
+    assert "leg lengths and the bounds of M(x) are certified" not in text
+    assert "does not check the leg limits" in text
+
+
+def test_no_target_says_reachability_is_unchecked(robot):
+    """Hole: without --target, verify held for every set point x_d with no word on whether x̄ is reachable
+    in the workspace box (with --target an unreachable x̄ fails): the conclusion must carry that hypothesis."""
+    v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV))
+    assert v["verdict"] == "holds"
+    assert any("reachable" in h and "--target" in h for h in v.to_dict()["hypotheses"])
+
+
+@pytest.mark.xfail(strict=True, reason="open: verify does not prove the leg limits on the workspace box (the "
+                   "built-in's own box needs legs from 0.437 m to 0.772 m, limits [0.45, 0.75]); a certified "
+                   "bound of l_i(x)^2 on the box (an InertiaEnclosure of the 1x1 matrix l_i^2) is needed")
+def test_the_workspace_box_within_the_leg_limits_is_checked(robot):
+    """Hole: the certified statements are on the workspace box, but the built-in stewart's box holds poses its
+    legs cannot reach (a corner needs a leg of 0.437 m < 0.45 m): verify holds without any claim on the legs."""
+    import itertools
+
+    pk = platform_kinematics(robot)
+    box = [(float(lo), float(hi)) for lo, hi in robot.chain.platform.workspace]
+    L = np.array([pk.lengths(c) for c in itertools.product(*box)])
+    outside = L.min() < 0.45 or L.max() > 0.75
+    v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV, target=TARGET))
+    legs = [c for n, c in _claims(v).items() if "leg" in n]
+    assert not outside or (legs and any(c["verdict"] != "holds" for c in legs))
+
+
+@pytest.mark.xfail(strict=True, reason="open: nothing in verify looks at the legs' Jacobian; `dynamics` refuses "
+                   "this file (J singular at home) but verify certifies it")
+def test_a_platform_whose_legs_meet_in_one_point_is_not_certified(tmp_path):
+    """Hole: with every platform anchor at the platform's centre the six legs meet in one point, J(x) is
+    singular everywhere (no torque can be applied), yet verify says holds: M(x) alone does not see the legs."""
+    text = lk.models.library.builtin_path("stewart").read_text()
+    text = re.sub(r"platform = \[[^\]]*\]\n", "platform = [0, 0, 0]\n", text)
+    p = tmp_path / "onepoint.toml"
+    p.write_text(text)
+    robot = lk.load_robot(str(p))
+    pk = platform_kinematics(robot)
+    assert np.linalg.matrix_rank(pk.jacobian([0, 0, 0.5, 0, 0, 0])) <= 3
+    v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV, target=TARGET))
+    assert v["verdict"] != "holds"
+
+
+@pytest.mark.xfail(strict=True, reason="open: the paper candidate's last step is checked as a generic identity "
+                   "(symbolic K_e), not on this loop; fixing it needs the candidate's steps to depend on the loop")
+def test_the_paper_candidate_is_not_refuted_in_free_motion(robot):
+    """Hole: without an environment (K_e = B_e = 0) the paper's candidate V is exactly the energy candidate's
+    and Vdot = -qdot^T (B + K_v) qdot <= 0; yet verify says "fails" (exit 1) with a counterexample from a
+    generic symbolic instance (K_e[1,1] = 1), not from this loop, while the energy candidate holds."""
+    loop = close_loop(robot, "stiffness-jd", GAINS, target=TARGET)
+    assert lk.verify(loop)["verdict"] == "holds"
+    assert lk.verify(loop, candidate="paper")["verdict"] != "fails"

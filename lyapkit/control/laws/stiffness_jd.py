@@ -221,8 +221,9 @@ def _invariant_set(t):
         t.hypotheses.append(f"m = {loop.task.m} < n = {n}: convergence is of the tool point to x̄; the remaining "
                             "coordinates come to rest (K_v damps them) at values the law does not set")
     if loop.robot.chain.platform is not None:
-        t.hypotheses.append("the pose stays in the platform's workspace box: the model's coordinates, its leg "
-                            "lengths and the bounds of M(x) are certified there only (lyapkit workspace)")
+        t.hypotheses.append("the pose stays in the platform's workspace box, where the model's coordinates and the "
+                            "bounds of M(x) are certified, and the legs reach every pose it passes through (verify "
+                            "does not check the leg limits on the box; lyapkit simulate checks them along a run)")
     return CheckResult(INVARIANT, HOLDS, detail, "exact identity"), statement
 
 
@@ -236,6 +237,10 @@ def _claims(t):
     states = steady_state_claims(t)
     if loop.robot.chain.platform is not None:
         t.inertia_bounds()  # m_min I <= M(x) <= m_max I on the workspace box: V - c > 0 there
+        if loop.target is None:  # x̄ depends on x_d: nothing is known of its reachability
+            t.out.setdefault("hypotheses", []).append(
+                "no set point was given (--target): x̄ = (K_p + K_e)^-1 (K_p x_d + K_e x_e) was not checked to be "
+                "reachable in the workspace box (the conclusion is for set points whose x̄ is)")
         for st in states:
             t.add(t.make.analysis(f"x̄ reachable in the workspace box at {st['at']}", *_reach(loop, st["xbar"])))
 
@@ -244,8 +249,9 @@ def _reach(loop, xb):
     """Whether a pose of the platform's workspace box puts the tool point at x̄: (verdict, detail, method).
 
     The tool point is p + R t with |R t| = |t|: x̄ is reachable at the home orientation when p = x̄ - R_home t
-    lies in the box of positions (holds, exactly), and unreachable from every pose of the box when it lies
-    farther than |t| from the box of positions (fails); in between it is not decided.
+    lies in the box of positions and every leg length at that pose lies within its limits (holds, exactly),
+    and unreachable from every pose of the box when it lies farther than |t| from the box of positions
+    (fails); in between it is not decided.
     """
     geo = loop.robot.chain.platform
     T = loop.task
@@ -257,12 +263,20 @@ def _reach(loop, xb):
     Rz = sp.Matrix([[sp.cos(ang[0]), -sp.sin(ang[0]), 0], [sp.sin(ang[0]), sp.cos(ang[0]), 0], [0, 0, 1]])
     Ry = sp.Matrix([[sp.cos(ang[1]), 0, sp.sin(ang[1])], [0, 1, 0], [-sp.sin(ang[1]), 0, sp.cos(ang[1])]])
     Rx = sp.Matrix([[1, 0, 0], [0, sp.cos(ang[2]), -sp.sin(ang[2])], [0, sp.sin(ang[2]), sp.cos(ang[2])]])
-    p = sp.Matrix(xb) - Rz * Ry * Rx * geo.tool
+    Rh = Rz * Ry * Rx
+    p = sp.Matrix(xb) - Rh * geo.tool
     inside = all(bool(box[k][0] <= p[k] <= box[k][1]) for k in range(3))
     where = ", ".join(f"{nm} = {float(v):.6g}" for nm, v in zip(names, p))
-    if inside:
-        return (HOLDS, f"the pose with the home orientation and position ({where}) is in the workspace box and puts "
-                "the tool at x̄ (exact)", "exact arithmetic")
+    if inside:  # the legs must reach that pose too: lo_i <= |p + R p_i - b_i| <= hi_i, exactly
+        for i, (b, a, (lo, hi)) in enumerate(zip(geo.base, geo.top, geo.leg_limits), start=1):
+            s = p + Rh * a - b
+            l2 = sum(v ** 2 for v in s)
+            if not bool(lo ** 2 <= l2 <= hi ** 2):
+                return (INCONCLUSIVE, f"the pose with the home orientation and position ({where}) puts the tool at "
+                        f"x̄, but leg {i} would be {float(sp.sqrt(l2)):.6g} m long there, outside its limits "
+                        f"[{float(lo):g}, {float(hi):g}]; other orientations were not searched", "exact arithmetic")
+        return (HOLDS, f"the pose with the home orientation and position ({where}) is in the workspace box, its leg "
+                "lengths are within their limits, and it puts the tool at x̄ (exact)", "exact arithmetic")
     t2 = sum(v ** 2 for v in geo.tool)
     gap = sum((max(box[k][0] - xb[k], xb[k] - box[k][1], 0)) ** 2 for k in range(3))
     if bool(gap > t2):
