@@ -80,12 +80,17 @@ def rational_configuration(robot, rng):
         if b.kind == "revolute":
             theta = rng.uniform(*((float(v) for v in b.limits) if platform else (-math.pi, math.pi)))
             t = Fraction(math.tan(theta / 2)).limit_denominator(4096 if platform else 64)
+            if platform and not float(b.limits[0]) <= 2 * math.atan(float(t)) <= float(b.limits[1]):
+                t = Fraction(math.tan(theta / 2))  # a narrow box: the float's exact value stays in it
             c, s = (1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)
             pts.append((c, s))
             angles.append(2 * math.atan(float(t)))
         else:
             lo, hi = (float(v) for v in b.limits) if b.limits else (-1.0, 1.0)
-            x = Fraction(rng.uniform(lo, hi)).limit_denominator(1000)
+            u = rng.uniform(lo, hi)
+            x = Fraction(u).limit_denominator(1000)
+            if platform and not lo <= x <= hi:
+                x = Fraction(u)  # a narrow box: the float's exact value stays in it
             pts.append(x)
             angles.append(float(x))
     return pts, angles

@@ -187,3 +187,25 @@ def test_the_paper_candidate_is_not_refuted_in_free_motion(robot):
     loop = close_loop(robot, "stiffness-jd", GAINS, target=TARGET)
     assert lk.verify(loop)["verdict"] == "holds"
     assert lk.verify(loop, candidate="paper")["verdict"] != "fails"
+
+
+def test_pd_samples_of_a_narrow_workspace_box_lie_in_it(tmp_path):
+    """Hole: "D positive definite at 64 rational configurations of the workspace box" sampled outside a narrow
+    box (x in [0.0001, 0.0002] rounded to denominators <= 1000 gives x = 0; an angle box of width 1e-7 was
+    left by the 1/4096 rounding of tan(theta/2)): all 64 samples were outside the box the detail names."""
+    from lyapkit.properties import rational_configuration
+
+    text = lk.models.library.builtin_path("stewart").read_text()
+    for old, new in (("x = [-0.05, 0.05]", "x = [0.0001, 0.0002]"),
+                     ("home = [0, 0, 0.5, 0, 0, 0]", "home = [0.00015, 0, 0.5, 0.1, 0.1, 0]"),
+                     ('theta = ["-pi/18", "pi/18"]', "theta = [0.1, 0.1000001]"),
+                     ('psi = ["-pi/18", "pi/18"]', "psi = [0.1, 0.1000001]")):
+        text = text.replace(old, new)
+    p = tmp_path / "narrow.toml"
+    p.write_text(text)
+    robot = lk.load_robot(str(p))
+    box = [(float(lo), float(hi)) for lo, hi in robot.chain.platform.workspace]
+    rng = random.Random(0)
+    for _ in range(64):
+        pts, angles = rational_configuration(robot, rng)
+        assert all(lo <= a <= hi for a, (lo, hi) in zip(angles, box)), angles
