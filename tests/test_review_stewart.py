@@ -209,3 +209,33 @@ def test_pd_samples_of_a_narrow_workspace_box_lie_in_it(tmp_path):
     for _ in range(64):
         pts, angles = rational_configuration(robot, rng)
         assert all(lo <= a <= hi for a, (lo, hi) in zip(angles, box)), angles
+
+
+def test_the_papers_counterexample_names_the_stiffness_it_used(robot):
+    """Hole: with an interval workpiece (k_e3 in 10000..20000, b_e3 in 0..5000) the Vdot > 0 state was computed
+    at one corner of the box, but neither the counterexample nor the detail said which: recomputing it at any
+    other stiffness gives another Vdot. Checked here against an independent Vdot = -qdot^T K_v qdot - xdot^T
+    (K_e (x - x_e) + B_e xdot), x the tool point from the textbook rotation (finite-difference Jacobian)."""
+    env = "spring:K=diag(0,0,10000..20000),x=0,0,0.72,B=diag(0,0,0..5000)"
+    loop = close_loop(robot, "stiffness-jd", GAINS, environment=env, target=TARGET)
+    cond = next(c for c in lk.analyze(loop, candidate="paper").conditions if "paper" in c.name)
+    assert cond.verdict == "fails"
+    cx = cond.counterexample
+    corner = cx["environment"]
+    k, b = float(sp.Rational(corner["k_e3"])), float(sp.Rational(corner["b_e3"]))
+    assert f"k_e3 = {corner['k_e3']}" in cond.detail
+
+    def tool(q):
+        _, _, _, ps, th, ph = q
+        Rz = np.array([[np.cos(ps), -np.sin(ps), 0], [np.sin(ps), np.cos(ps), 0], [0, 0, 1]])
+        Ry = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+        Rx = np.array([[1, 0, 0], [0, np.cos(ph), -np.sin(ph)], [0, np.sin(ph), np.cos(ph)]])
+        return np.asarray(q[:3]) + Rz @ Ry @ Rx @ np.array([0, 0, 0.2])
+
+    q = np.array(cx["q"])
+    qd = np.array([float(sp.Rational(v)) for v in cx["qdot"]])
+    Jt = np.array([(tool(q + 1e-6 * e) - tool(q - 1e-6 * e)) / 2e-6 for e in np.eye(6)]).T
+    v = Jt @ qd
+    Ke, Be = np.diag([0, 0, k]), np.diag([0, 0, b])
+    vdot = -400 * qd @ qd - v @ (Ke @ (tool(q) - np.array([0, 0, 0.72])) + Be @ v)
+    assert vdot > 0 and abs(vdot - float(sp.Rational(cx["Vdot"]))) < 1e-6 * vdot

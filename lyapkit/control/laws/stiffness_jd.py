@@ -113,9 +113,11 @@ def _vdot_positive(t):
     robot, T = loop.robot, loop.task
     R, vals = robot.ring, loop.task_values()
     Ke, Be, xe = vals["K_e"], vals["B_e"], vals["x_e"]
-    if Ke.free_symbols or Be.free_symbols:
-        v = loop.environment.vertices()[-1]
-        Ke, Be = Ke.xreplace(v), Be.xreplace(v)
+    corner = {}
+    if Ke.free_symbols or Be.free_symbols:  # an interval environment: one corner of its box refutes it
+        corner = loop.environment.vertices()[-1]
+        Ke, Be = Ke.xreplace(corner), Be.xreplace(corner)
+    at_corner = "".join(f", {k} = {v}" for k, v in sorted(corner.items(), key=lambda kv: str(kv[0])))
     Kv_m = loop.gains["K_v"].matrix
     for seed in range(20):
         pts, angles = _rational_state(robot, seed)
@@ -138,12 +140,14 @@ def _vdot_positive(t):
         qd = -eps * a
         vdot = -(qd.T * Dm * qd)[0] - (qd.T * Jv.T * Ke * (xv - xe))[0]
         if vdot > 0:
+            cx = {"q": angles, "qdot": [str(v) for v in qd], "Vdot": str(vdot)}
+            if corner:
+                cx["environment"] = {str(k): str(v) for k, v in corner.items()}
             return CheckResult(name, FAILS, f"at q = {[round(v, 6) for v in angles]} (x = "
-                               f"{[round(float(v), 6) for v in xv]}, contact force K_e (x - x_e) = "
+                               f"{[round(float(v), 6) for v in xv]}{at_corner}, contact force K_e (x - x_e) = "
                                f"{[round(float(v), 6) for v in Ke * (xv - xe)]}) and qdot = -eps J^T K_e (x - x_e) "
                                f"with eps = {eps}: Vdot = {sp.N(vdot, 8)} > 0 (exact: {vdot})",
-                               "exact evaluation on the robot",
-                               counterexample={"q": angles, "qdot": [str(v) for v in qd], "Vdot": str(vdot)})
+                               "exact evaluation on the robot", counterexample=cx)
     return CheckResult(name, INCONCLUSIVE, "no configuration in contact was found among 20 rational samples "
                        "(the contact force vanishes there)", "exact evaluation on the robot")
 
