@@ -239,3 +239,20 @@ def test_the_papers_counterexample_names_the_stiffness_it_used(robot):
     Ke, Be = np.diag([0, 0, k]), np.diag([0, 0, b])
     vdot = -400 * qd @ qd - v @ (Ke @ (tool(q) - np.array([0, 0, 0.72])) + Be @ v)
     assert vdot > 0 and abs(vdot - float(sp.Rational(cx["Vdot"]))) < 1e-6 * vdot
+
+
+@pytest.mark.parametrize("robot_name,gains,env,target", [
+    ("stewart", {"K_p": [[2000, 0, 0], [3000, 2000, 0], [0, 0, 2000]], "K_v": 400}, ENV, TARGET),
+    ("planar2", {"K_p": [[100, 0], [50, 100]], "K_v": 10}, "spring:K=diag(0,20000),x=0,0.3",
+     [sp.Rational(6, 5), sp.Rational(19, 50)]),
+])
+def test_a_non_symmetric_task_stiffness_is_a_failing_claim_not_an_ldl_error(robot_name, gains, env, target):
+    """Hole: a full, non-symmetric K_p made verify stop with "lyapkit: error: ldl: matrix: not symmetric" (exit 2,
+    naming no option) from the vertex test of K_p + K_e > 0 (stiffness-jd, and stiffness through the same
+    code), where pd-gravity answers a non-symmetric gain with a failing claim that says so."""
+    ctrl = "stiffness-jd" if robot_name == "stewart" else "stiffness"
+    loop = close_loop(lk.load_robot(robot_name), ctrl, gains, environment=env, target=target)
+    v = lk.verify(loop)
+    assert v["verdict"] == "fails"
+    claim = next(c for n, c in _claims(v).items() if n.startswith("K_p + K_e > 0"))
+    assert claim["verdict"] == "fails" and "not symmetric" in claim["detail"]

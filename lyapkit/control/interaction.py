@@ -193,6 +193,11 @@ def definite_at_vertices(name, M, vertices, strict=True):
 
     if M.free_symbols - {s for v in vertices for s in v}:
         return None
+    bad = next(((i, j) for i in range(M.rows) for j in range(i) if M[i, j] != M[j, i]), None)
+    if bad is not None:  # e.g. a full K_p given by hand: the quadratic form's matrix must be symmetric
+        i, j = bad
+        return CheckResult(name, FAILS, f"not symmetric (entry ({i + 1}, {j + 1}) = {M[i, j]}, entry ({j + 1}, "
+                           f"{i + 1}) = {M[j, i]})", "exact identity", counterexample={"entry": [i + 1, j + 1]})
     for v in vertices:
         if strict:
             res = ldl(M.xreplace(v))
