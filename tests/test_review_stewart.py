@@ -256,3 +256,24 @@ def test_a_non_symmetric_task_stiffness_is_a_failing_claim_not_an_ldl_error(robo
     assert v["verdict"] == "fails"
     claim = next(c for n, c in _claims(v).items() if n.startswith("K_p + K_e > 0"))
     assert claim["verdict"] == "fails" and "not symmetric" in claim["detail"]
+
+
+@pytest.mark.parametrize("robot_name,ctrl,gains,env,target", [
+    ("stewart", "stiffness-jd", GAINS, "wall:normal=0,0,1,offset=0.72,k=20000", [0, 0, sp.Rational(74, 100)]),
+    ("planar2", "stiffness", {"K_p": 100, "K_v": 10}, "wall:normal=0,1,offset=0.4,k=20000",
+     [sp.Rational(6, 5), sp.Rational(45, 100)]),
+])
+def test_a_wall_set_point_in_free_space_has_no_contact_steady_state(robot_name, ctrl, gains, env, target):
+    """Hole: with a (unilateral) wall and the set point on its free side, verify held "steady state in contact:
+    x̄ = 0.7218, F̄_e = 400/11 N" and "every trajectory converges to x̄", from the bilateral spring's balance;
+    the wall never touches there: the loop rests at x_d with zero force (the simulation ends at z = 0.74 with
+    F_e = 0)."""
+    loop = close_loop(lk.load_robot(robot_name), ctrl, gains, environment=env, target=target)
+    v = lk.verify(loop)
+    steady = next(c for n, c in _claims(v).items() if n.startswith("steady state in contact"))
+    assert steady["verdict"] == "fails" and "free side of the wall" in steady["detail"]
+    assert v["verdict"] == "fails"
+    # the set point inside the wall still holds
+    inside = [target[0], target[1], sp.Rational(70, 100)] if robot_name == "stewart" else [target[0], sp.Rational(38, 100)]
+    assert lk.verify(close_loop(lk.load_robot(robot_name), ctrl, gains, environment=env, target=inside))["verdict"] \
+        == "holds"

@@ -283,6 +283,16 @@ def steady_state_claims(t, Kp_name="K_p"):
             continue  # K_p + K_e singular: the spring condition fails and says so
         xb, F, err, approx = st["xbar"], st["F"], st["error"], st["approx"]
         env = loop.environment
+        if env is not None and env.unilateral and bool((env.normal.T * xb)[0] > env.offset):
+            # a wall pushes only when penetrated: x̄ (the balance of the two springs) on its free side is no rest
+            # point in contact; the loop comes to rest at x_d there, with no contact force
+            t.add(t.make.analysis(
+                f"steady state in contact at {where}", FAILS,
+                f"x̄ = ({', '.join(map(str, xb))}) ≈ ({', '.join(f'{float(v):.6g}' for v in xb)}) is on the free side "
+                f"of the wall (n . x̄ = {(env.normal.T * xb)[0]} > offset {env.offset}): the wall only pushes when "
+                "penetrated, so there is no contact at rest; x_d is on the free side too and the loop rests there "
+                "with zero contact force, not at x̄ with F̄_e", "exact rational solve"))
+            continue
         along = ""
         if env is not None and env.unilateral:  # a wall pushes along its normal only: compare there
             nh = sp.Matrix(env.normal) / sp.sqrt(sum(v**2 for v in env.normal))
