@@ -277,3 +277,18 @@ def test_a_wall_set_point_in_free_space_has_no_contact_steady_state(robot_name, 
     inside = [target[0], target[1], sp.Rational(70, 100)] if robot_name == "stewart" else [target[0], sp.Rational(38, 100)]
     assert lk.verify(close_loop(lk.load_robot(robot_name), ctrl, gains, environment=env, target=inside))["verdict"] \
         == "holds"
+
+
+def test_stiffness_jd_at_a_wall_needs_k_p_for_free_motion(robot):
+    """Hole: stiffness-jd's conditions lacked stiffness's "K_p > 0 (free motion after contact loss: the wall is
+    unilateral)": with K_p = diag(2000, 2000, 0) and a wall, K_p + K_e > 0 and verify held "every trajectory
+    converges to x̄ = (0, 0, 0.72)", but a tool started above the wall is never pulled down (no spring along z
+    in free space): the run from z_tool = 0.74 stays at 0.74 and never touches."""
+    wall = "wall:normal=0,0,1,offset=0.72,k=20000"
+    loop = close_loop(robot, "stiffness-jd", {"K_p": "diag(2000, 2000, 0)", "K_v": "400"}, environment=wall,
+                      target=[0, 0, sp.Rational(70, 100)])
+    v = lk.verify(loop)
+    assert v["verdict"] == "fails"
+    assert any("contact loss" in n and c["verdict"] == "fails" for n, c in _claims(v).items())
+    ok = close_loop(robot, "stiffness-jd", GAINS, environment=wall, target=[0, 0, sp.Rational(70, 100)])
+    assert lk.verify(ok)["verdict"] == "holds"

@@ -171,6 +171,10 @@ def _conditions(t):
     out.append(decided)
     out += t.matrix_conditions("B + K_v (Vdot = 0 only at zero velocity)", loop.robot.B + loop.gains["K_v"].matrix,
                                blocks=False)
+    env = loop.environment
+    if env is not None and env.unilateral:  # after contact loss only K_p pulls (as stiffness's spring_conditions)
+        out.append(t.gain_condition("K_p (free motion after contact loss: the wall is unilateral)",
+                                    loop.gains["K_p"].matrix))
     if not loop.symbolic_gains():
         got = definite_at_vertices("B_e >= 0 (the workpiece's damping dissipates)", vals["B_e"], vertices, False)
         if got is not None:
