@@ -118,8 +118,9 @@ def test_reachable_needs_the_legs_to_reach_the_pose(tmp_path):
     """Hole: "x̄ reachable in the workspace box" held for a platform whose legs (limits [0.3, 0.35] m) cannot
     reach the pose it names (its legs are 0.62 m long there): only the box of positions was checked."""
     p = tmp_path / "shortlegs.toml"
-    p.write_text(_all(lk.models.library.builtin_path("stewart").read_text(), "limits = [0.45, 0.75]",
-                      "limits = [0.3, 0.35]"))
+    text = lk.models.library.builtin_path("stewart").read_text()
+    assert "limits = [0.42, 0.8]" in text
+    p.write_text(_all(text, "limits = [0.42, 0.8]", "limits = [0.3, 0.35]"))
     loop = close_loop(lk.load_robot(str(p)), "stiffness-jd", GAINS, environment=ENV, target=TARGET)
     v = lk.verify(loop)
     reach = next(c for n, c in _claims(v).items() if n.startswith("x̄ reachable"))
@@ -128,13 +129,16 @@ def test_reachable_needs_the_legs_to_reach_the_pose(tmp_path):
 
 
 def test_the_platform_hypothesis_claims_nothing_unchecked(robot):
-    """Hole: the verdict's hypothesis said "its leg lengths ... are certified there only (lyapkit workspace)":
-    nothing certifies the leg lengths on the box, and there is no command `lyapkit workspace`."""
+    """Hole: the verdict's hypothesis said "its leg lengths ... are certified there only (lyapkit workspace)"
+    when nothing in verify certified the leg lengths on the box (verify now carries the workspace claims)."""
     v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV, target=TARGET))
     text = " ".join(v.to_dict()["hypotheses"])
-    assert "lyapkit workspace" not in text
     assert "leg lengths and the bounds of M(x) are certified" not in text
-    assert "does not check the leg limits" in text
+    assert "it does not prove that the motion stays in the box" in text
+    # what the hypothesis says verify adds is there: the certified workspace's claims
+    names = set(_claims(v))
+    assert {"the legs within their limits on the workspace box"} <= names
+    assert any(n.startswith("J(x) non-singular on the workspace box") for n in names)
 
 
 def test_no_target_says_reachability_is_unchecked(robot):
@@ -145,25 +149,29 @@ def test_no_target_says_reachability_is_unchecked(robot):
     assert any("reachable" in h and "--target" in h for h in v.to_dict()["hypotheses"])
 
 
-@pytest.mark.xfail(strict=True, reason="open: verify does not prove the leg limits on the workspace box (the "
-                   "built-in's own box needs legs from 0.437 m to 0.772 m, limits [0.45, 0.75]); a certified "
-                   "bound of l_i(x)^2 on the box (an InertiaEnclosure of the 1x1 matrix l_i^2) is needed")
-def test_the_workspace_box_within_the_leg_limits_is_checked(robot):
-    """Hole: the certified statements are on the workspace box, but the built-in stewart's box holds poses its
-    legs cannot reach (a corner needs a leg of 0.437 m < 0.45 m): verify holds without any claim on the legs."""
+def test_the_workspace_box_within_the_leg_limits_is_checked(tmp_path):
+    """Hole (fixed: verify carries the platform's workspace certificate): the certified statements are on the
+    workspace box, but with leg limits [0.45, 0.75] (the built-in's before) the box holds poses the legs cannot
+    reach (a corner needs a leg of 0.437 m): verify held without any claim on the legs."""
     import itertools
 
+    text = lk.models.library.builtin_path("stewart").read_text()
+    assert "limits = [0.42, 0.8]" in text
+    p = tmp_path / "narrow.toml"
+    p.write_text(text.replace("limits = [0.42, 0.8]", "limits = [0.45, 0.75]"))
+    robot = lk.load_robot(str(p))
     pk = platform_kinematics(robot)
     box = [(float(lo), float(hi)) for lo, hi in robot.chain.platform.workspace]
     L = np.array([pk.lengths(c) for c in itertools.product(*box)])
-    outside = L.min() < 0.45 or L.max() > 0.75
+    assert L.min() < 0.45 or L.max() > 0.75
     v = lk.verify(close_loop(robot, "stiffness-jd", GAINS, environment=ENV, target=TARGET))
-    legs = [c for n, c in _claims(v).items() if "leg" in n]
-    assert not outside or (legs and any(c["verdict"] != "holds" for c in legs))
+    legs = [c for n, c in _claims(v).items() if "legs within" in n]
+    assert legs and legs[0]["verdict"] == "fails" and v["verdict"] == "fails"
+    # the built-in (limits [0.42, 0.8]) holds the same claim
+    v = lk.verify(close_loop(lk.load_robot("stewart"), "stiffness-jd", GAINS, environment=ENV, target=TARGET))
+    assert [c for n, c in _claims(v).items() if "legs within" in n][0]["verdict"] == "holds"
 
 
-@pytest.mark.xfail(strict=True, reason="open: nothing in verify looks at the legs' Jacobian; `dynamics` refuses "
-                   "this file (J singular at home) but verify certifies it")
 def test_a_platform_whose_legs_meet_in_one_point_is_not_certified(tmp_path):
     """Hole: with every platform anchor at the platform's centre the six legs meet in one point, J(x) is
     singular everywhere (no torque can be applied), yet verify says holds: M(x) alone does not see the legs."""

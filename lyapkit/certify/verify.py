@@ -104,6 +104,77 @@ def cached_inertia_bounds(robot, *, max_boxes=None, tol=0.02):
     return {**b, "cached": False}
 
 
+def cached_workspace(robot):
+    """The workspace certificate of a platform on its workspace box (:func:`lyapkit.certify.workspace.
+    certify_workspace`): from the disk cache, re-verified box by box and pose by pose with no search
+    (:func:`~lyapkit.certify.workspace.recheck_workspace`), or certified afresh and cached.
+
+    The key is a hash of the canonical model (its legs and box included), the method and the lyapkit
+    version. A cached entry whose re-verification does not reproduce every claim is refused with a warning.
+    """
+    from .. import __version__
+    from .bounds import METHOD
+    from .subject import canonical_model
+    from .workspace import certify_workspace, recheck_workspace
+
+    key = hashlib.sha256("\n".join([canonical_model(robot), "workspace", METHOD, __version__]).encode()).hexdigest()
+    if key in _WORKSPACES:  # decided in this process already (memory, not a file anyone can edit)
+        return _WORKSPACES[key]
+    _WORKSPACES[key] = cert = _cached_workspace(robot, key, certify_workspace, recheck_workspace)
+    return cert
+
+
+_WORKSPACES = {}
+
+
+def _cached_workspace(robot, key, certify_workspace, recheck_workspace):
+    path = cache_dir() / f"workspace-{key[:32]}.json"
+    try:
+        stored = Certificate.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        stored = None
+    if stored is not None:
+        again = recheck_workspace(stored)
+        same = len(again.claims) == len(stored.claims) and all(
+            a.name == b.name and a.verdict == b.verdict for a, b in zip(again.claims, stored.claims))
+        if same:
+            return again
+        _warn(f"cached workspace certificate {path} refused: its re-verification differs; recomputing")
+    cert = certify_workspace(robot).certificate
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(cert.to_dict()))
+        tmp.replace(path)
+    except OSError:
+        pass
+    return cert
+
+
+def _workspace_claims(t):
+    """A platform's loop: its legs within their limits and J(x) non-singular on the workspace box (the law's
+    generalized force F = J^T f is then produced by leg forces f within the legs' travel), re-decided from
+    the platform's workspace certificate."""
+    cert = cached_workspace(t.robot)
+    legs = [c for c in cert.claims if c.kind == "leg_length"]
+    jac = [c for c in cert.claims if c.kind == "jacobian"]
+    for name, group in (("the legs within their limits on the workspace box", legs),
+                        ("J(x) non-singular on the workspace box (F = J^T f: the legs produce the law's force)",
+                         jac)):
+        if not group:
+            t.add(t.make.analysis(name, INCONCLUSIVE, "not in the workspace certificate", "lyapkit workspace"))
+            continue
+        verdict = worst(c.verdict for c in group)
+        bad = [c for c in group if c.verdict != HOLDS]
+        detail = ("; ".join(c.detail.removeprefix("recheck: ") for c in bad[:2]) if bad else
+                  "; ".join(c.detail.removeprefix("recheck: ") for c in group[:1]) +
+                  (f" (and {len(group) - 1} more legs)" if len(group) > 1 else ""))
+        t.add(t.make.analysis(name, verdict, detail, "certified workspace (lyapkit workspace)"))
+        if verdict == FAILS:
+            w = bad[0].data.get("witness")
+            t.counterexample({"workspace": bad[0].name, "witness": w})
+
+
 def _num(M, robot):
     """An exact matrix with the robot's parameter values, as rows of fmpq."""
     from ..exact import to_fmpq
@@ -441,6 +512,8 @@ def _assemble(loop, a, make, max_boxes=None):
     hook = loop.controller.certificate_claims
     if hook is not None:
         hook(t)
+    if loop.robot.chain.platform is not None:
+        _workspace_claims(t)
     if loop.options.get("rate") is not None:
         from .sampled_claims import sampled_claims
 

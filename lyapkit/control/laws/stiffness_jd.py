@@ -229,9 +229,9 @@ def _invariant_set(t):
         t.hypotheses.append(f"m = {loop.task.m} < n = {n}: convergence is of the tool point to x̄; the remaining "
                             "coordinates come to rest (K_v damps them) at values the law does not set")
     if loop.robot.chain.platform is not None:
-        t.hypotheses.append("the pose stays in the platform's workspace box, where the model's coordinates and the "
-                            "bounds of M(x) are certified, and the legs reach every pose it passes through (verify "
-                            "does not check the leg limits on the box; lyapkit simulate checks them along a run)")
+        t.hypotheses.append("the pose stays in the platform's workspace box, where the model's coordinates hold "
+                            "(verify adds the box's certified workspace: M(x) bounds, the legs within their limits "
+                            "and J(x) non-singular; it does not prove that the motion stays in the box)")
     return CheckResult(INVARIANT, HOLDS, detail, "exact identity"), statement
 
 
