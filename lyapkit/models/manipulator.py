@@ -10,6 +10,7 @@ robots with n <= 3) and an efficient form with common subexpressions.
 
 from __future__ import annotations
 
+import os
 from fractions import Fraction
 from functools import cached_property
 
@@ -326,7 +327,8 @@ class NumericDynamics:
             try:
                 self._entry = EntryPoint(path, fn)
             except (OSError, ValueError) as exc:
-                self.note += f" (its C entry point could not be used: {str(exc)[:120]})"
+                why_not = str(exc).replace(str(path), os.path.basename(str(path)))  # the cache path can be long
+                self.note += f" (its C entry point could not be used: {why_not[:200]})"
             else:
                 self.direct = True
                 self.note = f"compiled C ({why}), called through its C entry point"
