@@ -1,4 +1,4 @@
-"""The certified D(q) bounds (bb3) against an independent oracle, under sabotage, and run twice.
+"""The certified D(q) bounds (bb4) against an independent oracle, under sabotage, and run twice.
 
 * Pinocchio's ``crba`` (no code shared with lyapkit: DESIGN.md decision 8) at 100,000 random
   configurations of planar2, planar3, the PUMA 560 (built in Pinocchio from the textbook DH transforms,
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 
+import flint
 import numpy as np
 import pytest
 
@@ -65,6 +66,34 @@ def test_certified_bounds_hold_against_pinocchio(name, boxes, tmp_path):
     if name in ("planar2", "planar3", "puma560"):  # the targets of the issue: within 5 % of what is seen
         assert b["d_min_seen"] - float(b["d_min"]) <= 0.05 * b["d_min_seen"]
         assert float(b["d_max"]) - b["d_max_seen"] <= 0.05 * b["d_max_seen"]
+
+
+@needs_pin
+def test_ur5_positive_lower_bound_against_pinocchio():
+    """Issue 15: with its default budget the search proves a positive d_min for the UR5 (the rotor inertias are
+    0, so the structural bound is 0) within 12 % of the smallest lambda_min(D) seen, by the control-point vertex
+    test; no eigenvalue of Pinocchio's crba at 100,000 random configurations is below it; its partition
+    re-verifies, and neither a higher d_min on it nor the same d_min on a single box does."""
+    robot, model = _robot_and_model("ur5", None)
+    b = inertia_bounds(robot)
+    d_min, seen = float(b["d_min"]), b["d_min_seen"]
+    assert 0 < d_min <= seen and seen - d_min <= 0.12 * seen, (d_min, seen)
+    data = model.createData()
+    rng = np.random.default_rng(15)
+    Q = rng.uniform(-np.pi, np.pi, (SAMPLES, robot.n))
+    low = np.inf
+    for a in range(0, SAMPLES, 10_000):
+        M = np.empty((10_000, robot.n, robot.n))
+        for k in range(10_000):
+            m = pin.crba(model, data, Q[a + k])
+            M[k] = np.triu(m) + np.triu(m, 1).T
+        low = min(low, np.linalg.eigvalsh(M)[:, 0].min())
+    assert low >= d_min - 1e-12, (low, d_min)
+    lower, upper = b["partition"].split("|")
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
+    ok, detail = check_inertia_partition(robot, flint.fmpq(16, 1000), b["d_max"], b["partition"])  # above 0.01582
+    assert not ok and "does not prove" in detail
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], ".|" + upper)[0]
 
 
 def test_ur5_inertia_depends_on_joints_2_to_6_only():

@@ -1,4 +1,4 @@
-"""Review of the certified D(q) bounds (bb3): attempts to make ``inertia_bounds`` / ``check_inertia_partition`` lie.
+"""Review of the certified D(q) bounds (bb4): attempts to make ``inertia_bounds`` / ``check_inertia_partition`` lie.
 
 Holes (tests that fail on the reviewed code):
 
@@ -238,7 +238,8 @@ def test_enclosure_test_never_accepts_a_bound_violated_inside_the_box():
     {"d_min": "7/100"},  # above the true minimum 0.0662791
     {"d_max": "29/10"},  # below the true maximum 2.93372
     {"d_min": "6627912215956219/100000000000000000"},  # the true minimum itself (to 1e-16)
-    {"partition": PLANAR2_HI + "|" + PLANAR2_LO},  # swapped trees
+    {"partition": "a..|" + PLANAR2_HI},  # a lower tree too coarse to prove d_min (two half circles)
+    {"partition": PLANAR2_LO + "|."},  # an upper tree too coarse to prove d_max (the whole circle)
     {"partition": PLANAR2_LO.replace("a", "b") + "|" + PLANAR2_HI},  # a dim D does not depend on
     {"partition": PLANAR2_LO[:-1] + "|" + PLANAR2_HI},  # does not cover
     {"partition": PLANAR2_LO + ".|" + PLANAR2_HI},  # extra entries

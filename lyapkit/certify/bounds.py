@@ -8,7 +8,9 @@
   D(q) - d_min I > 0 (and d_max I - D(q) > 0) box by box with
   :meth:`~lyapkit.certify.enclosure.InertiaEnclosure.test`: a second-order
   Taylor enclosure evaluated in floats with rigorous error bounds, decided by
-  certified float Cholesky factorisations (see :mod:`lyapkit.certify.enclosure`).
+  certified float Cholesky factorisations, and for revolute joints the vertex
+  matrices at the arcs' rational Bezier control points, which need no remainder
+  (see :mod:`lyapkit.certify.enclosure`, :mod:`lyapkit.certify.bezier`).
   A box that fails is split in the joint whose width costs the test most.
 * The **budget counts boxes** (a count of work, so the same robot gives the
   same bounds on every machine). When it runs out, the bound falls back to a
@@ -42,15 +44,15 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb3: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
-          "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; one partition "
-          "per bound")
+METHOD = ("bb4: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
+          "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; for revolute joints "
+          "the rational Bezier control-point vertex test; one partition per bound")
 #: work budget of one search: boxes x polynomial terms evaluated per box
 BOX_WORK = 500_000_000
 #: most boxes a search may use (both bounds together), and a stored partition may have
 MAX_BOXES = 400_000
 #: boxes tested together
-BATCH = 512
+BATCH = 4096
 _Q0 = flint.fmpq(0)
 _DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
 

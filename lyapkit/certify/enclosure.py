@@ -11,7 +11,12 @@ computed in floats with a rigorous error bound (:mod:`lyapkit.certify.polyeval`;
 the cosines and sines of the centre in ball arithmetic), and a box is proved
 by one of three certified tests of increasing cost: a Jacobi-scaled Cholesky
 test, an interval Cholesky factorisation (Alefeld and Mayer), and a
-preconditioned test at every vertex of the box (second order in h). The
+preconditioned test at every vertex of the box (second order in h); for revolute
+joints a fourth, with no Taylor remainder: D(q) on the box is a convex combination
+of its values at the rational Bezier control points of the arcs
+(:mod:`lyapkit.certify.bezier`), which keeps the correlations between the
+entries that an entrywise remainder loses (what a weak wrist direction next to
+O(1) entries needs, as on the UR5). The
 coefficient-sum helpers (:func:`abs_bound`, :func:`numeric_polys`,
 :func:`prismatic_extent`) and the outward rounding (:func:`round_outward`,
 :func:`sqrt_up`) serve the Coriolis and gravity bounds too.
@@ -224,7 +229,10 @@ class InertiaEnclosure:
       lambda_min(S (D(c) - d I) S) > ||S (sum_k |G_k| h_k + R) S||;
     * the interval Cholesky factorisation of D(c) - d I +- (sum_k |G_k| h_k + R);
     * the vertex test: lambda_min of the affine part is concave in q - c, so D(q) - d I lies in the convex
-      hull of the vertex matrices plus [-R, R], each of which is proved by the preconditioned test.
+      hull of the vertex matrices plus [-R, R], each of which is proved by the preconditioned test;
+    * when every joint D depends on is revolute, the control-point test of :mod:`lyapkit.certify.bezier`:
+      D(q) is a convex combination of the matrices at the tuples of rational Bezier control points of the
+      arcs (no remainder; boxes with half-widths up to 2).
 
     D(c), G_k(c) are evaluated in floats with rigorous error bounds (:mod:`lyapkit.certify.polyeval`), the
     cosines and sines of the centre in ball arithmetic (python-flint ``arb``), and every test is certified
@@ -283,6 +291,7 @@ class InertiaEnclosure:
         self.second = PolyArray(hess, self.nvars, scales)
         self.flat_d = PolyArray(flat, self.nvars, scales)
         self.fourier = self._fourier_bounds(flat)
+        self._arcs = None
         self.cost = self.first.C.nnz + self.second.C.nnz
         # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
         # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
@@ -479,6 +488,24 @@ class InertiaEnclosure:
         Rem *= (1 + gamma(3 * len(self.hpairs) + 4)) * BLANKET
         return A0, E0, G, EG, Rem, Hk
 
+    def _sym(self, v):
+        """Symmetric matrices (..., n, n) from the upper-triangle values (..., pairs)."""
+        i, j = np.array(self.pairs).T
+        out = np.empty(v.shape[:-1] + (self.n, self.n))
+        out[..., i, j] = v
+        out[..., j, i] = v
+        return out
+
+    def arcs(self):
+        """The control-point vertex test (:class:`lyapkit.certify.bezier.ArcVertices`), built on first use;
+        None unless every joint D depends on is revolute."""
+        if self._arcs is None:
+            from .bezier import ArcVertices
+
+            ok = self.dims and all(self.robot.kinds[k] == "revolute" for k in self.dims)
+            self._arcs = ArcVertices(self) if ok else False
+        return self._arcs or None
+
     def test(self, C, H, d, upper=False, vertices=True, scores=True):
         """Which boxes certify D(q) > d I (``upper``: D(q) < d I) everywhere in them (bool array), per box
         the split score of each dim (how much its width costs the bound; None without ``scores``) and the
@@ -522,6 +549,9 @@ class InertiaEnclosure:
                 # a convex combination of positive definite matrices is positive definite
                 good = precond_certifies(Av.reshape(-1, n, n), rad.reshape(-1, n, n))
                 ok[t] = good.reshape(len(t), len(signs)).all(axis=1)
+        todo = np.flatnonzero(~ok)
+        if vertices and dd and len(todo) and self.arcs() is not None:
+            ok[todo] = self.arcs().certify(C[todo], H[todo], d, upper)
         if not scores:
             return ok, None, ev[:, 0], ev[:, -1]
         # split where the width costs the test most: dim k's share h_k (|G_k| + H_k) of the radius, in the

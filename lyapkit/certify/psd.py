@@ -19,7 +19,9 @@ import numpy as np
 
 from .polyeval import BLANKET, U, gamma
 
-__all__ = ["factor", "cholesky_certifies", "interval_cholesky_certifies", "precond_certifies", "down", "up"]
+__all__ = ["factor", "factor_t", "cholesky_certifies", "cholesky_certifies_t", "cholesky_certifies_packed",
+           "interval_cholesky_certifies",
+           "precond_certifies", "down", "up"]
 
 
 def factor(A):
@@ -27,22 +29,28 @@ def factor(A):
 
     The textbook algorithm, written out (no LAPACK): the same summation order, and so the same result, on
     every IEEE machine. Where it fails L is unusable (its later columns are garbage)."""
-    N, n, _ = A.shape
-    L = np.zeros_like(A)
-    ok = np.isfinite(A).all(axis=(1, 2))
+    Lt, ok = factor_t(np.ascontiguousarray(np.transpose(A, (1, 2, 0))))
+    return np.ascontiguousarray(np.transpose(Lt, (2, 0, 1))), ok
+
+
+def factor_t(At):
+    """:func:`factor` for matrices stored entry-major (n x n x N: each entry contiguous over the batch)."""
+    n = At.shape[0]
+    Lt = np.zeros_like(At)
+    ok = np.isfinite(At).all(axis=(0, 1))
     for j in range(n):
-        s = A[:, j, j].copy()
+        s = At[j, j].copy()
         for k in range(j):
-            s = s - L[:, j, k] * L[:, j, k]
+            s = s - Lt[j, k] * Lt[j, k]
         ok &= s > 1e-280
         d = np.sqrt(np.where(ok, s, 1.0))
-        L[:, j, j] = d
+        Lt[j, j] = d
         for i in range(j + 1, n):
-            v = A[:, i, j].copy()
+            v = At[i, j].copy()
             for k in range(j):
-                v = v - L[:, i, k] * L[:, j, k]
-            L[:, i, j] = v / d
-    return L, ok
+                v = v - Lt[i, k] * Lt[j, k]
+            Lt[i, j] = v / d
+    return Lt, ok
 
 
 def cholesky_certifies(M, shift):
@@ -54,15 +62,51 @@ def cholesky_certifies(M, shift):
     M - shift I = L L^T - Delta - E + (t - shift) I with E the rounding of the diagonal subtraction,
     positive definite when t - shift > ||Delta||_2 + max |E_ii|, which is checked after the factorisation.
     """
-    N, n, _ = M.shape
-    scale = np.abs(np.diagonal(M, axis1=1, axis2=2)).sum(axis=1) + n * np.abs(shift)
+    return cholesky_certifies_t(np.ascontiguousarray(np.transpose(M, (1, 2, 0))), shift)
+
+
+def cholesky_certifies_t(Mt, shift):
+    """:func:`cholesky_certifies` for matrices stored entry-major (n x n x N)."""
+    n = Mt.shape[0]
+    idx = np.arange(n)
+    shift = np.broadcast_to(np.asarray(shift, float), Mt.shape[2:])
+    scale = np.abs(Mt[idx, idx]).sum(axis=0) + n * np.abs(shift)
     c = 1e-12 * scale + 1e-300
     t = shift + c
-    A = M.copy()
-    idx = np.arange(n)
-    A[:, idx, idx] -= t[:, None]
-    L, ok = factor(A)
-    need = (gamma(n + 1) * (L * L).sum(axis=(1, 2)) + U * np.abs(A[:, idx, idx]).max(axis=1)) * BLANKET
+    A = Mt.copy()
+    A[idx, idx] -= t[None, :]
+    Lt, ok = factor_t(A)
+    need = (gamma(n + 1) * (Lt * Lt).sum(axis=(0, 1)) + U * np.abs(A[idx, idx]).max(axis=0)) * BLANKET
+    have = (t - shift) * (1 - 4 * U)
+    return ok & (have > need)
+
+
+def cholesky_certifies_packed(P, pidx, shift):
+    """:func:`cholesky_certifies` for matrices stored packed: P (entries x N), entry (i, j) in row pidx[i, j].
+
+    The same arithmetic as :func:`cholesky_certifies_t` (so the same verdicts), without forming the full
+    n x n x N array."""
+    n = pidx.shape[0]
+    shift = np.broadcast_to(np.asarray(shift, float), P.shape[1:])
+    scale = sum(np.abs(P[pidx[i, i]]) for i in range(n)) + n * np.abs(shift)
+    c = 1e-12 * scale + 1e-300
+    t = shift + c
+    diag = [P[pidx[i, i]] - t for i in range(n)]
+    ok = np.isfinite(P).all(axis=0)
+    L = {}
+    for j in range(n):
+        s = diag[j].copy()
+        for k in range(j):
+            s = s - L[j, k] * L[j, k]
+        ok &= s > 1e-280
+        d = np.sqrt(np.where(ok, s, 1.0))
+        L[j, j] = d
+        for i in range(j + 1, n):
+            v = P[pidx[i, j]].copy()
+            for k in range(j):
+                v = v - L[i, k] * L[j, k]
+            L[i, j] = v / d
+    need = (gamma(n + 1) * sum(x * x for x in L.values()) + U * np.max(np.abs(np.stack(diag)), axis=0)) * BLANKET
     have = (t - shift) * (1 - 4 * U)
     return ok & (have > need)
 

@@ -1,0 +1,297 @@
+"""Vertex matrices of D(q) on boxes of revolute joints, from rational Bezier control points of the arcs.
+
+The test of :class:`lyapkit.certify.enclosure.InertiaEnclosure` that needs no
+Taylor remainder. In the ring, D(q) is a polynomial in c_k = cos q_k and
+s_k = sin q_k reduced modulo s_k^2 + c_k^2 - 1 (s_k of degree at most one),
+so it is *multi-affine* in the per-joint vectors
+l_k = (c_k^a s_k^b), a + b <= K_k, b <= 1 (first entry 1), K_k its degree in joint k.
+
+On an arc q_k = c + phi, |phi| <= h < pi, with t = tan(phi / 2) in [-tau, tau]
+(tau >= tan(h / 2)), cos q_k = (C (1 - t^2) - 2 S t) / (1 + t^2) and
+sin q_k = (S (1 - t^2) + 2 C t) / (1 + t^2) (C, S the cosine and sine of c), so
+(1 + t^2)^K l_k is a polynomial vector of degree 2 K in t; in the Bernstein
+basis of u = (t + tau) / (2 tau) on [0, 1] it is sum_j B_j(u) beta_j. When
+every weight omega_j (the first entry of beta_j, the Bernstein coefficients of
+(1 + t^2)^K) is positive, l_k = sum_j lambda_j beta_j / omega_j with
+lambda_j = B_j omega_j / (1 + t^2)^K >= 0 summing to 1: l_k lies in the convex
+hull of the 2 K + 1 control points P_j = beta_j / omega_j (the convex hull
+property of rational Bezier curves; Farin, *Curves and Surfaces for CAGD*, 5th
+ed., sec. 13.1). D being multi-affine, D(q) is then a convex combination of the
+matrices F(P_{1 j_1}, ..., P_{d j_d}) at every tuple of control points, so
+D(q) > d I on the whole box if every one of them is (and D(q) < d I likewise).
+There is no remainder: the control points are within O(h^2) of the arc, and
+the vertex matrices keep every correlation between the entries, which the
+Taylor enclosures lose to entrywise radii.
+
+The control points are computed in ball arithmetic (python-flint ``arb``), the
+vertex matrices by mode products of the coefficient tensor with the control
+points in floats (elementwise, the same on every IEEE machine), with the a
+priori error bound for sums of products (Higham, sec. 3.1), and each vertex
+matrix is decided by :func:`lyapkit.certify.psd.cholesky_certifies`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import flint
+import numpy as np
+
+from .polyeval import BLANKET, gamma
+from .psd import cholesky_certifies_packed
+
+__all__ = ["ArcVertices"]
+
+#: largest half-width of a box side the test is tried on (tau = tan(h / 2) <= 1.56)
+MAX_HALF_WIDTH = 2.0
+#: most vertex matrices decided at once
+CHUNK = 60_000
+
+
+def _up(x: float, k: int = 2) -> float:
+    for _ in range(k):
+        x = math.nextafter(x, math.inf)
+    return x
+
+
+def _hi(x) -> float:
+    """A float >= every point of the arb ball x."""
+    return _up(float(x.mid()) + _up(float(x.rad())), 2)
+
+
+def _lo(x) -> float:
+    return -_hi(-x)
+
+
+def _mix(A, W):
+    """A @ W for A (R x L), W (L x J), L small: L elementwise multiply-adds in a fixed order (no BLAS, whose
+    threads only contend on a shared machine; the same result on every IEEE machine)."""
+    out = A[:, 0, None] * W[0]
+    for i in range(1, A.shape[1]):
+        out += A[:, i, None] * W[i]
+    return out
+
+
+def _pmul(p, q):
+    out = [flint.arb(0)] * (len(p) + len(q) - 1)
+    for i, a in enumerate(p):
+        for j, b in enumerate(q):
+            out[i + j] = out[i + j] + a * b
+    return out
+
+
+def _ppow(p, k):
+    out = [flint.arb(1)]
+    for _ in range(k):
+        out = _pmul(out, p)
+    return out
+
+
+class ArcVertices:
+    """The control-point vertex test for the symmetric polynomial matrix of an enclosure whose joints
+    are all revolute (see the module docstring).
+
+    Parameters
+    ----------
+    enc : InertiaEnclosure
+        Its ``flat_d`` (the upper-triangle entries compiled), ``dims``, ``var`` and ``pairs`` are used.
+    """
+
+    def __init__(self, enc):
+        self.enc = enc
+        pa = enc.flat_d
+        ex = pa.exponents
+        self.K, self.lists = [], []
+        for k in enc.dims:
+            ic, is_ = enc.var[k]
+            deg = int((ex[:, ic] + ex[:, is_]).max()) if len(ex) else 0
+            if len(ex) and int(ex[:, is_].max()) > 1:
+                raise ValueError("the ring is not reduced: a sine of degree above one")
+            self.K.append(deg)
+            self.lists.append([(j - b, b) for j in range(deg + 1) for b in (0, 1) if j - b >= 0])
+        shape = tuple(len(li) for li in self.lists)
+        E = pa.n_polys
+        T = np.zeros((E,) + shape)
+        dense = pa.C.toarray()
+        for col, m in enumerate(ex):
+            pos = tuple(self.lists[a].index((int(m[enc.var[k][0]]), int(m[enc.var[k][1]])))
+                        for a, k in enumerate(enc.dims))
+            T[(slice(None),) + pos] += dense[:, col]
+        self.T = T
+        d = len(enc.dims)
+        # per dim, the entries that depend on it; the dims are contracted in the order of fewer such entries, so
+        # the last (done once per box, the others shared) has the fewest entries to mix
+        self._dep = [np.abs(np.moveaxis(T, a + 1, 1)[:, 1:]).reshape(E, -1).sum(axis=1) > 0 for a in range(d)]
+        self._perm = sorted(range(d), key=lambda a: (-int(self._dep[a].sum()), a))
+        self._Tt = np.ascontiguousarray(np.moveaxis(np.transpose(T, [0] + [a + 1 for a in self._perm]), 0, -1))
+        n = enc.n
+        self._pidx = np.empty((n, n), int)  # entry (i, j) -> its index among the upper-triangle values
+        for e, (i, j) in enumerate(enc.pairs):
+            self._pidx[i, j] = self._pidx[j, i] = e
+        self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
+        self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
+        self._every = 7 if self.vertices >= 64 else 1  # the stride of the sample tested first
+        self._cache = {}
+
+    def control(self, K, c, h):
+        """(mid, rad) float arrays (2K + 1, len(list)) of the control points P_j of the arc
+        [c - h, c + h] for a joint of degree K, rad >= |P_j - mid| entrywise; None when a weight is not
+        provably positive or h is too wide."""
+        key = (K, c, h)
+        if key in self._cache:
+            return self._cache[key]
+        out = None
+        if 0 < h <= MAX_HALF_WIDTH:
+            tau = flint.arb(_hi(flint.arb(h / 2).tan()))  # an exact float >= tan(h / 2): a wider arc
+            x = flint.arb(c)
+            C, S = x.cos(), x.sin()
+            ct = [C, -2 * S, -C]  # (1 + t^2) cos q as a polynomial in t
+            st = [S, 2 * C, -S]
+            w = [flint.arb(1), flint.arb(0), flint.arb(1)]
+            N = 2 * K
+            lst = [(j - b, b) for j in range(K + 1) for b in (0, 1) if j - b >= 0]
+            lin = [-tau, 2 * tau]  # t = tau (2 u - 1)
+            rows = []
+            for a, b in lst:
+                p = _pmul(_pmul(_ppow(ct, a), _ppow(st, b)), _ppow(w, K - a - b))
+                pu = [flint.arb(0)] * (N + 1)
+                for i, coef in enumerate(p):  # p(t(u)) in powers of u
+                    for j, v in enumerate(_ppow(lin, i)):
+                        pu[j] = pu[j] + coef * v
+                rows.append([sum((pu[i] * math.comb(j, i) / math.comb(N, i) for i in range(j + 1)), flint.arb(0))
+                             for j in range(N + 1)])  # Bernstein coefficients
+            omega = rows[0]
+            if all(_lo(o) > 0 for o in omega):
+                mid = np.empty((N + 1, len(lst)))
+                rad = np.empty((N + 1, len(lst)))
+                for j in range(N + 1):
+                    for i in range(len(lst)):
+                        P = rows[i][j] / omega[j]
+                        m = float(P.mid())
+                        mid[j, i] = m
+                        rad[j, i] = 0.0 if i == 0 else _up(max(_hi(P) - m, m - _lo(P)), 2)
+                mid[:, 0] = 1.0  # omega_j / omega_j, exactly
+                out = (mid, rad)
+        self._cache[key] = out
+        return out
+
+    def _controls(self, c, h):
+        """The control points of every dim of one box (centre c, half-widths h), or None."""
+        ctrl = []
+        for a in range(len(self.K)):
+            got = self.control(self.K[a], float(c[a]), float(h[a]))
+            if got is None:
+                return None
+            ctrl.append(got)
+        return ctrl
+
+    def _error(self, ctrl):
+        """An entrywise bound (entries,) of the errors of the vertex values of one box.
+
+        Every value is a sum over terms coeff * prod_k P_k (d products, sum_k L_k additions), so its rounding
+        is at most gamma_(d + sum L + 2) sum |terms|; the control points' errors add at most
+        sum_k r_k prod_(l != k) (M_l + r_l) per unit of sum |coeff| (the telescoping sum of the products), with
+        M_l >= |P_l| and r_l >= their errors entrywise."""
+        Ms = [float(np.abs(m).max()) for m, _ in ctrl]
+        rs = [float(r.max()) for _, r in ctrl]
+        prod_all = math.prod(m + r for m, r in zip(Ms, rs))
+        tele = sum(rs[k] * math.prod(Ms[j] + rs[j] for j in range(len(Ms)) if j != k) for k in range(len(Ms)))
+        L = sum(len(li) for li in self.lists)
+        return self.absrow * ((gamma(len(Ms) + L + 2) * prod_all + tele) * (1 + gamma(2 * len(Ms) + 4)) * BLANKET)
+
+    def _shift(self, ctrl, d, upper):
+        """The shift of the Cholesky test of one box's vertex matrices: d + rho (-d + rho when ``upper``),
+        rho >= ||E||_2 for their errors E (the largest row sum of the entrywise bound)."""
+        err = self._error(ctrl)
+        rho = float(np.abs(err[self._pidx]).sum(axis=1).max()) * (1 + gamma(self.enc.n + 1)) * BLANKET
+        return _up((-d if upper else d) + rho, 2)  # the sum rounded up
+
+    def _values(self, ctrls, keys, emit):
+        """Vertex values of boxes (ctrls: per box, per dim the control points), by mode products of the
+        coefficient tensor with the control points, elementwise in floats (the same on every IEEE machine).
+
+        Boxes sorted by their arcs (``keys``: per box, per dim (centre, half-width)) share the products of their common leading dims, so the work per
+        box is about that of the last dim. ``emit(indices, values)`` receives values (entries, V, boxes)."""
+        d = len(self.K)
+        order = sorted(range(len(ctrls)), key=lambda b: [keys[b][a] for a in self._perm])
+
+        def rec(k, S, members):  # S: (L_k, ..., L_d, E, J_1, ..., J_(k-1)) in the order perm, the prefix's products
+            a = self._perm[k]
+            L = S.shape[0]
+            if k == d - 1:
+                E = S.shape[1]
+                S3 = S.reshape(L, E, -1)
+                mids = np.stack([ctrls[b][a][0] for b in members])  # (G, J, L)
+                W = np.transpose(mids, (2, 1, 0)).reshape(L, -1)  # (L, J G)
+                out = np.empty((E, S3.shape[2], W.shape[1]))
+                dep = self._dep[a]
+                out[dep] = _mix(S3[:, dep].reshape(L, -1).T, W).reshape(int(dep.sum()), S3.shape[2], -1)
+                out[~dep] = S3[0, ~dep][..., None]  # entries free of this joint: P_j0 = 1, exactly
+                emit(members, out.reshape(E, -1, len(members)))  # (E, V, G)
+                return
+            flat = S.reshape(L, -1).T  # (rest, L)
+            start = 0
+            while start < len(members):
+                stop = start
+                while stop < len(members) and keys[members[stop]][a] == keys[members[start]][a]:
+                    stop += 1
+                mid = ctrls[members[start]][a][0]
+                rec(k + 1, _mix(flat, mid.T).reshape(S.shape[1:] + (mid.shape[0],)), members[start:stop])
+                start = stop
+
+        if order:
+            rec(0, self._Tt, order)
+
+    def matrices(self, c, h):
+        """The vertex matrices (V x n x n) of one box (centre c, half-widths h over the dims) and an
+        entrywise bound (n x n) of their errors, or None when the test does not apply to the box."""
+        ctrl = self._controls(c, h)
+        if ctrl is None:
+            return None
+        got = []
+        self._values([ctrl], [tuple(zip(c, h))], lambda members, vals: got.append(vals[:, :, 0]))
+        return self.enc._sym(got[0].T), self.enc._sym(self._error(ctrl))
+
+    def certify(self, C, H, d, upper=False):
+        """Which boxes (rows of C, H) the vertex test proves D(q) > d I on (``upper``: D(q) < d I)."""
+        B, V = C.shape[0], self.vertices
+        ok = np.zeros(B, bool)
+        boxes, ctrls, keys = [], [], []
+        for b in range(B):
+            ctrl = self._controls(C[b], H[b])
+            if ctrl is not None:
+                boxes.append(b)
+                ctrls.append(ctrl)
+                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        pend, owners = [], []
+
+        def flush():
+            if not pend:
+                return
+            vals = pend[0] if len(pend) == 1 else np.concatenate(pend, axis=2)  # (entries, V, boxes)
+            if upper:
+                vals = -vals
+            shift = np.array([self._shift(ctrls[m], d, upper) for m in owners])
+            E, G = vals.shape[0], vals.shape[2]
+            # a strided sample of the vertices first: a box that fails usually fails at many of them
+            sub = vals[:, ::self._every]
+            got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift, sub.shape[1]))
+            good = got.reshape(sub.shape[1], G).all(axis=0)
+            live = np.flatnonzero(good)
+            if self._every > 1 and len(live):
+                sub = vals if len(live) == G else vals[:, :, live]
+                got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift[live], V))
+                good[live] = got.reshape(V, len(live)).all(axis=0)
+            ok[[boxes[m] for m in owners]] = good
+            pend.clear()
+            owners.clear()
+
+        def emit(members, vals):
+            pend.append(vals)
+            owners.extend(members)
+            if len(owners) * V >= CHUNK:
+                flush()
+
+        self._values(ctrls, keys, emit)
+        flush()
+        return ok
