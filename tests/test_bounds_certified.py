@@ -123,6 +123,28 @@ def test_a_sabotaged_enclosure_is_refused_by_the_honest_recheck(monkeypatch):
     assert check_inertia_partition(robot, honest["d_min"], honest["d_max"], honest["partition"])[0]
 
 
+def test_a_sabotaged_control_point_test_is_refused_by_the_honest_recheck(monkeypatch):
+    """Control points of arcs a quarter as wide as the boxes (so the vertices no longer enclose D on them)
+    prove planar2's d_min on two half circles; the honest recheck refuses those boxes."""
+    from lyapkit.certify.bezier import ArcVertices
+
+    robot = lk.load_robot("planar2")
+    honest = inertia_bounds(robot)
+    coarse = "a..|" + honest["partition"].split("|")[1]
+    real = ArcVertices.control
+
+    def narrow(self, K, c, h):
+        return real(self, K, c, h / 4)
+
+    monkeypatch.setattr(ArcVertices, "control", narrow)
+    enclosure_module._ENCLOSURES.clear()
+    assert check_inertia_partition(robot, honest["d_min"], honest["d_max"], coarse)[0]
+    monkeypatch.undo()
+    enclosure_module._ENCLOSURES.clear()
+    ok, detail = check_inertia_partition(robot, honest["d_min"], honest["d_max"], coarse)
+    assert not ok and "does not prove" in detail
+
+
 def test_the_same_robot_gives_byte_identical_bounds():
     def run():
         enclosure_module._ENCLOSURES.clear()

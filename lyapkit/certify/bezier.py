@@ -55,8 +55,10 @@ def _up(x: float, k: int = 2) -> float:
 
 
 def _hi(x) -> float:
-    """A float >= every point of the arb ball x."""
-    return _up(float(x.mid()) + _up(float(x.rad())), 2)
+    """A float >= every point of the arb ball x: its midpoint rounded to a float (within |m| 2^-53), plus
+    its radius rounded up, plus that rounding, the sum moved up past its own rounding."""
+    m = float(x.mid())
+    return _up(m + _up(float(x.rad())) + abs(m) * 2.0 ** -52 + 5e-324, 2)
 
 
 def _lo(x) -> float:
@@ -155,10 +157,10 @@ class ArcVertices:
             for a, b in lst:
                 p = _pmul(_pmul(_ppow(ct, a), _ppow(st, b)), _ppow(w, K - a - b))
                 pu = [flint.arb(0)] * (N + 1)
-                for i, coef in enumerate(p):  # p(t(u)) in powers of u
+                for i, coef in enumerate(p):  # p(t(u)) in powers of u (arb times and over ints: rigorous)
                     for j, v in enumerate(_ppow(lin, i)):
                         pu[j] = pu[j] + coef * v
-                rows.append([sum((pu[i] * math.comb(j, i) / math.comb(N, i) for i in range(j + 1)), flint.arb(0))
+                rows.append([sum(((pu[i] * math.comb(j, i)) / math.comb(N, i) for i in range(j + 1)), flint.arb(0))
                              for j in range(N + 1)])  # Bernstein coefficients
             omega = rows[0]
             if all(_lo(o) > 0 for o in omega):
@@ -253,16 +255,31 @@ class ArcVertices:
         return self.enc._sym(got[0].T), self.enc._sym(self._error(ctrl))
 
     def certify(self, C, H, d, upper=False):
-        """Which boxes (rows of C, H) the vertex test proves D(q) > d I on (``upper``: D(q) < d I)."""
+        """Which boxes (rows of C, H) the vertex test proves D(q) > d I on (``upper``: D(q) < d I), and per box
+        and dim a split score (B x d, NaN where the box passed): how much more often than at random the failing
+        vertices use one of the dim's interior control points (the ones off the arc, which splitting the dim
+        brings closer), or where the test does not apply to the box, 1 + h for the dims too wide for it."""
         B, V = C.shape[0], self.vertices
         ok = np.zeros(B, bool)
+        culprit = np.full((B, len(self.K)), np.nan)
+        shape = [2 * self.K[a] + 1 for a in self._perm]
+        inner = [(j > 0) & (j < n - 1) for j, n in zip(np.unravel_index(np.arange(V), shape), shape)]
+        base = [(n - 2) / n for n in shape]
+
+        def blame(idx, failed, who):  # failed: (vertices tested, boxes) at vertex indices idx
+            failed = failed.astype(float)
+            cnt = failed.sum(axis=0)
+            for p, a in enumerate(self._perm):
+                culprit[who, a] = (inner[p][idx].astype(float) @ failed) / np.maximum(cnt, 1) - base[p]
         boxes, ctrls, keys = [], [], []
         for b in range(B):
-            ctrl = self._controls(C[b], H[b])
-            if ctrl is not None:
-                boxes.append(b)
-                ctrls.append(ctrl)
-                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+            ctrl = [self.control(self.K[a], float(C[b, a]), float(H[b, a])) for a in range(len(self.K))]
+            if any(x is None for x in ctrl):  # too wide for the test in these dims: split the widest of them
+                culprit[b] = [1.0 + H[b, a] if x is None else -1.0 for a, x in enumerate(ctrl)]
+                continue
+            boxes.append(b)
+            ctrls.append(ctrl)
+            keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
         pend, owners = [], []
 
         def flush():
@@ -276,13 +293,19 @@ class ArcVertices:
             # a strided sample of the vertices first: a box that fails usually fails at many of them
             sub = vals[:, ::self._every]
             got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift, sub.shape[1]))
-            good = got.reshape(sub.shape[1], G).all(axis=0)
+            got = got.reshape(sub.shape[1], G)
+            good = got.all(axis=0)
+            who = np.array([boxes[m] for m in owners])
+            blame(np.arange(0, V, self._every), ~got[:, ~good], who[~good])
             live = np.flatnonzero(good)
             if self._every > 1 and len(live):
                 sub = vals if len(live) == G else vals[:, :, live]
                 got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift[live], V))
-                good[live] = got.reshape(V, len(live)).all(axis=0)
-            ok[[boxes[m] for m in owners]] = good
+                got = got.reshape(V, len(live))
+                good[live] = got.all(axis=0)
+                bad = ~got.all(axis=0)
+                blame(np.arange(V), ~got[:, bad], who[live[bad]])
+            ok[who] = good
             pend.clear()
             owners.clear()
 
@@ -294,4 +317,4 @@ class ArcVertices:
 
         self._values(ctrls, keys, emit)
         flush()
-        return ok
+        return ok, culprit

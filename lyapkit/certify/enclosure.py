@@ -549,9 +549,9 @@ class InertiaEnclosure:
                 # a convex combination of positive definite matrices is positive definite
                 good = precond_certifies(Av.reshape(-1, n, n), rad.reshape(-1, n, n))
                 ok[t] = good.reshape(len(t), len(signs)).all(axis=1)
-        todo = np.flatnonzero(~ok)
+        todo, culprit = np.flatnonzero(~ok), None
         if vertices and dd and len(todo) and self.arcs() is not None:
-            ok[todo] = self.arcs().certify(C[todo], H[todo], d, upper)
+            ok[todo], culprit = self.arcs().certify(C[todo], H[todo], d, upper)
         if not scores:
             return ok, None, ev[:, 0], ev[:, -1]
         # split where the width costs the test most: dim k's share h_k (|G_k| + H_k) of the radius, in the
@@ -565,6 +565,11 @@ class InertiaEnclosure:
         aX = np.abs(X)
         share = (np.abs(G) + Hk) * H[:, :, None, None]
         score = np.einsum("bki,bdkl,blj->bdij", aX, share, aX).sum(axis=3).max(axis=2)
+        # where the control-point test failed or did not apply, its split score decides (ties: the Taylor score)
+        if culprit is not None:
+            t = todo[~np.isnan(culprit).any(axis=1)]
+            rank = score[t] / np.maximum(score[t].max(axis=1, keepdims=True), 1e-300)
+            score[t] = culprit[~np.isnan(culprit).any(axis=1)] + 1e-6 * rank
         return ok, score, ev[:, 0], ev[:, -1]
 
     def spectra(self, Q):
