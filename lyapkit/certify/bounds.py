@@ -54,6 +54,8 @@ MAX_BOXES = 400_000
 #: boxes tested together
 BATCH = 4096
 _Q0 = flint.fmpq(0)
+#: the first target of a bound, in tolerances inside the extreme seen (then tol / 2, tol / 20)
+FIRST = 5
 _DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
 
 
@@ -169,7 +171,7 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
         return a >= b if upper else a <= b
 
     used_total, best, level, last = 0, None, -1, None
-    for attempt, (t, share) in enumerate(((5 * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
+    for attempt, (t, share) in enumerate(((FIRST * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
         if attempt == 2:
             share = used_total + share  # the last refinement gets an eighth of the budget on top
         target = _target(extreme, upper, t)

@@ -250,7 +250,7 @@ class InertiaEnclosure:
         self._trig_cache, self._bound_cache = {}, {}
         n = self.n = robot.n
         R = self.ring = robot.ring
-        inertia = matrix is None
+        inertia = self.inertia = matrix is None
         Dp = self.Dp = [numeric_polys(robot, row) for row in (robot.D_poly if inertia else matrix)]
         if any(Dp[i][j] != Dp[j][i] for i in range(n) for j in range(i)):
             raise ModelError(f"{robot.name}: {name} is not symmetric: its spectrum bounds do not apply")
@@ -566,10 +566,13 @@ class InertiaEnclosure:
         share = (np.abs(G) + Hk) * H[:, :, None, None]
         score = np.einsum("bki,bdkl,blj->bdij", aX, share, aX).sum(axis=3).max(axis=2)
         # where the control-point test failed or did not apply, its split score decides (ties: the Taylor score)
-        if culprit is not None:
-            t = todo[~np.isnan(culprit).any(axis=1)]
+        # for D itself (measured: on the UR5 it takes a quarter of the boxes; on dg/dq of the PUMA the Taylor share
+        # does better)
+        if culprit is not None and self.inertia:
+            pick = ~np.isnan(culprit).any(axis=1)
+            t = todo[pick]
             rank = score[t] / np.maximum(score[t].max(axis=1, keepdims=True), 1e-300)
-            score[t] = culprit[~np.isnan(culprit).any(axis=1)] + 1e-6 * rank
+            score[t] = culprit[pick] + 1e-6 * rank
         return ok, score, ev[:, 0], ev[:, -1]
 
     def spectra(self, Q):
