@@ -71,13 +71,13 @@ def test_certified_bounds_hold_against_pinocchio(name, boxes, tmp_path):
 @needs_pin
 def test_ur5_positive_lower_bound_against_pinocchio():
     """Issue 15: with its default budget the search proves a positive d_min for the UR5 (the rotor inertias are
-    0, so the structural bound is 0) within 12 % of the smallest lambda_min(D) seen, by the control-point vertex
+    0, so the structural bound is 0) within 6 % of the smallest lambda_min(D) seen, by the control-point vertex
     test; no eigenvalue of Pinocchio's crba at 100,000 random configurations is below it; its partition
     re-verifies, and neither a higher d_min on it nor the same d_min on a single box does."""
     robot, model = _robot_and_model("ur5", None)
     b = inertia_bounds(robot)
     d_min, seen = float(b["d_min"]), b["d_min_seen"]
-    assert 0 < d_min <= seen and seen - d_min <= 0.12 * seen, (d_min, seen)
+    assert 0 < d_min <= seen and seen - d_min <= 0.06 * seen, (d_min, seen)
     data = model.createData()
     rng = np.random.default_rng(15)
     Q = rng.uniform(-np.pi, np.pi, (SAMPLES, robot.n))

@@ -54,8 +54,11 @@ MAX_BOXES = 400_000
 #: boxes tested together
 BATCH = 4096
 _Q0 = flint.fmpq(0)
-#: the first target of a bound, in tolerances inside the extreme seen (then tol / 2, tol / 20)
+#: the first target of a bound, in tolerances inside the extreme seen (then tol / 2, tol / 20); D's own bounds
+#: start closer (INERTIA_FIRST): the control-point test makes 5 % as cheap as 10 % there (measured on the UR5),
+#: while for dg/dq a dearer first attempt would leave no room for the tol / 2 one
 FIRST = 5
+INERTIA_FIRST = 2.5
 _DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
 
 
@@ -155,10 +158,10 @@ def _all_pass(enc, C, H, d, upper, limit):
     return True, used
 
 
-def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
+def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     """(certified exact bound, partition string, boxes used, complete) for one side.
 
-    Targets ever closer to the extreme seen: ``5 tol`` (with up to three quarters of the budget), then
+    Targets ever closer to the extreme seen: ``first tol`` (with up to three quarters of the budget), then
     ``tol / 2`` with the rest and ``tol / 20`` with an eighth more, each tried only while 30 times what
     the previous one took fits in what it would get; the tightest bound proved is kept, and ``complete``
     says whether it is within ``tol``. An attempt in which not one box is proved after a quarter of its budget is abandoned. If
@@ -171,7 +174,7 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen):
         return a >= b if upper else a <= b
 
     used_total, best, level, last = 0, None, -1, None
-    for attempt, (t, share) in enumerate(((FIRST * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
+    for attempt, (t, share) in enumerate(((first * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
         if attempt == 2:
             share = used_total + share  # the last refinement gets an eighth of the budget on top
         target = _target(extreme, upper, t)
@@ -235,7 +238,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     ----------
     robot : Manipulator
     tol : float
-        The tolerance: targets 5 tol, tol / 2 and tol / 20 inside the extremes seen (rounded outwards to
+        The tolerance: targets 2.5 tol, tol / 2 and tol / 20 inside the extremes seen (rounded outwards to
         six digits) are proved box by box while the budget allows (see :func:`_one_bound`).
     max_boxes : int, optional
         Budget of boxes of both bounds together (default :func:`default_max_boxes`, a fixed amount of
@@ -255,19 +258,21 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     ``leaves``, ``dims``, ``complete`` (both targets proved within the budget; the bounds are sound
     either way, only looser when incomplete).
     """
-    return spectrum_bounds(enclosure(robot), tol=tol, max_boxes=max_boxes, samples=samples, progress=progress)
+    return spectrum_bounds(enclosure(robot), tol=tol, max_boxes=max_boxes, samples=samples, progress=progress,
+                           first=INERTIA_FIRST)
 
 
-def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None):
-    """:func:`inertia_bounds` for the symmetric matrix of any :class:`InertiaEnclosure`."""
+def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None, first=FIRST):
+    """:func:`inertia_bounds` for the symmetric matrix of any :class:`InertiaEnclosure` (``first``: the first
+    target, in tolerances inside the extreme seen; see :func:`_one_bound`)."""
     robot = enc.robot
     budget = default_max_boxes(enc) if max_boxes is None else int(max_boxes)
     if not 1 <= budget <= MAX_BOXES:
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
-    d_min, p_lo, used_lo, done_lo = _one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen)
-    d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen)
+    d_min, p_lo, used_lo, done_lo = _one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first)
+    d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first)
     seen_lo, seen_hi = seen
     noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))
     if float(d_min) > seen_lo + noise or float(d_max) < seen_hi - noise:
