@@ -1,4 +1,4 @@
-"""The certified D(q) bounds (bb3) against an independent oracle, under sabotage, and run twice.
+"""The certified D(q) bounds (bb4) against an independent oracle, under sabotage, and run twice.
 
 * Pinocchio's ``crba`` (no code shared with lyapkit: DESIGN.md decision 8) at 100,000 random
   configurations of planar2, planar3, the PUMA 560 (built in Pinocchio from the textbook DH transforms,
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 
+import flint
 import numpy as np
 import pytest
 
@@ -67,6 +68,34 @@ def test_certified_bounds_hold_against_pinocchio(name, boxes, tmp_path):
         assert float(b["d_max"]) - b["d_max_seen"] <= 0.05 * b["d_max_seen"]
 
 
+@needs_pin
+def test_ur5_positive_lower_bound_against_pinocchio():
+    """Issue 15: with its default budget the search proves a positive d_min for the UR5 (the rotor inertias are
+    0, so the structural bound is 0) within 6 % of the smallest lambda_min(D) seen, by the control-point vertex
+    test; no eigenvalue of Pinocchio's crba at 100,000 random configurations is below it; its partition
+    re-verifies, and neither a higher d_min on it nor the same d_min on a single box does."""
+    robot, model = _robot_and_model("ur5", None)
+    b = inertia_bounds(robot)
+    d_min, seen = float(b["d_min"]), b["d_min_seen"]
+    assert 0 < d_min <= seen and seen - d_min <= 0.06 * seen, (d_min, seen)
+    data = model.createData()
+    rng = np.random.default_rng(15)
+    Q = rng.uniform(-np.pi, np.pi, (SAMPLES, robot.n))
+    low = np.inf
+    for a in range(0, SAMPLES, 10_000):
+        M = np.empty((10_000, robot.n, robot.n))
+        for k in range(10_000):
+            m = pin.crba(model, data, Q[a + k])
+            M[k] = np.triu(m) + np.triu(m, 1).T
+        low = min(low, np.linalg.eigvalsh(M)[:, 0].min())
+    assert low >= d_min - 1e-12, (low, d_min)
+    lower, upper = b["partition"].split("|")
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
+    ok, detail = check_inertia_partition(robot, flint.fmpq(16, 1000), b["d_max"], b["partition"])  # above 0.01582
+    assert not ok and "does not prove" in detail
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], ".|" + upper)[0]
+
+
 def test_ur5_inertia_depends_on_joints_2_to_6_only():
     """D(q) of a serial arm does not depend on q1; a zero entry of D (UR5's D_56) depends on nothing
     (its polynomial's degrees are -1, which once made every joint a dimension of the search)."""
@@ -92,6 +121,56 @@ def test_a_sabotaged_enclosure_is_refused_by_the_honest_recheck(monkeypatch):
     ok, detail = check_inertia_partition(robot, lied["d_min"], lied["d_max"], lied["partition"])
     assert not ok and "does not prove" in detail
     assert check_inertia_partition(robot, honest["d_min"], honest["d_max"], honest["partition"])[0]
+
+
+def test_a_sabotaged_control_point_test_is_refused_by_the_honest_recheck(monkeypatch):
+    """Control points of arcs a quarter as wide as the boxes (so the vertices no longer enclose D on them)
+    prove planar2's d_min on two half circles; the honest recheck refuses those boxes."""
+    from lyapkit.certify.bezier import ArcVertices
+
+    robot = lk.load_robot("planar2")
+    honest = inertia_bounds(robot)
+    coarse = "a..|" + honest["partition"].split("|")[1]
+    real = ArcVertices.control
+
+    def narrow(self, K, c, h):
+        return real(self, K, c, h / 4)
+
+    monkeypatch.setattr(ArcVertices, "control", narrow)
+    enclosure_module._ENCLOSURES.clear()
+    assert check_inertia_partition(robot, honest["d_min"], honest["d_max"], coarse)[0]
+    monkeypatch.undo()
+    enclosure_module._ENCLOSURES.clear()
+    ok, detail = check_inertia_partition(robot, honest["d_min"], honest["d_max"], coarse)
+    assert not ok and "does not prove" in detail
+
+
+def test_control_point_boxes_hold_against_dense_sampling():
+    """Every UR5 box the control-point test proves D(q) > d I on (d close to the smallest eigenvalue there) has
+    no sampled configuration below d; the packed Cholesky it uses gives the verdicts of the full one."""
+    from lyapkit.certify.psd import cholesky_certifies, cholesky_certifies_packed
+
+    enc = enclosure_module.InertiaEnclosure(lk.load_robot(str(real_urdf_path("ur5"))))
+    arcs = enc.arcs()
+    rng = np.random.default_rng(7)
+    proved = 0
+    for _ in range(12):
+        c = rng.uniform(-3, 3, 5)
+        h = np.full(5, 3217 / 1024 / 8)
+        Q = c + rng.uniform(-1, 1, (20_000, 5)) * h
+        low, _ = enc.spectra(Q)
+        d = float(low.min()) * (1 - 2e-3)  # just below what is seen in the box
+        ok, _ = arcs.certify(c[None], h[None], d)
+        if ok[0]:
+            proved += 1
+            Q = c + rng.uniform(-1, 1, (50_000, 5)) * h
+            assert enc.spectra(Q)[0].min() > d
+    assert proved >= 3
+    M = rng.normal(size=(500, 6, 6))
+    M = M @ np.transpose(M, (0, 2, 1)) + 1e-3 * np.eye(6)
+    shift = np.linalg.eigvalsh(M)[:, 0] * rng.uniform(0.9, 1.1, 500)
+    P = np.stack([M[:, i, j] for i, j in enc.pairs])
+    assert (cholesky_certifies_packed(P, arcs._pidx, shift) == cholesky_certifies(M, shift)).all()
 
 
 def test_the_same_robot_gives_byte_identical_bounds():
