@@ -45,7 +45,7 @@ def verify_document(result) -> Document:
                "computed now (cached for the next run, re-verified when used)")
         nodes.append(Section(f"Inertia bounds (certified for {b.get('domain') or 'all q'})", (
             Table(("bound", "certified", "seen on samples"), rows),
-            Paragraph(f"{b.get('leaves', '?')} boxes, {how}."),
+            Paragraph(f"{b.get('leaves', '?')} box{'' if b.get('leaves') == 1 else 'es'}, {how}."),
         )))
     if r.get("hypotheses"):
         nodes.append(Section("Hypotheses", (List(tuple(r["hypotheses"])),)))
