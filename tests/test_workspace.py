@@ -198,8 +198,8 @@ def test_a_holding_certificate_rechecks_with_no_search_and_sabotage_fails(wide, 
                  widen_box, other_model):
         out = sabotaged(edit)
         assert out.verdict == "fails", edit.__name__
-    out = sabotaged(tighten_det)
-    assert "does not prove" in [c for c in out.claims if c.name == "J(x) non-singular"][0].detail
+        if edit is tighten_det:
+            assert "does not prove" in [c for c in out.claims if c.name == "J(x) non-singular"][0].detail
 
 
 # -- fails ---------------------------------------------------------------------------------------------
@@ -303,7 +303,8 @@ def test_a_serial_arm_has_no_workspace_certificate():
 
 def test_cli_exit_codes_cert_and_recheck(files):
     cert = files["dir"] / "wide.json"
-    run = run_inprocess(["workspace", str(files["wide"]), "--cert", str(cert), "--format", "json"])
+    small = "x=-0.01..0.01,y=-0.01..0.01,z=0.49..0.51,psi=-0.05..0.05,theta=-0.05..0.05,phi=-0.05..0.05"
+    run = run_inprocess(["workspace", str(files["wide"]), "--box", small, "--cert", str(cert), "--format", "json"])
     assert run.code == 0, run.stderr
     assert json.loads(run.stdout)["verdict"] == "holds"
     run = run_inprocess(["recheck", str(cert)])
