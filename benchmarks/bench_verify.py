@@ -32,9 +32,10 @@ CASES = (("planar2", ["--gain", "Kd=100", "--gain", "Lambda=20"]),
          ("panda7", ["--gain", "Kd=50", "--gain", "Lambda=5"]))
 
 
-def _run(args, env):
+def _run(args, env, cwd=None):
     t = time.perf_counter()
-    out = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
+    # a baseline tree runs from its own directory: `python -m` puts the working directory first on sys.path
+    out = subprocess.run(args, env=env, capture_output=True, text=True, check=False, cwd=cwd)
     return time.perf_counter() - t, out
 
 
@@ -45,10 +46,10 @@ def _verify_times(robot, gains, repeat, tree=None, cert=None):
             env["PYTHONPATH"] = str(tree)
         cmd = [sys.executable, "-m", "lyapkit.cli", "verify", "li-slotine", "--robot", robot, *gains,
                "--format", "json"]
-        first, out = _run(cmd + (["--certificate", str(cert)] if cert else []), env)
+        first, out = _run(cmd + (["--certificate", str(cert)] if cert else []), env, tree)
         if out.returncode not in (0, 1, 3):
             raise SystemExit(f"{' '.join(cmd)} failed: {out.stderr.strip()[-400:]}")
-        cached = statistics.median(_run(cmd, env)[0] for _ in range(repeat))
+        cached = statistics.median(_run(cmd, env, tree)[0] for _ in range(repeat))
         return first, cached, json.loads(out.stdout)
 
 
