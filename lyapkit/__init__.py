@@ -65,6 +65,7 @@ def certify_workspace(robot, box=None, **kw):
 
     return _certify_workspace(robot, box, **kw)
 
+
 __version__ = "0.1.0"
 
 __all__ = [

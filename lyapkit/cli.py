@@ -771,7 +771,6 @@ def _parse_state(items, n):
     return state
 
 
-
 @main.command()
 @click.argument("robot")
 @click.option("--box", "boxes", multiple=True, metavar="NAME=LO..HI,...",

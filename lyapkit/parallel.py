@@ -108,17 +108,6 @@ class PlatformKinematics:
         half = R.const(sp.Rational(1, 2))
         return tuple(tuple(R.reduce(half * R.diff(l2, j)) for j in range(6)) for l2 in self.length2_poly)
 
-    @cached_property
-    def tool_poly(self) -> tuple:
-        """The tool point x_t(x) = p + R t (3 polynomials)."""
-        return tuple(self._point(list(self.geometry.tool)))
-
-    @cached_property
-    def tool_jacobian_poly(self) -> tuple:
-        """J_t = dx_t/dx (3 x 6 polynomials)."""
-        R = self.robot.ring
-        return tuple(tuple(R.diff(p, j) for j in range(6)) for p in self.tool_poly)
-
     def lengths_expr(self) -> sp.Matrix:
         """l(x) = (sqrt(l_i^2)) as a sympy vector in q1..q6 (exact)."""
         R = self.robot.ring

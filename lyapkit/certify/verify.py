@@ -93,15 +93,20 @@ def cached_inertia_bounds(robot, *, max_boxes=None, tol=0.02):
         _warn(f"cached D(q) bounds {path} refused: {detail}; recomputing")
     with progress(budget, f"certifying D(q) bounds of {robot.name}") as advance:
         b = inertia_bounds(robot, tol=tol, max_boxes=budget, progress=advance)
-    out = {k: (str(v) if isinstance(v, flint.fmpq) else v) for k, v in b.items()}
+    _write_cache(path, {k: (str(v) if isinstance(v, flint.fmpq) else v) for k, v in b.items()})
+    return {**b, "cached": False}
+
+
+def _write_cache(path, data):
+    """Write a cache entry atomically (a temporary file renamed into place); a cache that cannot be written is
+    only a slower next run."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(out))
+        tmp.write_text(json.dumps(data))
         tmp.replace(path)
     except OSError:
         pass
-    return {**b, "cached": False}
 
 
 def cached_workspace(robot):
@@ -120,35 +125,27 @@ def cached_workspace(robot):
     key = hashlib.sha256("\n".join([canonical_model(robot), "workspace", METHOD, __version__]).encode()).hexdigest()
     if key in _WORKSPACES:  # decided in this process already (memory, not a file anyone can edit)
         return _WORKSPACES[key]
-    _WORKSPACES[key] = cert = _cached_workspace(robot, key, certify_workspace, recheck_workspace)
-    return cert
-
-
-_WORKSPACES = {}
-
-
-def _cached_workspace(robot, key, certify_workspace, recheck_workspace):
     path = cache_dir() / f"workspace-{key[:32]}.json"
     try:
         stored = Certificate.from_dict(json.loads(path.read_text()))
     except (OSError, ValueError, KeyError, TypeError):
         stored = None
+    cert = None
     if stored is not None:
         again = recheck_workspace(stored)
-        same = len(again.claims) == len(stored.claims) and all(
-            a.name == b.name and a.verdict == b.verdict for a, b in zip(again.claims, stored.claims))
-        if same:
-            return again
-        _warn(f"cached workspace certificate {path} refused: its re-verification differs; recomputing")
-    cert = certify_workspace(robot).certificate
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(cert.to_dict()))
-        tmp.replace(path)
-    except OSError:
-        pass
+        if len(again.claims) == len(stored.claims) and all(
+                a.name == b.name and a.verdict == b.verdict for a, b in zip(again.claims, stored.claims)):
+            cert = again
+        else:
+            _warn(f"cached workspace certificate {path} refused: its re-verification differs; recomputing")
+    if cert is None:
+        cert = certify_workspace(robot).certificate
+        _write_cache(path, cert.to_dict())
+    _WORKSPACES[key] = cert
     return cert
+
+
+_WORKSPACES = {}
 
 
 def _workspace_claims(t):

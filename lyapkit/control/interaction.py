@@ -29,7 +29,8 @@ from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 
 __all__ = ["xbar", "spring_energy", "equilibrium_derivation", "equilibrium_instances", "spring_conditions", "loop_values", "steady_state", "potential_poly",
-           "equilibrium_claims", "steady_state_claims", "box_vertices", "definite_at_vertices"]
+           "equilibrium_claims", "steady_state_claims", "box_vertices", "definite_at_vertices", "spring_sum_condition",
+           "rests_on_spring_balance"]
 
 Kp_t = task_gain("K_p")
 #: the contact equilibrium as a symbol (its value is the definition below)
@@ -152,13 +153,17 @@ def equilibrium_instances(loop, Kp_name="K_p"):
     return instances
 
 
-def steady_state(loop, Kp_name="K_p"):
+def steady_state(loop, Kp_name="K_p", x_d=None):
     """Exact x̄ and F̄_e (and the approximation's error) at every vertex of the stiffness box.
 
     Each record has the vertex (``"vertex"``, interval symbol -> value), its
     text (``"at"``) and S = K_p + K_e there; ``"singular": True`` when S is.
+    ``x_d`` (an exact column) replaces the loop's set point (e.g. where a
+    simulated line x_d(t) ends).
     """
     vals = loop.task_values()
+    if x_d is not None:
+        vals = {**vals, "x_d": x_d}
     Kp = loop.gains[Kp_name].matrix
     out = []
     for v in box_vertices(loop):
@@ -218,16 +223,13 @@ def definite_at_vertices(name, M, vertices, strict=True):
                        "exact LDL^T")
 
 
-def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
-    """K_p + K_e > 0 over the stiffness box, K_v + B_e >= 0, and K_p > 0 for a unilateral contact."""
+def spring_sum_condition(t, Kp_name="K_p"):
+    """K_p + K_e > 0 over the stiffness box (exactly at its vertices), or K_p > 0 with K_e >= 0 for symbolic gains."""
     loop = t.loop
-    vals = loop.task_values()
-    vertices = box_vertices(loop)
     Kp = loop.gains[Kp_name].matrix
-    out = []
     name = f"{Kp_name} + K_e > 0 (V - c positive definite about x̄; x̄ unique)"
-    S = t.valued(Kp + vals["K_e"])
-    decided = definite_at_vertices(name, S, vertices) if not loop.symbolic_gains() else None
+    S = t.valued(Kp + loop.task_values()["K_e"])
+    decided = definite_at_vertices(name, S, box_vertices(loop)) if not loop.symbolic_gains() else None
     if decided is None:
         kp = t.gain_condition(Kp_name, Kp)
         env = "the given environment" if loop.environment is not None else "K_e >= 0 (a spring, assumed)"
@@ -235,7 +237,30 @@ def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
                               "definite" if kp.verdict == HOLDS else f"{Kp_name} > 0 is not established: {kp.detail}",
                               kp.method,
                               counterexample=kp.counterexample)
-    out.append(decided)
+    return decided
+
+
+def rests_on_spring_balance(loop, Kp_name="K_p"):
+    """Whether qdot = 0 reduces the loop's closed loop to J^T (K_p (x - x_d) + K_e (x - x_e)) = 0, exactly on the
+    robot (the LaSalle step of the spring laws)."""
+    from ..derivation.backends import evaluate
+    from ..derivation.symbols import J
+
+    be = loop.backend(("setpoint",))
+    res = evaluate(loop.controller.closed_loop[-1].expr, be)
+    want = evaluate(J.T * (task_gain(Kp_name) * (x - x_d) + K_e * (x - x_e)), be)
+    n = loop.n
+    zero = {f"qd{i + 1}": 0 for i in range(n)} | {f"qdd{i + 1}": 0 for i in range(n)}
+    return all(be.at_values(res[i][0].subs(zero) - want[i][0]).is_zero() for i in range(n))
+
+
+def spring_conditions(t, Kp_name="K_p", Kv_name="K_v"):
+    """K_p + K_e > 0 over the stiffness box, K_v + B_e >= 0, and K_p > 0 for a unilateral contact."""
+    loop = t.loop
+    vals = loop.task_values()
+    vertices = box_vertices(loop)
+    Kp = loop.gains[Kp_name].matrix
+    out = [spring_sum_condition(t, Kp_name)]
     Kv = loop.gains[Kv_name].matrix
     name = f"{Kv_name} + B_e >= 0 (Vdot <= 0)"
     damping = None if loop.symbolic_gains() else definite_at_vertices(name, Kv + vals["B_e"], vertices, False)

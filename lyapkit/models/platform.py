@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..errors import InputError, ModelError
-from ..parse import TomlFloat, parse_expr
+from ..parse import parse_expr
 from .chain import PRISMATIC, REVOLUTE, Body, Chain, check_magnitude, validate_link
 
 __all__ = ["PlatformGeometry", "POSE_NAMES", "parse_platform", "platform_chain"]
@@ -169,14 +169,12 @@ def _rational(v, where):
 
 def parse_platform(data, source):
     """A robot file's table (``type = "stewart"``) into its :class:`Chain` (with ``platform`` set)."""
-    from .robotfile import inertia_tensor
+    from .robotfile import file_name, file_notes, inertia_tensor
 
     unknown = set(data) - _TOP
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
-    name = data.get("name")
-    if not isinstance(name, str) or isinstance(name, TomlFloat) or not name:
-        raise InputError(f"{source}: field 'name': expected a non-empty string")
+    name = file_name(data, source)
     grav = data.get("gravity", [0, 0, "-9.81"])
     gravity = sp.Matrix([_rational(v, f"{source}: field 'gravity'")
                          for v in _vec(grav, f"{source}: field 'gravity'")])
@@ -251,8 +249,6 @@ def parse_platform(data, source):
         limits.append((lo, hi))
     geometry = PlatformGeometry(base=tuple(base), top=tuple(top), leg_limits=tuple(limits), tool=tool,
                                 home=home, workspace=tuple(box))
-    notes = data.get("notes", [])
-    if not isinstance(notes, list) or not all(isinstance(x, str) and not isinstance(x, TomlFloat) for x in notes):
-        raise InputError(f"{source}: field 'notes': expected a list of strings")
+    notes = file_notes(data, source)
     return platform_chain(name, geometry, mass=mass, com=com, inertia=inertia, gravity=gravity, source=source,
                           notes=tuple(notes))

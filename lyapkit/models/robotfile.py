@@ -41,7 +41,7 @@ from ..parse import TomlFloat, parse_expr, parse_toml
 from .chain import PRISMATIC, REVOLUTE, validate_chain, validate_link
 from .dh import MODIFIED, STANDARD, DHRow, chain_from_dh
 
-__all__ = ["load_robot_file", "parse_robot_toml", "inertia_tensor"]
+__all__ = ["load_robot_file", "parse_robot_toml", "inertia_tensor", "file_name", "file_notes"]
 
 _RESERVED = __import__("re").compile(r"(q|qd|qdd|qdot|qddot|q_d|qdot_d|qddot_d|qdddot_d|s|c|p)\d+|_.*|pi_.*")
 
@@ -77,9 +77,7 @@ def parse_robot_toml(text, source="<string>"):
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
-    name = data.get("name")
-    if not isinstance(name, str) or isinstance(name, TomlFloat) or not name:
-        raise InputError(f"{source}: field 'name': expected a non-empty string")
+    name = file_name(data, source)
     convention = data.get("convention", STANDARD)
     if convention not in (STANDARD, MODIFIED):
         raise InputError(f"{source}: field 'convention': expected 'standard' or 'modified', got '{convention}'")
@@ -151,13 +149,27 @@ def parse_robot_toml(text, source="<string>"):
                           friction=friction, limits=limits, name=str(j.get("name", f"link{i}"))))
     if problems:
         raise ModelError("; ".join(problems))
-    notes = data.get("notes", [])
-    if not isinstance(notes, list) or not all(isinstance(x, str) and not isinstance(x, TomlFloat) for x in notes):
-        raise InputError(f"{source}: field 'notes': expected a list of strings")
+    notes = file_notes(data, source)
     chain = chain_from_dh(name, rows, convention=convention, gravity=gravity, params=params, source=source,
                           notes=tuple(notes))
     validate_chain(chain, params, source)
     return chain
+
+
+def file_name(data, source) -> str:
+    """A robot file's ``name``: a non-empty string."""
+    name = data.get("name")
+    if not isinstance(name, str) or isinstance(name, TomlFloat) or not name:
+        raise InputError(f"{source}: field 'name': expected a non-empty string")
+    return name
+
+
+def file_notes(data, source) -> list:
+    """A robot file's ``notes``: a list of strings (default none)."""
+    notes = data.get("notes", [])
+    if not isinstance(notes, list) or not all(isinstance(x, str) and not isinstance(x, TomlFloat) for x in notes):
+        raise InputError(f"{source}: field 'notes': expected a list of strings")
+    return notes
 
 
 def _value(x, names, where):

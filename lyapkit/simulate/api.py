@@ -98,28 +98,27 @@ def leg_record(robot, Q, U):
             continue
         L[k] = pk.lengths(Q[k])
         try:
-            J = pk.jacobian(Q[k])
-        except ModelError:  # a leg of zero length: its force is not determined
-            continue
-        if np.all(np.isfinite(J)) and np.linalg.cond(J) < 1e12:
-            F[k] = np.linalg.solve(J.T, U[k])
+            F[k] = pk.leg_forces(Q[k], U[k])
+        except ModelError:  # J singular or a leg of zero length: the forces are not determined (left NaN)
+            pass
     return {"lengths": L, "forces": F, "limits": pk.limits}
 
 
 def steady_force(loop, spring, x_d):
-    """F̄_e = K_e (K + K_e)^-1 K (x_d - x_e) at the set point x_d, K the law's spring ``spring`` toward x_d (the
-    steady state of :func:`lyapkit.control.interaction.steady_state`; interval stiffnesses at their nominal)."""
-    vals = loop.task_values()
+    """F̄_e = K_e (K + K_e)^-1 K (x_d - x_e) at the set point x_d (floats, taken exactly), K the law's spring
+    ``spring`` toward x_d: :func:`lyapkit.control.interaction.steady_state` at the environment's simulated corner
+    (an interval stiffness at its upper end); None when K + K_e is singular there."""
+    from fractions import Fraction
+
+    import sympy as sp
+
+    from ..control.interaction import steady_state
+
     env = loop.environment
     nominal = env.nominal() if env is not None else {}
-    K = np.array(loop.gains[spring].matrix.tolist(), dtype=float)
-    Ke = np.array(vals["K_e"].xreplace(nominal).tolist(), dtype=float)
-    xe = np.array(vals["x_e"].tolist(), dtype=float).ravel()
-    S = K + Ke
-    if abs(np.linalg.det(S)) < 1e-300:
-        return None
-    xbar = np.linalg.solve(S, K @ np.asarray(x_d, float) + Ke @ xe)
-    return (Ke @ (xbar - xe)).tolist()
+    xd = sp.Matrix([sp.Rational(Fraction(float(v))) for v in np.ravel(x_d)])
+    st = next(r for r in steady_state(loop, spring, x_d=xd) if r["vertex"] == nominal)
+    return None if st.get("singular") else [float(v) for v in st["F"]]
 
 
 def V_partial(system, x0, p):

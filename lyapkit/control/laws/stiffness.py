@@ -30,7 +30,8 @@ from ...derivation.steps import Step
 from ...derivation.symbols import B, B_e, C, D, F_e, J, K_e, g, qddot, qdot, task_gain, x, x_d, x_e
 from ...verdict import HOLDS, CheckResult
 from ..controllers import Candidate, Controller, plant
-from ..interaction import equilibrium_claims, equilibrium_derivation, spring_conditions, spring_energy
+from ..interaction import (equilibrium_claims, equilibrium_derivation, rests_on_spring_balance, spring_conditions,
+                           spring_energy)
 
 __all__ = ["controller", "invariant_set", "STATEMENT"]
 
@@ -52,16 +53,9 @@ def invariant_set(t, Kp_name="K_p", statement=STATEMENT):
     (no equilibrium at a singular configuration; no undamped motion with
     J qdot = 0) are recorded for the analysis.
     """
-    from ...derivation.backends import evaluate
-
     loop = t.loop
-    be = loop.backend(("setpoint",))
-    R = be.ring
-    res = evaluate(loop.controller.closed_loop[-1].expr, be)
-    want = evaluate(J.T * (task_gain(Kp_name) * (x - x_d) + K_e * (x - x_e)), be)
-    n = loop.n
-    zero = {f"qd{i + 1}": 0 for i in range(n)} | {f"qdd{i + 1}": 0 for i in range(n)}
-    ok = all(be.at_values(res[i][0].subs(zero) - want[i][0]).is_zero() for i in range(n))
+    R, n = loop.robot.ring, loop.n
+    ok = rests_on_spring_balance(loop, Kp_name)
     k = Kp_name
     if not ok:  # the closed loop is not the one this argument is about
         return (CheckResult(INVARIANT.replace("K_p", k), "fails", "qdot = 0 does not reduce the closed loop to "

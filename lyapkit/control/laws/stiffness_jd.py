@@ -39,7 +39,8 @@ from ...exact import to_fraction
 from ...derivation.symbols import B, B_e, C, D, Ddot, F_e, J, K_e, Kv, g, qddot, qdot, task_gain, x, x_d, x_e
 from ...verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 from ..controllers import Candidate, Controller, half, plant
-from ..interaction import definite_at_vertices, equilibrium_claims, equilibrium_derivation, steady_state_claims
+from ..interaction import (box_vertices, definite_at_vertices, equilibrium_claims, equilibrium_derivation,
+                           rests_on_spring_balance, spring_sum_condition, steady_state_claims)
 
 __all__ = ["controller", "STATEMENT"]
 
@@ -94,13 +95,6 @@ def _steps(with_environment):
     return V, tuple(steps)
 
 
-def _rational_state(robot, seed=0):
-    """A configuration of exact (cos, sin) pairs / rationals (a platform's inside its workspace box)."""
-    from ...properties import rational_configuration
-
-    return rational_configuration(robot, random.Random(seed))
-
-
 def _vdot_positive(t):
     """The paper's candidate: an exact state in contact where Vdot > 0 (or why none is given)."""
     loop = t.loop
@@ -119,8 +113,10 @@ def _vdot_positive(t):
         Ke, Be = Ke.xreplace(corner), Be.xreplace(corner)
     at_corner = "".join(f", {k} = {v}" for k, v in sorted(corner.items(), key=lambda kv: str(kv[0])))
     Kv_m = loop.gains["K_v"].matrix
-    for seed in range(20):
-        pts, angles = _rational_state(robot, seed)
+    from ...properties import rational_configuration
+
+    for seed in range(20):  # exact (cos, sin) pairs and rationals (a platform's inside its workspace box)
+        pts, angles = rational_configuration(robot, random.Random(seed))
 
         def at(p):
             f = to_fraction(R.evaluate(p, pts, None, None, robot.params))
@@ -156,19 +152,7 @@ def _conditions(t):
     loop = t.loop
     if t.candidate.name == "paper":
         return [_vdot_positive(t)]
-    vals = loop.task_values()
-    from ..interaction import box_vertices
-
-    vertices = box_vertices(loop)
-    out = []
-    name = "K_p + K_e > 0 (V - c positive definite about x̄; x̄ unique)"
-    S = t.valued(loop.gains["K_p"].matrix + vals["K_e"])
-    decided = definite_at_vertices(name, S, vertices) if not loop.symbolic_gains() else None
-    if decided is None:
-        kp = t.gain_condition("K_p", loop.gains["K_p"].matrix)
-        decided = CheckResult(name, kp.verdict, f"K_p > 0 ({kp.detail}) and K_e >= 0 (a spring)", kp.method,
-                              counterexample=kp.counterexample)
-    out.append(decided)
+    out = [spring_sum_condition(t)]
     out += t.matrix_conditions("B + K_v (Vdot = 0 only at zero velocity)", loop.robot.B + loop.gains["K_v"].matrix,
                                blocks=False)
     env = loop.environment
@@ -176,7 +160,8 @@ def _conditions(t):
         out.append(t.gain_condition("K_p (free motion after contact loss: the wall is unilateral)",
                                     loop.gains["K_p"].matrix))
     if not loop.symbolic_gains():
-        got = definite_at_vertices("B_e >= 0 (the workpiece's damping dissipates)", vals["B_e"], vertices, False)
+        got = definite_at_vertices("B_e >= 0 (the workpiece's damping dissipates)", loop.task_values()["B_e"],
+                                   box_vertices(loop), False)
         if got is not None:
             out.append(got)
     return out
@@ -200,16 +185,9 @@ def _identity_columns(loop):
 
 def _invariant_set(t):
     """qdot = 0 reduces the closed loop to J^T (K_p (x - x_d) + K_e (x - x_e)) = 0 (exact identity on the robot)."""
-    from ...derivation.backends import evaluate
-
     loop = t.loop
-    be = loop.backend(("setpoint",))
-    res = evaluate(loop.controller.closed_loop[-1].expr, be)
-    want = evaluate(J.T * (Kp * (x - x_d) + K_e * (x - x_e)), be)
     n = loop.n
-    zero = {f"qd{i + 1}": 0 for i in range(n)} | {f"qdd{i + 1}": 0 for i in range(n)}
-    ok = all(be.at_values(res[i][0].subs(zero) - want[i][0]).is_zero() for i in range(n))
-    if not ok:
+    if not rests_on_spring_balance(loop):
         return (CheckResult(INVARIANT, FAILS, "qdot = 0 does not reduce the closed loop to J^T (K_p (x - x_d) + K_e "
                             "(x - x_e)) = 0", "exact identity"), STATEMENT)
     statement = STATEMENT
