@@ -7,7 +7,7 @@ Run on demand (it is not part of the test suite)::
 Three parts, each printing medians and a ratio against a baseline measured
 in the same run, on the same machine:
 
-1. Planar n-link chains, n = 2..8, symbolic parameters (m_i, l_i, lc_i, I_i,
+1. Planar n-link chains, n = 2..12 (``--max-n``), symbolic parameters (m_i, l_i, lc_i, I_i,
    g): ``lyapkit.derive_dynamics`` (exact polynomial D, Christoffel C, g;
    and the same call plus conversion to the sympy matrices ``.D``, ``.C``,
    ``.g``) against ``sympy.physics.mechanics.KanesMethod`` (mass matrix and
@@ -226,8 +226,8 @@ def part_planar(args):
     print("   +sympy   = the same call plus building the sympy matrices .D, .C, .g")
     print("   Kane     = KanesMethod(...).kanes_equations(bodies, loads) + .mass_matrix + .forcing")
     print("              (mass matrix and forcing only: Kane gives no C)")
-    kane_max = 6 if args.quick else 8
-    full_max = 6 if args.quick else 8
+    kane_max = 6 if args.quick else args.max_n
+    full_max = 6 if args.quick else args.max_n
     # Warm up imports and lazily initialised sympy machinery, untimed, for both.
     run_lyapkit(planar_chain(2))
     run_kane(kane_system(2))
@@ -237,7 +237,7 @@ def part_planar(args):
     print(header)
     print("   " + "-" * (len(header) - 3))
     rows = {}
-    for n in range(2, 9):
+    for n in range(2, args.max_n + 1):
         if n <= full_max:
             (t_poly, t_full), runs_l = timed(lambda n=n: planar_chain(n), run_lyapkit, args.repeat)
         else:
@@ -567,6 +567,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5, help="runs per measurement (median reported; default 5)")
     ap.add_argument("--quick", action="store_true",
                     help="Kane and the +sympy-matrices column stop at n = 6; textbook baseline run once")
+    ap.add_argument("--max-n", type=int, default=12, choices=range(8, 13), metavar="N",
+                    help="longest planar chain (8..12; default 12, whose Kane run alone takes 30-45 s)")
     ap.add_argument("--cap", type=float, default=60.0,
                     help="time cap in seconds for the textbook PUMA 560 baseline (default 60)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
@@ -595,6 +597,12 @@ def main(argv=None):
           f"{sig3(puma['derive_full'])} s {verdict(puma['derive_full'], TARGETS['puma560'])}; "
           f"load_robot + sympy matrices {sig3(puma['load_full'])} s {verdict(puma['load_full'], TARGETS['puma560'])}"
           f" (exact polynomials alone: {sig3(puma['derive'])} s)")
+    ahead = [n for n, row in planar.items() if n >= 8 and row[1] is not None and row[2] is not None]
+    if ahead:
+        behind = [n for n in ahead if planar[n][1] >= planar[n][2]]
+        print(f"   planar n = 8..{max(ahead)}, +sympy ahead of Kane at every n (issue 15): "
+              + ("met" if not behind else f"NOT met at n = {', '.join(map(str, behind))}")
+              + " (" + ", ".join(f"n={n}: {sig3(planar[n][1])} s vs {sig3(planar[n][2])} s" for n in ahead) + ")")
     for n, row in ((6, p6), (8, p8)):
         tgt = TARGETS[f"planar{n}"]
         full = f"{sig3(row[1])} s {verdict(row[1], tgt)}" if row[1] is not None else "not measured (--quick)"

@@ -13,6 +13,13 @@ without ``simplify``/``trigsimp`` (DESIGN.md decision 4).
 
 The polynomials are python-flint ``fmpq_mpoly`` objects (exact rationals,
 compiled arithmetic).
+
+For reading, :meth:`TrigRing.compact` writes a polynomial as a sum of
+cos/sin of integer combinations of the angles (cos(q1 + q2) instead of
+c1 c2 - s1 s2) whenever that is shorter. The conversion is the ring
+isomorphism c = (z + 1/z)/2, s = i (1/z - z)/2 with z = e^{i q}, computed
+exactly in a companion ring of Laurent polynomials (:class:`AngleSums`); a
+planar chain's cos(q1 + ... + qk), 2^(k-1) monomials expanded, is one term.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import sympy as sp
 from .errors import ModelError
 from .exact import to_fmpq
 
-__all__ = ["TrigRing"]
+__all__ = ["TrigRing", "AngleSums"]
 
 
 def _num(x) -> flint.fmpq:
@@ -105,6 +112,7 @@ class TrigRing:
                        for i in range(n) if self.kinds[i] == "revolute"]
         self.zero = self.ctx.constant(0)
         self.one = self.ctx.constant(1)
+        self._angle_sums = None
 
     # -- generators ---------------------------------------------------------
     def cos(self, i):
@@ -203,6 +211,31 @@ class TrigRing:
             raise ModelError(f"expected exact numbers in a dynamics expression, got {e}")
         raise ModelError(f"cannot treat {e} as a trigonometric polynomial in the joint variables")
 
+    @property
+    def angle_sums(self) -> "AngleSums":
+        """The companion ring of angle sums (built on first use)."""
+        if self._angle_sums is None:
+            self._angle_sums = AngleSums(self)
+        return self._angle_sums
+
+    def compact(self, p, laurent=None):
+        """The shorter of two exact sympy forms of p: angle sums or monomials.
+
+        With ``laurent`` (p's image under :meth:`AngleSums.from_trig`, when the
+        caller has it, e.g. C from the angle-sum D) the conversion is skipped.
+        The angle-sum form is used only when it has fewer terms and no
+        multiple angles (sums and differences of the q_i: cos(q2)**2 stays,
+        it does not become (1 + cos(2*q2))/2, which reads worse and is no
+        shorter). Example: ``c1 c2 - s1 s2`` -> ``cos(q1 + q2)``.
+        """
+        if p.is_constant():
+            return self.to_expr(p)
+        A = self.angle_sums
+        terms = A.terms(A.from_trig(p) if laurent is None else laurent)
+        if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
+            return A.terms_expr(terms)
+        return self.to_expr(p)
+
     def to_expr(self, p):
         """Convert back to a sympy expression in cos(q_i), sin(q_i), ...
 
@@ -261,3 +294,151 @@ class TrigRing:
         """Substitute exact numbers for some parameter symbols."""
         d = {str(self._sym_to_gen[s]): _num(v) for s, v in values.items() if s in self._sym_to_gen}
         return p.subs(d) if d else p
+
+
+class AngleSums:
+    """Trigonometric polynomials as sums of cos and sin of angle combinations.
+
+    The companion ring of a :class:`TrigRing`: Laurent polynomials in
+    z_j = e^{i q_j} (w_j standing for 1/z_j) with a unit J standing for i,
+    kept reduced modulo z_j w_j - 1 and J^2 + 1, over the same other
+    variables (prismatic joints, velocities, parameters). The substitution
+
+        c_j = (z_j + w_j)/2,    s_j = J (w_j - z_j)/2
+
+    is an isomorphism of rings from the reduced trigonometric polynomials to
+    the reduced Laurent ones (both are canonical forms of the same functions),
+    and d/dq_j becomes J (z_j d/dz_j - w_j d/dw_j). A real polynomial's
+    Laurent form pairs each z^k with conj(alpha_k) z^-k, so it reads off as
+    sum_k 2 Re(alpha_k) cos(k.q) - 2 Im(alpha_k) sin(k.q) over the k whose
+    first nonzero entry is positive.
+
+    Examples
+    --------
+    >>> R = TrigRing(["revolute", "revolute"], [])
+    >>> A = R.angle_sums
+    >>> p = R.cos(0) * R.cos(1) - R.sin(0) * R.sin(1)
+    >>> A.to_expr(A.from_trig(p))
+    cos(q1 + q2)
+    >>> A.to_expr(A.diff(A.from_trig(p), 1))
+    -sin(q1 + q2)
+    """
+
+    def __init__(self, ring: TrigRing):
+        self.ring = ring
+        src = ring.ctx.names()
+        names = ["J"]
+        self._pairs = []  # (joint, index of z_j, index of w_j)
+        for i, k in enumerate(ring.kinds):
+            if k == "revolute":
+                self._pairs.append((i, len(names), len(names) + 1))
+                names += [f"z{i + 1}", f"w{i + 1}"]
+            else:
+                names.append(f"p{i + 1}")
+        names += [nm for nm in src if not _is_angle(nm) and not (nm[0] == "p" and nm[1:].isdigit())]
+        self.ctx = flint.fmpq_mpoly_ctx.get(tuple(names), "lex")
+        gens = dict(zip(names, self.ctx.gens()))
+        self._J = gens["J"]
+        half = flint.fmpq(1, 2)
+        args = []
+        for nm in src:
+            if _is_angle(nm):
+                z, w = gens[f"z{nm[1:]}"], gens[f"w{nm[1:]}"]
+                args.append((z + w) * half if nm[0] == "c" else self._J * (w - z) * half)
+            else:
+                args.append(gens[nm])
+        self._args = args
+        self._unit = [(zi, wi, gens[names[zi]] * gens[names[wi]] - 1) for _, zi, wi in self._pairs]
+        self._J2 = self._J ** 2 + 1
+        self._gens = gens
+        by_name = dict(zip(src, ring._gen_expr))
+        self._rest = [(ix, by_name[nm]) for ix, nm in enumerate(names)
+                      if ix and not (nm[0] in "zw" and nm[1:].isdigit())]
+        self.zero = self.ctx.constant(0)
+
+    def gen(self, name):
+        """A variable of the ring by name (``qd1``, ``p2``, ...)."""
+        return self._gens[name]
+
+    def reduce(self, L):
+        """Normal form modulo z_j w_j - 1 and J^2 + 1."""
+        if L.is_constant():
+            return L
+        degs = L.degrees()
+        for zi, wi, f in self._unit:
+            if degs[zi] and degs[wi]:
+                L = divmod(L, f)[1]
+        if L.degrees()[0] >= 2:
+            L = divmod(L, self._J2)[1]
+        return L
+
+    def from_trig(self, p):
+        """The image of a ring polynomial (reduced)."""
+        return self.reduce(p.compose(*self._args, ctx=self.ctx))
+
+    def diff(self, L, i):
+        """d/dq_{i+1} of a reduced Laurent form."""
+        if self.ring.kinds[i] != "revolute":
+            return L.derivative(f"p{i + 1}")
+        z, w = f"z{i + 1}", f"w{i + 1}"
+        if L.degrees()[self.ctx.names().index(z)] == 0 and L.degrees()[self.ctx.names().index(w)] == 0:
+            return self.zero
+        return self.reduce(self._J * (self._gens[z] * L.derivative(z) - self._gens[w] * L.derivative(w)))
+
+    def terms(self, L) -> list:
+        """The real terms of L: [(rational, rest exponents, frequencies k, "cos" | "sin")], canonical order."""
+        acc = {}
+        for monom, coeff in zip(L.monoms(), L.coeffs()):
+            k = tuple(monom[zi] - monom[wi] for _, zi, wi in self._pairs)
+            first = next((x for x in k if x), 0)
+            if first < 0:
+                continue  # the conjugate of a term read at +k
+            rest = tuple(monom[ix] for ix, _ in self._rest)
+            c = flint.fmpq(coeff)
+            if not first:
+                if monom[0]:
+                    raise ArithmeticError("angle sums: an imaginary constant term (the polynomial is not real)")
+                acc[(k, rest, "cos")] = c
+            elif monom[0]:
+                acc[(k, rest, "sin")] = -2 * c
+            else:
+                acc[(k, rest, "cos")] = 2 * c
+        return [(c, rest, k, f) for (k, rest, f), c in sorted(acc.items()) if c != 0]
+
+    def terms_expr(self, terms):
+        """The sympy sum of :meth:`terms` (assembled in sympy's canonical order, as :meth:`TrigRing.to_expr`)."""
+        from sympy.core.add import _addsort
+        from sympy.core.mul import _mulsort
+
+        q = [self.ring.q[i] for i, _, _ in self._pairs]
+        trig = {}
+        out = []
+        for c, rest, k, f in terms:
+            coeff = sp.Rational(int(c.p), int(c.q))
+            factors = [e if x == 1 else sp.Pow(e, x) for (_, e), x in zip(self._rest, rest) if x]
+            if any(k):
+                fn = trig.get((k, f))
+                if fn is None:
+                    arg = sp.Add(*[kk * qq for kk, qq in zip(k, q) if kk])
+                    fn = trig[(k, f)] = (sp.cos if f == "cos" else sp.sin)(arg).as_coeff_Mul()
+                coeff *= fn[0]  # sympy may take a sign out of sin's argument
+                factors.append(fn[1])
+            if not factors:
+                out.append(coeff)
+                continue
+            _mulsort(factors)
+            if coeff != 1:
+                factors.insert(0, coeff)
+            out.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
+        if len(out) <= 1:
+            return out[0] if out else sp.Integer(0)
+        _addsort(out)
+        return sp.Add._from_args(out)
+
+    def to_expr(self, L):
+        """L as a sympy sum of cos/sin of angle combinations."""
+        return self.terms_expr(self.terms(L))
+
+
+def _is_angle(name):
+    return name[0] in "sc" and name[1:].isdigit()

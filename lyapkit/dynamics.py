@@ -38,22 +38,30 @@ __all__ = ["derive_dynamics", "load_robot", "planar2", "puma560", "resolve_param
 
 #: Chains with more joints than this are refused before any derivation. D, C
 #: and g are built as expanded trigonometric polynomials, whose size grows
-#: exponentially with the joints of a spatial chain (about 2.5x per joint;
-#: 12 joints ~25 s, 13 joints over 3 minutes). ``lyapkit dynamics`` (derivation
-#: and checks, a whole process) on a 2-core machine: a 10-joint spatial arm
-#: (alternating twists, d offsets, D 28,070 terms) 5.4-7.3 s, tested to finish
-#: within 20 s (tests/test_limits.py); a 10-joint planar chain 3.9 s. Numeric
-#: evaluation (``--at``) evaluates the same polynomials, so it has the same limit.
-MAX_SYMBOLIC_JOINTS = 10
+#: exponentially with the joints (a spatial chain about 2.5x per joint, a
+#: planar one about 2.2x: cos(q1 + ... + qk) expands into 2^(k-1) monomials);
+#: the term budget below is what stops a large model, this only refuses
+#: absurd ones up front. ``lyapkit dynamics`` (derivation, checks, printing;
+#: a whole process, 2-core machine, load 1-2): a 10-joint spatial arm with
+#: alternating twists and d offsets (D 28,070 terms) 5.4-7.3 s, tested to
+#: finish within 20 s (tests/test_limits.py); the same arm with a offsets and
+#: centres of mass off the axes (86,541 terms) 31 s; a 12-link planar chain
+#: 38 s with numeric parameters (81,650 terms), 76 s with symbolic ones
+#: (147,958 terms). Numeric evaluation (``--at``) evaluates the same
+#: polynomials, so it has the same limit.
+MAX_SYMBOLIC_JOINTS = 12
 
 #: Budget of the derivation, in polynomial terms of D(q) (upper triangle).
 #: C has about 10-20 times as many terms as D and is what the checks, the
 #: numeric evaluation and the printers pay for; the derivation stops as soon
-#: as D exceeds this (the Franka Panda URDF, 9 joints: 14,300; a 10-joint
-#: chain with joint axes z, y, x and centres of mass on the axis: 14,374; a
-#: 10-joint DH arm with alternating twists and d offsets: 28,070, with a and d
-#: offsets and centres of mass off the axes: 86,541, refused; 11 joints: 77,000).
-MAX_INERTIA_TERMS = 40_000
+#: as D exceeds this. Sized for the 12-link planar chain with symbolic
+#: parameters (147,958; the longest chain issue 15 compares with Kane's
+#: method; ``dynamics --symbolic`` on it 76 s, see above). Refused: the
+#: general arm above with 11 joints (221,258 terms, refused after 4.6 s) or
+#: 12 (561,548 terms, 10.6 s); the running check stops it there. The sympy
+#: matrices of long chains stay small: they are read off the angle-sum form
+#: (:class:`lyapkit.algebra.AngleSums`), 13,741 Laurent terms for that D.
+MAX_INERTIA_TERMS = 150_000
 
 
 # ---------------------------------------------------------------------------

@@ -116,8 +116,6 @@ def _depends_on_q(ring, p):
 
 def _factor_text(ring, f):
     """Where a factor vanishes, as text: sin(q_k) -> q_k = 0 or pi, cos(q_k) -> q_k = +-pi/2."""
-    from .models.manipulator import recombine
-
     monic = f / f.leading_coefficient()
     gens = ring.ctx.gens()
     for i, g in enumerate(gens):
@@ -130,7 +128,7 @@ def _factor_text(ring, f):
                 return f"cos(q{k}) = 0 (q{k} = -pi/2 or pi/2)"
             if nm[0] == "p":
                 return f"q{k} = 0"
-    return f"{recombine(ring.to_expr(f))} = 0"
+    return f"{ring.compact(f)} = 0"
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,7 +136,7 @@ class TaskSpace:
     """Task coordinates x = f(q) of a tool point and their Jacobians, exact.
 
     Built by :func:`task_space`. Polynomials (``*_poly``) are in the robot's
-    ring; the sympy forms are compact (angle sums recombined for n <= 3).
+    ring; the sympy forms are compact (angle sums where shorter).
 
     Attributes
     ----------
@@ -185,10 +183,8 @@ class TaskSpace:
 
     # -- sympy forms ----------------------------------------------------------
     def _matrix(self, rows):
-        from .models.manipulator import recombine
-
-        M = sp.Matrix([[self.robot.ring.to_expr(p) for p in row] for row in rows])
-        return M.applyfunc(recombine) if self.robot.n <= 3 else M
+        R = self.robot.ring
+        return sp.Matrix([[R.compact(p) for p in row] for row in rows])
 
     @cached_property
     def Jdot_qd_poly(self) -> tuple:
@@ -309,8 +305,6 @@ class TaskSpace:
         return {"kind": "sigma_min", "min": float(sig[k]), "at": [float(v) for v in qs[k]], "samples": len(qs)}
 
     def _det_where(self, d):
-        from .models.manipulator import recombine
-
         R = self.robot.ring
         if d.is_zero():
             return {"det": sp.Integer(0), "where": "everywhere (det J is identically zero)"}
@@ -322,7 +316,7 @@ class TaskSpace:
         expr, texts = sp.Rational(int(content.p), int(content.q)), []
         for f, e in factors:
             lc = f.leading_coefficient()
-            expr *= sp.Rational(int(lc.p), int(lc.q)) ** e * recombine(R.to_expr(f / lc)) ** e
+            expr *= sp.Rational(int(lc.p), int(lc.q)) ** e * R.compact(f / lc) ** e
             if _depends_on_q(R, f):
                 texts.append(_factor_text(R, f))
         return {"det": expr, "where": " or ".join(texts)}

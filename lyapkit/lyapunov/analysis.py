@@ -559,7 +559,6 @@ def _invariant_set(loop):
 
     from ..derivation.backends import evaluate
     from ..derivation.symbols import e as e_sym
-    from ..models.manipulator import recombine as _recombine
 
     ctrl = loop.controller
     robot = loop.robot
@@ -576,7 +575,7 @@ def _invariant_set(loop):
         return CheckResult("invariant set", HOLDS,
                            f"qdot = 0 reduces the closed loop to K_p e = 0{valued}, so e = 0 (K_p nonsingular): "
                            "the invariant set is {e = 0, qdot = 0}", "exact identity")
-    extra = [_recombine(R.to_expr(d)) for d in diff]
+    extra = [R.compact(d) for d in diff]
     reduced = f"qdot = 0 reduces the closed loop to K_p e + G = 0, G = ({', '.join(math_text(x) for x in extra)})"
     # at e = 0, i.e. q = q_d: G must vanish for q_d to be an equilibrium
     gens = list(R.ctx.gens())

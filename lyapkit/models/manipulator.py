@@ -4,8 +4,9 @@
 
 A :class:`Manipulator` holds the exact polynomial forms of D, C, g, B and J
 (see :mod:`lyapkit.algebra`) and offers them as sympy matrices in two forms:
-a compact readable form (angle sums recombined, e.g. cos(q1 + q2), for
-robots with n <= 3) and an efficient form with common subexpressions.
+a compact readable form (each entry the shorter of its monomial form and its
+angle-sum form, e.g. cos(q1 + q2); C is read off the angle-sum D, so a long
+chain's C is never expanded) and an efficient form with common subexpressions.
 """
 
 from __future__ import annotations
@@ -14,25 +15,14 @@ import os
 from fractions import Fraction
 from functools import cached_property
 
+import flint
 import numpy as np
 import sympy as sp
 
 from ..exact import to_fraction
 from ..errors import InputError
 
-__all__ = ["Manipulator", "NumericDynamics", "recombine"]
-
-# Entries with more operations than this are not recombined into angle sums.
-_COMPACT_OPS_LIMIT = 400
-
-
-def recombine(expr):
-    """Angle-sum recombination (cos a cos b - sin a sin b -> cos(a+b)), bounded."""
-    from sympy.simplify.fu import TR10i
-
-    if sp.count_ops(expr) > _COMPACT_OPS_LIMIT:
-        return expr
-    return TR10i(expr)
+__all__ = ["Manipulator", "NumericDynamics"]
 
 
 class Manipulator:
@@ -99,27 +89,61 @@ class Manipulator:
         return self.ring.params
 
     # -- sympy forms -----------------------------------------------------------
-    def _matrix(self, polys, compact=True):
-        rows = [[self.ring.to_expr(p) for p in row] for row in polys]
-        M = sp.Matrix(rows)
-        if compact and self.n <= 3:
-            M = M.applyfunc(recombine)
-        return M
+    def _matrix(self, polys, compact=True, laurent=None):
+        R = self.ring
+        if not compact:
+            return sp.Matrix([[R.to_expr(p) for p in row] for row in polys])
+        if laurent is None:
+            return sp.Matrix([[R.compact(p) for p in row] for row in polys])
+        return sp.Matrix([[R.compact(p, L) for p, L in zip(row, lrow)] for row, lrow in zip(polys, laurent)])
+
+    @cached_property
+    def D_angle_sums(self) -> list:
+        """D(q) in the ring of angle sums (:class:`lyapkit.algebra.AngleSums`), n x n."""
+        A, n = self.ring.angle_sums, self.n
+        out = [[None] * n for _ in range(n)]
+        for a in range(n):
+            for b in range(a, n):
+                out[a][b] = out[b][a] = A.from_trig(self.D_poly[a][b])
+        return out
+
+    @cached_property
+    def C_angle_sums(self) -> list:
+        """C(q, qd) from the Christoffel symbols of :attr:`D_angle_sums` (equal to C_poly's image)."""
+        A, n, DL = self.ring.angle_sums, self.n, self.D_angle_sums
+        dD = [[[None] * n for _ in range(n)] for _ in range(n)]
+        for k in range(n):
+            for a in range(n):
+                for b in range(a, n):
+                    dD[k][a][b] = dD[k][b][a] = A.diff(DL[a][b], k)
+        half = flint.fmpq(1, 2)
+        C = [[None] * n for _ in range(n)]
+        for k in range(n):
+            for j in range(n):
+                acc = A.zero
+                for i in range(n):
+                    gamma = dD[i][k][j] + dD[j][k][i] - dD[k][i][j]
+                    if not gamma.is_zero():
+                        acc += gamma * A.gen(f"qd{i + 1}")
+                C[k][j] = acc * half
+        return C
 
     @cached_property
     def D(self) -> sp.Matrix:
         """Inertia matrix D(q) = D1(q) + J (symmetric positive definite)."""
-        return self._matrix(self.D_poly)
+        return self._matrix(self.D_poly, laurent=self.D_angle_sums)
 
     @cached_property
     def C(self) -> sp.Matrix:
         """Coriolis/centrifugal matrix C(q, qd) from Christoffel symbols."""
-        return self._matrix(self.C_poly)
+        return self._matrix(self.C_poly, laurent=self.C_angle_sums)
 
     @cached_property
     def g(self) -> sp.Matrix:
         """Gravity vector g(q) = dP/dq."""
-        return self._matrix([[p] for p in self.g_poly])
+        A = self.ring.angle_sums
+        P = A.from_trig(self.P_poly)  # one conversion: g_k's expanded forms repeat P's long angle sums
+        return self._matrix([[p] for p in self.g_poly], laurent=[[A.diff(P, k)] for k in range(self.n)])
 
     @cached_property
     def B(self) -> sp.Matrix:
