@@ -94,3 +94,30 @@ def test_puma_k_c_is_searched_and_holds_at_random_states():
     C = r.numeric().batch(Q, QD)["C"]
     ratio = np.linalg.norm(C, ord=2, axis=(1, 2)) / np.linalg.norm(QD, axis=1)
     assert ratio.max() <= float(kc)
+
+
+def test_coriolis_seen_maximises_over_the_velocity():
+    """k_c's sampled counterpart maximises ||C(q, qd)||_2 / ||qd|| over qd (issue 15: within 25 % of k_c on the PUMA).
+
+    At random qd the PUMA's ratio is at most 1.41, which made k_c = 2.18 look 55 % loose; maximised over qd
+    (alternating singular vectors) it reaches 1.8, and k_c is within 25 % of it. The value found is attained:
+    it is never above k_c, and never below the ratio at the starting velocities.
+    """
+    from lyapkit.certify.bounds import coriolis_k, coriolis_seen
+
+    r = lk.load_robot("puma560")
+    kc, _ = coriolis_k(r)
+    rng = np.random.default_rng(2)
+    Q, QD = rng.uniform(-math.pi, math.pi, (300, 6)), rng.normal(size=(300, 6))
+    at_start = np.linalg.norm(r.numeric().batch(Q, QD)["C"], ord=2, axis=(1, 2)) / np.linalg.norm(QD, axis=1)
+    seen = coriolis_seen(r, Q, QD, rng)
+    assert at_start.max() <= seen <= float(kc)
+    assert float(kc) <= 1.25 * seen
+    # the maximiser is a real velocity: evaluating C there gives the value back
+    planar = lk.load_robot("planar2")
+    q = np.array([[0.3, -1.1]])
+    s = coriolis_seen(planar, q, np.array([[1.0, 0.0]]), rng)
+    grid = np.linspace(0, math.pi, 2001)
+    dirs = np.stack([np.cos(grid), np.sin(grid)], axis=1)
+    C = planar.numeric().batch(np.repeat(q, len(grid), axis=0), dirs)["C"]
+    assert abs(np.linalg.norm(C, ord=2, axis=(1, 2)).max() - s) < 1e-5

@@ -40,7 +40,7 @@ from .enclosure import (InertiaEnclosure, abs_bound, box_text, configuration_box
                         prismatic_extent, round_outward, sqrt_up, uses_prismatic)
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "prove_lower", "reverify_bounds", "coriolis_bound",
-           "gravity_gradient_bound", "robot_bounds", "configuration_box", "box_text", "default_max_boxes",
+           "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "configuration_box", "box_text", "default_max_boxes",
            "BOX_WORK", "MAX_BOXES", "METHOD"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
@@ -540,6 +540,31 @@ def coriolis_k(robot):
     return out
 
 
+def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
+    """The largest ||C(q, qd)||_2 / ||qd|| found at the configurations Q, maximised over qd (seen, not proved).
+
+    C(q, qd) v = sum_i qd_i C_i(q) v is bilinear in (qd, v), so its largest value over unit qd and v is
+    approached by alternating maximisation: for a fixed qd the best v is the top right singular vector of
+    C(q, qd), for a fixed v the best qd that of the matrix qd -> C(q, qd) v. Each step can only increase
+    the value. It starts from the rows of QD (so it is never below ||C(q, QD)||_2 / ||QD||) and from
+    ``starts`` - 1 further random directions; the C_i(q) = C(q, e_i) come from the compiled numeric model.
+    """
+    f = robot.numeric()
+    n, S = robot.n, len(Q)
+    Ci = np.stack([f.batch(Q, np.tile(np.eye(n)[i], (S, 1)))["C"] for i in range(n)], axis=1)  # S, i, k, j
+    best = np.zeros(S)
+    for t in range(starts):
+        x = QD if t == 0 else rng.normal(size=(S, n))
+        x = x / np.linalg.norm(x, axis=1, keepdims=True)
+        for _ in range(steps):
+            v = np.linalg.svd(np.einsum("sikj,si->skj", Ci, x))[2][:, 0, :]
+            _, sv, vt = np.linalg.svd(np.einsum("sikj,sj->ski", Ci, v))
+            best = np.maximum(best, sv[:, 0])
+            x = vt[:, 0, :]
+        best = np.maximum(best, np.linalg.svd(np.einsum("sikj,si->skj", Ci, x), compute_uv=False)[:, 0])
+    return float(best.max())
+
+
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
     """All certified robot bounds, with the extremes seen on random samples (the model's numeric function)."""
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
@@ -554,7 +579,6 @@ def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progre
         if (b.kind == "prismatic" or box) and b.limits:
             Q[:, i] = rng.uniform(float(b.limits[0]), float(b.limits[1]), samples)
     QD = rng.normal(size=(samples, n))
-    C = robot.numeric().batch(Q, QD)["C"]
-    kc_seen = max(np.linalg.norm(C[s], 2) / np.linalg.norm(QD[s]) for s in range(samples))
+    kc_seen = coriolis_seen(robot, Q, QD, rng)
     kg_seen = gb["k_g_seen"] if gb is not None else 0.0
     return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}
