@@ -19,8 +19,9 @@ in the same run, on the same machine:
    sympy matrices, against a textbook sympy implementation on the same
    numeric DH table (world-frame Jacobians, Christoffel C by ``diff``,
    g = dP/dq, no ``simplify``), run in a subprocess under a time cap.
-3. The ``lyapkit dynamics planar2`` and ``lyapkit dynamics puma560``
-   processes against ``python -c "import sympy"``.
+3. The ``lyapkit dynamics planar2``, ``puma560`` and Franka Panda (7 joints,
+   fingers fixed, from ``example-robot-data``) processes against
+   ``python -c "import sympy"``.
 
 Every timed region starts from fresh objects, after
 ``sympy.core.cache.clear_cache()``; building the chains (lyapkit's ``Chain``,
@@ -58,6 +59,7 @@ TARGETS = {
     "planar8": 2.0,
     "puma560": 3.0,
     "cli_planar2": 2.0,
+    "cli_panda7": 3.0,
 }
 
 
@@ -507,6 +509,13 @@ def part_cli(args):
         ("lyapkit dynamics planar2", [py, "-m", "lyapkit.cli", "dynamics", "planar2"]),
         ("lyapkit dynamics puma560", [py, "-m", "lyapkit.cli", "dynamics", "puma560"]),
     ]
+    import tempfile
+
+    from bench_bounds import _urdf  # the Panda URDF of example-robot-data with the fingers fixed (7 joints)
+
+    panda = _urdf("panda", tempfile.mkdtemp())
+    if panda is not None:
+        cases.append(("lyapkit dynamics panda7.urdf", [py, "-m", "lyapkit.cli", "dynamics", panda]))
     run_process(cases[0][1], 1)  # warm the file system cache, untimed
     out = {}
     print()
@@ -523,7 +532,7 @@ def part_cli(args):
     print(f"   medians of {args.repeat} runs each; `lyapkit dynamics` runs the structural checks by default;")
     print(f"   command: {Path(py).name} -m lyapkit.cli dynamics ROBOT")
     return {"import_sympy": base, "planar2": out["lyapkit dynamics planar2"],
-            "puma560": out["lyapkit dynamics puma560"]}
+            "puma560": out["lyapkit dynamics puma560"], "panda7": out.get("lyapkit dynamics panda7.urdf")}
 
 
 # ---------------------------------------------------------------------------
@@ -611,6 +620,9 @@ def main(argv=None):
     print(f"   `lyapkit dynamics planar2` whole process <= {TARGETS['cli_planar2']:g} s: "
           f"{sig3(cli['planar2'])} s {verdict(cli['planar2'], TARGETS['cli_planar2'])} "
           f"(python -c 'import sympy' alone: {sig3(cli['import_sympy'])} s)")
+    if cli["panda7"] is not None:
+        print(f"   `lyapkit dynamics panda7.urdf` whole process <= {TARGETS['cli_panda7']:g} s (issue 15): "
+              f"{sig3(cli['panda7'])} s {verdict(cli['panda7'], TARGETS['cli_panda7'])}")
     print()
     if hasattr(os, "getloadavg"):
         print(f"Load average at end (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -218,7 +218,7 @@ class TrigRing:
             self._angle_sums = AngleSums(self)
         return self._angle_sums
 
-    def compact(self, p, laurent=None):
+    def compact(self, p, laurent=None, number=None):
         """The shorter of two exact sympy forms of p: angle sums or monomials.
 
         With ``laurent`` (p's image under :meth:`AngleSums.from_trig`, when the
@@ -226,32 +226,46 @@ class TrigRing:
         The angle-sum form is used only when it has fewer terms and no
         multiple angles (sums and differences of the q_i: cos(q2)**2 stays,
         it does not become (1 + cos(2*q2))/2, which reads worse and is no
-        shorter). Example: ``c1 c2 - s1 s2`` -> ``cos(q1 + q2)``.
+        shorter). Example: ``c1 c2 - s1 s2`` -> ``cos(q1 + q2)``. ``number``
+        as in :meth:`to_expr`.
         """
-        if p.is_constant():
-            return self.to_expr(p)
-        A = self.angle_sums
-        terms = A.terms(A.from_trig(p) if laurent is None else laurent)
-        if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
-            return A.terms_expr(terms)
-        return self.to_expr(p)
+        return self.compact_form(p, laurent)[1](number)
 
-    def to_expr(self, p):
+    def compact_form(self, p, laurent=None):
+        """(terms, build) of :meth:`compact`: its number of terms, and ``build(number=None)`` making it.
+
+        ``laurent=False``: the monomial form, without trying angle sums.
+        """
+        if p.is_constant() or laurent is False:
+            return len(p), lambda number=None: self.to_expr(p, number)
+        A = self.angle_sums
+        L = A.from_trig(p) if laurent is None else laurent
+        if len(L) >= 2 * len(p):  # each real term but the constant stands for two Laurent terms (z^k, z^-k)
+            return len(p), lambda number=None: self.to_expr(p, number)
+        terms = A.terms(L)
+        if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
+            return len(terms), lambda number=None: A.terms_expr(terms, number)
+        return len(p), lambda number=None: self.to_expr(p, number)
+
+    def to_expr(self, p, number=None):
         """Convert back to a sympy expression in cos(q_i), sin(q_i), ...
 
         The monomials of a reduced polynomial are distinct, so the sympy
         sum and products are assembled directly in sympy's canonical order
         (``_mulsort``/``_addsort``) instead of through ``Add``/``Mul``
-        flattening, which is quadratic in the number of terms.
+        flattening, which is quadratic in the number of terms. ``number``
+        (an ``fmpq`` -> sympy number map, e.g. to Floats for printing; it
+        must keep integers as Integers) replaces the exact Rationals.
         """
         from sympy.core.add import _addsort
         from sympy.core.mul import _mulsort
 
+        number = number or _rational
         terms = []
         gens = self._gen_expr
         for monom, coeff in zip(p.monoms(), p.coeffs()):
             factors = [g if e == 1 else sp.Pow(g, e) for g, e in zip(gens, monom) if e]
-            c = sp.Rational(int(coeff.p), int(coeff.q))
+            c = number(coeff)
             if not factors:
                 terms.append(c)
                 continue
@@ -405,30 +419,33 @@ class AngleSums:
                 acc[(k, rest, "cos")] = 2 * c
         return [(c, rest, k, f) for (k, rest, f), c in sorted(acc.items()) if c != 0]
 
-    def terms_expr(self, terms):
-        """The sympy sum of :meth:`terms` (assembled in sympy's canonical order, as :meth:`TrigRing.to_expr`)."""
+    def terms_expr(self, terms, number=None):
+        """The sympy sum of :meth:`terms` (assembled in sympy's canonical order, as :meth:`TrigRing.to_expr`;
+        ``number`` as there)."""
         from sympy.core.add import _addsort
         from sympy.core.mul import _mulsort
 
+        number = number or _rational
         q = [self.ring.q[i] for i, _, _ in self._pairs]
         trig = {}
         out = []
         for c, rest, k, f in terms:
-            coeff = sp.Rational(int(c.p), int(c.q))
             factors = [e if x == 1 else sp.Pow(e, x) for (_, e), x in zip(self._rest, rest) if x]
             if any(k):
                 fn = trig.get((k, f))
                 if fn is None:
                     arg = sp.Add(*[kk * qq for kk, qq in zip(k, q) if kk])
-                    fn = trig[(k, f)] = (sp.cos if f == "cos" else sp.sin)(arg).as_coeff_Mul()
-                coeff *= fn[0]  # sympy may take a sign out of sin's argument
+                    sign, fn = (sp.cos if f == "cos" else sp.sin)(arg).as_coeff_Mul()
+                    fn = trig[(k, f)] = (int(sign), fn)  # sympy may take a sign out of sin's argument
+                c = c * fn[0]
                 factors.append(fn[1])
+            c = number(c)
             if not factors:
-                out.append(coeff)
+                out.append(c)
                 continue
             _mulsort(factors)
-            if coeff != 1:
-                factors.insert(0, coeff)
+            if c != 1:
+                factors.insert(0, c)
             out.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
         if len(out) <= 1:
             return out[0] if out else sp.Integer(0)
@@ -438,6 +455,10 @@ class AngleSums:
     def to_expr(self, L):
         """L as a sympy sum of cos/sin of angle combinations."""
         return self.terms_expr(self.terms(L))
+
+
+def _rational(c):
+    return sp.Rational(int(c.p), int(c.q))
 
 
 def _is_angle(name):

@@ -105,6 +105,7 @@ def test_matrices_from_angle_sums_equal_the_polynomials(robot):
         for b in range(n):
             assert r.C_angle_sums[a][b] == A.from_trig(r.C_poly[a][b])  # Christoffel in the Laurent ring
             assert r.D_angle_sums[a][b] == A.from_trig(r.D_poly[a][b])
+        assert r.g_angle_sums[a] == A.from_trig(r.g_poly[a])
     for M, polys in ((r.D, r.D_poly), (r.C, r.C_poly), (r.g, [[p] for p in r.g_poly])):
         for i, row in enumerate(polys):
             for j, p in enumerate(row):

@@ -108,6 +108,15 @@ class Manipulator:
         return out
 
     @cached_property
+    def angle_sums_help(self) -> bool:
+        """Whether D's angle-sum form is shorter than its monomial form (a planar chain's is, by far; a
+        spatial arm's, with its products of rotations, is usually longer, and so is its C: the Panda's C
+        has 46,648 monomials and 728,508 Laurent terms). When it is not, C is printed in monomials."""
+        n = self.n
+        laurent = sum(len(self.D_angle_sums[a][b]) for a in range(n) for b in range(a, n))
+        return laurent < 2 * sum(len(self.D_poly[a][b]) for a in range(n) for b in range(a, n))
+
+    @cached_property
     def C_angle_sums(self) -> list:
         """C(q, qd) from the Christoffel symbols of :attr:`D_angle_sums` (equal to C_poly's image)."""
         A, n, DL = self.ring.angle_sums, self.n, self.D_angle_sums
@@ -136,14 +145,20 @@ class Manipulator:
     @cached_property
     def C(self) -> sp.Matrix:
         """Coriolis/centrifugal matrix C(q, qd) from Christoffel symbols."""
-        return self._matrix(self.C_poly, laurent=self.C_angle_sums)
+        laurent = self.C_angle_sums if self.angle_sums_help else [[False] * self.n] * self.n
+        return self._matrix(self.C_poly, laurent=laurent)
 
     @cached_property
     def g(self) -> sp.Matrix:
         """Gravity vector g(q) = dP/dq."""
+        return self._matrix([[p] for p in self.g_poly], laurent=[[p] for p in self.g_angle_sums])
+
+    @cached_property
+    def g_angle_sums(self) -> list:
+        """g(q) in the ring of angle sums, from P (one conversion: the g_k's expanded forms repeat P's sums)."""
         A = self.ring.angle_sums
-        P = A.from_trig(self.P_poly)  # one conversion: g_k's expanded forms repeat P's long angle sums
-        return self._matrix([[p] for p in self.g_poly], laurent=[[A.diff(P, k)] for k in range(self.n)])
+        P = A.from_trig(self.P_poly)
+        return [A.diff(P, k) for k in range(self.n)]
 
     @cached_property
     def B(self) -> sp.Matrix:

@@ -114,26 +114,48 @@ def _entries(robot):
         yield f"g(q)[{i + 1}]", p
 
 
-def _fits(robot) -> bool:
+def _compact_entries(robot):
+    """(label, terms, build) of every entry printed, in order: the compact form (angle sums where shorter,
+    :meth:`lyapkit.algebra.TrigRing.compact_form`), its size and ``build(number)`` making it."""
+    R, n = robot.ring, robot.n
+    monomials = [[False] * n] * n
+    C_forms = robot.C_angle_sums if robot.angle_sums_help else monomials
+    for name, polys, forms, symmetric in (("D(q)", robot.D_poly, robot.D_angle_sums, True),
+                                          ("C(q, qd)", robot.C_poly, C_forms, False)):
+        for i in range(n):
+            for j in range(i if symmetric else 0, n):
+                yield (f"{name}[{i + 1},{j + 1}]", *R.compact_form(polys[i][j], forms[i][j]))
+    for i, (p, L) in enumerate(zip(robot.g_poly, robot.g_angle_sums)):
+        yield (f"g(q)[{i + 1}]", *R.compact_form(p, L))
+
+
+def _fits(entries) -> bool:
     """Whether every entry is printed in full (then the output is as it always was)."""
-    sizes = [len(p) for _, p in _entries(robot)]
+    sizes = [terms for _, terms, _ in entries]
     return max(sizes, default=0) <= ENTRY_TERMS_SHOWN and sum(sizes) <= REPORT_TERMS_SHOWN
 
 
-def _bounded_nodes(robot, digits=None):
+def _number(digits):
+    """The coefficient map of the printed entries: exact, or Floats of ``digits`` (as :func:`round_floats`)."""
+    if digits is None:
+        return None
+    return lambda c: sp.Integer(int(c.p)) if c.q == 1 else sp.Float(sp.Rational(int(c.p), int(c.q)), digits)
+
+
+def _bounded_nodes(entries, digits=None):
     """Entry-by-entry D, C, g with large entries summarised (bounded output)."""
     out, hidden, shown = [], [], 0
-    for label, p in _entries(robot):
-        terms = len(p)
+    number = _number(digits)
+    for label, terms, build in entries:
         if terms == 0:
             continue
         if terms > ENTRY_TERMS_SHOWN or shown + terms > REPORT_TERMS_SHOWN:
             hidden.append((label, f"{terms:,}"))
             continue
         shown += terms
-        out.append(Equation(label, round_floats(robot.ring.to_expr(p), digits)))
+        out.append(Equation(label, build(number)))
     out.append(Paragraph(
-        f"Not shown: {len(hidden)} entries with more than {ENTRY_TERMS_SHOWN} polynomial terms each or past "
+        f"Not shown: {len(hidden)} entries with more than {ENTRY_TERMS_SHOWN} terms each or past "
         f"the report's {REPORT_TERMS_SHOWN:,} terms ({_HOW_TO_GET}):"))
     out.append(Table(("entry", "terms"), tuple(hidden)))
     return out
@@ -177,12 +199,13 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto") 
         sections.append(platform_section(robot))
     if values is None:
         body = list(note)
-        if _fits(robot):
+        entries = list(_compact_entries(robot))
+        if _fits(entries):
             body += _matrix_nodes("D(q)", robot.D, symmetric=True, digits=shown)
             body += _matrix_nodes("C(q, qd)", robot.C, digits=shown)
             body += _matrix_nodes("g(q)", robot.g, digits=shown)
         else:
-            body += _bounded_nodes(robot, digits=shown)
+            body += _bounded_nodes(entries, digits=shown)
         if any(e != 0 for e in robot.B):
             body.append(Equation("B", round_floats(robot.B, shown)))
         if any(e != 0 for e in robot.J):
