@@ -97,7 +97,7 @@ def test_compact_form_keeps_monomials_for_multiple_angles():
                        for e in M for f in e.atoms(sp.cos, sp.sin) for a in sp.Add.make_args(f.args[0]))
 
 
-@pytest.mark.parametrize("robot", ["planar3", "puma560", "rp"])
+@pytest.mark.parametrize("robot", ["planar3", "puma560", "rp", "stewart"])
 def test_matrices_from_angle_sums_equal_the_polynomials(robot):
     r = lk.load_robot(robot)
     A, n = r.ring.angle_sums, r.n
@@ -135,3 +135,43 @@ def test_planar_chain_sympy_matrices_are_small_and_exact():
             exact = r.ring.evaluate(P[i][j], cs, qd, params=params)
             got = sp.N(M[i, j].subs(values), 50)  # 50 digits at the exact angles atan2(s, c)
             assert abs(got - sp.Rational(int(exact.p), int(exact.q))) < sp.Rational(1, 10 ** 40), (i, j)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_dh_chains_print_their_own_dynamics(seed):
+    """Random 4-joint DH chains (twists, offsets, a prismatic joint, centres of mass off the axes): every
+    printed entry of D, C and g converts back to exactly the polynomial the checks use."""
+    rng = random.Random(seed)
+    rows = []
+    for i in range(4):
+        frac = lambda: sp.Rational(rng.randint(-9, 9), rng.choice((4, 5, 10)))  # noqa: E731
+        prismatic = i == 1 + seed % 3
+        rows.append(DHRow(a=frac(), alpha=rng.choice((0, sp.pi / 2, -sp.pi / 2, sp.pi)), d=frac(),
+                          theta=rng.choice((0, sp.pi / 2)),
+                          kind="prismatic" if prismatic else "revolute", mass=1 + sp.Rational(i, 3),
+                          com=sp.Matrix([frac(), frac(), frac()]), inertia=sp.diag(1, 2, sp.Rational(5, 2)) / 10,
+                          limits=(sp.Rational(-1, 2), sp.Rational(1, 2)) if prismatic else None))
+    r = derive_dynamics(chain_from_dh(f"random{seed}", rows, gravity=sp.Matrix([0, 0, -10])))
+    for M, polys in ((r.D, r.D_poly), (r.C, r.C_poly), (r.g, [[p] for p in r.g_poly])):
+        for i, row in enumerate(polys):
+            for j, p in enumerate(row):
+                assert r.ring.from_expr(M[i, j]) == p, (seed, i, j)
+
+
+def test_float_view_of_a_large_robot_is_the_rounded_exact_one():
+    """The dynamics report builds a URDF robot's entries with Float coefficients directly; they equal the
+    exact entries rounded (what round_floats did to every entry before)."""
+    from pathlib import Path
+
+    from lyapkit.report.dynamics import _compact_entries, _number, round_floats
+
+    erd = next(Path(p) for p in __import__("sys").path
+               if (Path(p) / "cmeel.prefix/share/example-robot-data/robots").is_dir())
+    r = lk.load_robot(str(erd / "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"))
+    shown = 0
+    for label, terms, build in _compact_entries(r):
+        if terms > 200:
+            continue
+        shown += 1
+        assert build(_number(4)) == round_floats(build(None), 4), label
+    assert shown > 10
