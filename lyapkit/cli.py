@@ -795,17 +795,19 @@ def workspace(robot, boxes, fmt, cert_path):
 
     model = load_robot(robot)
     box = _parse_box(boxes)
+    if cert_path:
+        from .simulate.options import check_writable
+
+        check_writable("--cert", cert_path)  # before the search, not after it
     try:
         with progress(None, f"certifying the workspace of {model.name}") as advance:
             result = certify_workspace(model, box, progress=advance)
     except InputError as exc:
         raise InputError(exc.for_options({"box": "--box"})) from None
     if cert_path:
-        try:
-            with open(cert_path, "w", encoding="utf-8") as fh:
-                fh.write(result.certificate.to_json() + "\n")
-        except OSError as exc:
-            raise InputError(f"--cert {cert_path}: cannot write ({str(exc).splitlines()[0]})") from None
+        from .simulate.plot import write_together
+
+        write_together([("--cert", cert_path, (result.certificate.to_json() + "\n").encode())])
     if fmt == "json":
         _emit(json.dumps(result.to_dict(), indent=2))
     else:

@@ -332,3 +332,15 @@ def test_cli_subprocess_fails_and_bad_box(tmp_path):
         assert run.code == 2, (args, run.stderr)
         assert run.stdout == "" and len(run.stderr.splitlines()) == 1 and where in run.stderr, run.stderr
         assert "Traceback" not in run.stderr
+
+
+def test_cli_cert_into_a_missing_directory_fails_before_the_search(tmp_path):
+    """--cert is checked before the (long) certification, and the file is written atomically (no half file)."""
+    missing = tmp_path / "nowhere" / "c.json"
+    run = run_inprocess(["workspace", "stewart", "--cert", str(missing)])
+    assert run.code == 2 and "--cert" in run.stderr and "does not exist" in run.stderr, run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1 and run.seconds < 10
+    assert not missing.parent.exists()
+    (tmp_path / "d.json").mkdir()
+    run = run_inprocess(["workspace", "stewart", "--cert", str(tmp_path / "d.json")])
+    assert run.code == 2 and "is a directory" in run.stderr
