@@ -262,3 +262,21 @@ def test_budget_counts_reduced_terms(monkeypatch):
     monkeypatch.setattr(dyn, "MAX_INERTIA_TERMS", 28_069)
     with pytest.raises(ModelError, match=r"more than 28,069 polynomial terms \(28,070\)"):
         dyn.derive_dynamics(chain)
+
+
+def test_eleven_joint_general_arm_is_refused_by_the_term_budget(tmp_path):
+    """With MAX_SYMBOLIC_JOINTS = 12 the term budget is what stops a large spatial arm: an 11-joint arm with
+    a and d offsets and centres of mass off the axes (221,258 terms) is refused in one line, measured 4.6 s."""
+    out = ['name = "arm11g"', 'convention = "standard"', "gravity = [0, 0, -9.81]", ""]
+    for i in range(11):
+        out += ["[[joint]]", f"a = {0.05 + 0.002 * i:.3f}", f"d = {0.100 - 0.005 * i:.3f}",
+                f'alpha = "{"" if i % 2 == 0 else "-"}pi/2"', f"mass = {4.0 - 0.3 * i:.1f}",
+                f"com = [0.02, 0.01, {0.030 + 0.001 * i:.3f}]",
+                f"inertia = [{0.030 - 0.002 * i:.3f}, {0.032 - 0.002 * i:.3f}, {0.0100 - 0.0005 * i:.4f}]", ""]
+    path = tmp_path / "arm11g.toml"
+    path.write_text("\n".join(out))
+    res, seconds = _run(["dynamics", str(path)], 120)
+    assert res.exit_code == 2, res.output
+    assert f"D(q) has more than {MAX_INERTIA_TERMS:,} polynomial terms" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert seconds < 60
