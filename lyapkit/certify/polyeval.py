@@ -19,6 +19,18 @@ a prismatic variable scaled into its range; see :class:`PolyArray`).
 The bound is evaluated in floats too, so it is inflated by a blanket factor
 (1 + 1e-9), far above the relative rounding of any sum of fewer than 10^6
 non-negative terms.
+
+Underflow is not covered by the relative model (a product below 2^-1022
+loses relative accuracy, one below 2^-1075 becomes 0: an inertia of 1e-324
+would evaluate to exactly 0 with a zero error bound). Each product and the
+coefficient's conversion may add an absolute error of at most
+eta = 2^-1074 (Higham, sec. 2.1, the model with underflow; sums are exact
+in the subnormal range), later multiplied by factors of at most 1 + r, so
+every error bound also carries
+
+    eta (1 + r)^deg (L_p + 2 terms + 1),
+
+which a term of a double of normal size leaves unchanged.
 """
 
 from __future__ import annotations
@@ -26,12 +38,14 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse
 
-__all__ = ["PolyArray", "U", "gamma", "BLANKET"]
+__all__ = ["PolyArray", "U", "gamma", "BLANKET", "ETA"]
 
 #: unit roundoff of float64
 U = 2.0 ** -53
 #: factor covering the rounding of error bounds computed in floats (sums of non-negative terms)
 BLANKET = 1.0 + 1e-9
+#: the largest absolute error of one float64 product under underflow (the smallest subnormal)
+ETA = 2.0 ** -1074
 
 
 def gamma(k) -> float:
@@ -64,7 +78,7 @@ class PolyArray:
     def __init__(self, polys, nvars, scales=None):
         self.n_polys = len(polys)
         index, rows, cols, coeffs = {}, [], [], []
-        deg_terms, lips, absc = [], [], []
+        deg_terms, lips, absc, tiny = [], [], [], []
         for k, p in enumerate(polys):
             terms = 0
             lip = 0.0
@@ -87,6 +101,7 @@ class PolyArray:
             deg_terms.append(dmax + terms + 2)  # +2: coefficient conversion and its product
             lips.append(lip * (1 + 4 * U) * BLANKET)
             absc.append(dmax)
+            tiny.append(ETA * (lip * (1 + 4 * U) + 2 * terms + 1) * BLANKET)  # underflow, see the module text
         self.exponents = (np.array(list(index), dtype=np.int64).reshape(len(index), nvars) if index
                           else np.zeros((0, nvars), dtype=np.int64))
         shape = (self.n_polys, len(index))
@@ -95,6 +110,7 @@ class PolyArray:
         self.gam = gamma(np.array(deg_terms, float)) if polys else np.zeros(0)
         self.lip = np.array(lips, float)
         self.maxdeg = np.array(absc, float)
+        self.tiny = np.array(tiny, float)
         self.used = [v for v in range(nvars) if len(index) and self.exponents[:, v].any()]
         self.top = {v: int(self.exponents[:, v].max()) for v in self.used}
         self._nonzero = {v: np.flatnonzero(self.exponents[:, v]) for v in self.used}
@@ -129,7 +145,8 @@ class PolyArray:
             absum = (self.C_abs @ np.abs(mono).T).T
             rr = r[a:a + step, None]
             grow = (1.0 + rr) ** np.maximum(self.maxdeg[None, :], 1.0)
-            errs[a:a + step] = (self.gam[None, :] * absum + self.lip[None, :] * rr * grow) * BLANKET
+            errs[a:a + step] = (self.gam[None, :] * absum + self.lip[None, :] * rr * grow
+                                + self.tiny[None, :] * grow) * BLANKET
         return vals, errs
 
     def abs_bound(self, Ub, chunk=2_000_000):
@@ -141,4 +158,5 @@ class PolyArray:
         for a in range(0, B, step):
             mono = self._monomials(Ub[a:a + step])
             out[a:a + step] = (self.C_abs @ mono.T).T
-        return out * (1.0 + self.gam[None, :]) * BLANKET
+        grow = np.maximum(Ub, 1.0).max(axis=1, keepdims=True) ** np.maximum(self.maxdeg[None, :], 1.0)
+        return (out * (1.0 + self.gam[None, :]) + self.tiny[None, :] * grow) * BLANKET
