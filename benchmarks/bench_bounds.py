@@ -103,9 +103,13 @@ def main():
                   f"({_pct(float(b['d_min']), b['d_min_seen'], False):.2f} % below); d_max {float(b['d_max']):.6g} vs "
                   f"seen {b['d_max_seen']:.6g} ({_pct(float(b['d_max']), b['d_max_seen'], True):.2f} % above)")
             kgs = gb["k_g_seen"] if gb else float("nan")
+            rng = np.random.default_rng(1)
+            Q = rng.uniform(-np.pi, np.pi, (1000, robot.n))
+            kc_op = B.coriolis_seen(robot, Q, rng.normal(size=(1000, robot.n)), rng)
             print(f"   k_g {float(kg):.6g} vs seen {kgs:.6g} ({_pct(float(kg), kgs, True):.1f} % above, {t_kg:.3g} s); "
-                  f"k_c {float(kc):.6g} vs sqrt(lambda_max sum C_i^T C_i) seen "
-                  f"{kc_seen if kc_seen is None else round(kc_seen, 6)} ({t_kc:.3g} s)")
+                  f"k_c {float(kc):.6g} vs max ||C(q, qd)||/||qd|| seen {kc_op:.6g} "
+                  f"({_pct(float(kc), kc_op, True):.1f} % above; sqrt(lambda_max sum C_i^T C_i) seen "
+                  f"{kc_seen if kc_seen is None else round(kc_seen, 6)}; {t_kc:.3g} s)")
             rng = np.random.default_rng(0)
             q, qd = rng.uniform(-3, 3, robot.n), rng.uniform(-1, 1, robot.n)
             robot.evaluate(q, qd)  # builds (and compiles) the numeric function
