@@ -130,7 +130,7 @@ def test_a_sabotaged_control_point_test_is_refused_by_the_honest_recheck(monkeyp
 
     robot = lk.load_robot("planar2")
     honest = inertia_bounds(robot)
-    coarse = "a..|" + honest["partition"].split("|")[1]
+    coarse = "a**|" + honest["partition"].split("|")[1]
     real = ArcVertices.control
 
     def narrow(self, K, c, h):
@@ -187,3 +187,121 @@ def test_malformed_partitions_are_refused(partition):
     robot = lk.load_robot("planar2")
     b = inertia_bounds(robot)
     assert not check_inertia_partition(robot, b["d_min"], b["d_max"], partition)[0]
+
+
+def test_the_control_point_test_decides_like_the_vertex_matrices_eigenvalues():
+    """The progressive Cholesky test of the control-point vertex matrices (rows factored once per shared prefix of
+    arcs, boxes batched) says what the eigenvalues of the vertex matrices say: a box passes iff every one of its
+    vertex matrices (built one box at a time by ``matrices``) has lambda_min > d (lambda_max < d for the upper
+    bound), except within a relative 1e-9 of d, where rounding decides. PUMA 560 boxes, both sides."""
+    enc = enclosure_module.InertiaEnclosure(lk.load_robot("puma560"))
+    arcs = enc.arcs()
+    rng = np.random.default_rng(11)
+    nd = len(enc.dims)
+    checked = {True: 0, False: 0}
+    for level, upper, f in ((2, False, 0.3), (3, False, 0.5), (2, True, 0.7), (3, True, 0.5)):
+        h = 3217 / 1024 / 2 ** level
+        C = (rng.integers(-2 ** level, 2 ** level, (60, nd)) + 0.5) * 2 * h
+        C[30:, 0] = C[0, 0]  # half the boxes share their first arcs (the prefix the test shares)
+        H = np.full((60, nd), h)
+        lo, hi = enc.spectra(C)
+        d = float(np.quantile(hi, f) if upper else np.quantile(lo, f))  # some boxes are above it, some below
+        ok, _ = arcs.certify(C, H, d, upper)
+        for b in range(len(C)):
+            M, _ = arcs.matrices(C[b], H[b])
+            ev = np.linalg.eigvalsh(M)
+            gap = (d - ev[:, -1]) if upper else (ev[:, 0] - d)
+            if abs(gap).min() <= 1e-9 * max(1.0, abs(d)):
+                continue
+            assert ok[b] == bool((gap > 0).all()), (level, upper, b, gap.min())
+            checked[bool(ok[b])] += 1
+    assert checked[True] >= 20 and checked[False] >= 20, checked
+
+
+def _retag(partition, k, tag):
+    """The partition with its k-th leaf's tag replaced."""
+    out, seen = list(partition), -1
+    for i, ch in enumerate(out):
+        if ch in enclosure_module.TAGS:
+            seen += 1
+            if seen == k:
+                out[i] = tag
+                return "".join(out)
+    raise IndexError(k)
+
+
+def test_a_recheck_runs_the_tagged_test_alone_and_an_edited_tag_fails():
+    """Every leaf of a stored partition names the test that proved it (. Taylor, + vertex, * control points) and
+    the recheck runs exactly that test: a control-point leaf retagged as a Taylor or vertex leaf, a vertex leaf
+    retagged as a Taylor leaf, or an unknown tag, makes it fail; the honest partition re-verifies with no
+    control-point work on its Taylor leaves."""
+    from lyapkit.certify.bezier import ArcVertices
+
+    robot = lk.load_robot("planar3")
+    b = inertia_bounds(robot)
+    part = b["partition"]
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], part)[0]
+    tags = [ch for ch in part if ch in enclosure_module.TAGS]
+    assert "*" in tags and "." in tags, part
+    k = tags.index("*")
+    for wrong in (".", "+"):
+        ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"], _retag(part, k, wrong))
+        assert not ok and f"tag '{wrong}'" in detail, detail
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], _retag(part, k, "?"))[0]
+    puma = lk.load_robot("puma560")
+    pb = inertia_bounds(puma)
+    ptags = [ch for ch in pb["partition"] if ch in enclosure_module.TAGS]
+    if "+" in ptags:
+        ok, _ = check_inertia_partition(puma, pb["d_min"], pb["d_max"], _retag(pb["partition"], ptags.index("+"), "."))
+        assert not ok
+    # only the control-point leaves reach the control-point test in a recheck (one batch per side that has them)
+    calls = []
+    real = ArcVertices.certify
+
+    def counted(self, C, *args, **kw):
+        calls.append(len(C))
+        return real(self, C, *args, **kw)
+
+    ArcVertices.certify = counted
+    try:
+        assert check_inertia_partition(robot, b["d_min"], b["d_max"], part)[0]
+    finally:
+        ArcVertices.certify = real
+    assert sorted(calls) == sorted(side.count("*") for side in part.split("|") if "*" in side), (calls, part)
+
+
+def test_an_edited_partition_or_a_raised_bound_fails_the_recheck():
+    """Raising d_min (lowering d_max) by 0.1 % beyond what the stored partition proves, or swapping a split
+    letter of the partition, makes the recheck fail (PUMA 560: control-point leaves)."""
+    robot = lk.load_robot("puma560")
+    b = inertia_bounds(robot)
+    lower, upper = b["partition"].split("|")
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
+    raised = b["d_min"] + b["d_min"] / 1000 if b["d_min_seen"] > float(b["d_min"]) * 1.001 else b["d_min_seen"] * 1.01
+    assert not check_inertia_partition(robot, flint.fmpq(*float(raised).as_integer_ratio()), b["d_max"],
+                                       b["partition"])[0]
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"] * flint.fmpq(999, 1000) if
+                                       float(b["d_max"]) * 0.999 > b["d_max_seen"] else
+                                       flint.fmpq(*float(b["d_max_seen"] * 0.99).as_integer_ratio()),
+                                       b["partition"])[0]
+    i = next(i for i, ch in enumerate(lower) if ch not in enclosure_module.TAGS and i > 0)
+    other = "b" if lower[i] != "b" else "c"
+    edited = lower[:i] + other + lower[i + 1:]
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], edited + "|" + upper)[0]
+
+
+def test_bounds_are_byte_identical_with_one_or_two_blas_threads():
+    """The PUMA 560's bounds and tagged partitions are the same with 1 and 2 BLAS / OpenMP threads (new processes)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, lyapkit as lk; from lyapkit.certify.bounds import inertia_bounds; "
+            "b = inertia_bounds(lk.load_robot('puma560')); "
+            "print(json.dumps({k: str(v) for k, v in b.items()}, sort_keys=True))")
+    outs = set()
+    for threads in ("1", "2"):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+        outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                env=env).stdout)
+    assert len(outs) == 1

@@ -72,7 +72,7 @@ def _eigs(robot, Q):
 
 def _leaf_intervals(enc, tree):
     """Exact real intervals [c - h, c + h] of the leaves (one dim)."""
-    (C, H), why = _decode(enc, tree)
+    (C, H, _), why = _decode(enc, tree)
     assert why is None
     return sorted((Fraction(c) - Fraction(h), Fraction(c) + Fraction(h)) for c, h in zip(C[:, 0], H[:, 0]))
 
@@ -126,7 +126,7 @@ def test_prismatic_root_contains_the_exact_limits(tmp_path, limits):
     assert bool(box_hi >= hi), f"root box ends {float(sp.N(hi - box_hi, 30)):.3g} below the upper limit {hi}"
 
 
-PLANAR2_LO = "aaa..a.a.a.a.a..aaaaaa......a.."
+PLANAR2_LO = "aaa..a+a+a+a+a..aaaaaa..++++a.."  # leaf tags: . Taylor, + vertex test
 PLANAR2_HI = "aa.a.a.a..aaaa....."
 
 

@@ -37,15 +37,12 @@ import math
 import flint
 import numpy as np
 
-from .polyeval import BLANKET, gamma
-from .psd import cholesky_certifies_packed
+from .polyeval import BLANKET, U, gamma
 
 __all__ = ["ArcVertices"]
 
 #: largest half-width of a box side the test is tried on (tau = tan(h / 2) <= 1.56)
 MAX_HALF_WIDTH = 2.0
-#: most vertex matrices decided at once
-CHUNK = 60_000
 
 
 def _up(x: float, k: int = 2) -> float:
@@ -126,14 +123,27 @@ class ArcVertices:
         self._dep = [np.abs(np.moveaxis(T, a + 1, 1)[:, 1:]).reshape(E, -1).sum(axis=1) > 0 for a in range(d)]
         self._perm = sorted(range(d), key=lambda a: (-int(self._dep[a].sum()), a))
         self._Tt = np.ascontiguousarray(np.moveaxis(np.transpose(T, [0] + [a + 1 for a in self._perm]), 0, -1))
+        # the entries grouped by the dims they depend on; per group the coefficient tensors (entries, dims in the
+        # order _perm), an axis of size 1 where they do not depend on the dim (their coefficients there are 0
+        # beyond the constant coordinate)
+        Tp = np.transpose(T, [0] + [a + 1 for a in self._perm])
+        groups = {}
+        for e in range(E):
+            groups.setdefault(tuple(bool(self._dep[a][e]) for a in self._perm), []).append(e)
+        self._groups = []
+        for sig, ents in sorted(groups.items()):
+            x = Tp[ents]
+            for p, used in enumerate(sig):
+                if not used:
+                    x = x[(slice(None),) * (p + 1) + (slice(0, 1),)]
+            self._groups.append((ents, np.ascontiguousarray(x)))
         n = enc.n
         self._pidx = np.empty((n, n), int)  # entry (i, j) -> its index among the upper-triangle values
         for e, (i, j) in enumerate(enc.pairs):
             self._pidx[i, j] = self._pidx[j, i] = e
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
-        self._every = 7 if self.vertices >= 64 else 1  # the stride of the sample tested first
-        self._cache = {}
+        self._cache, self._mags = {}, {}
 
     def control(self, K, c, h):
         """(mid, rad) float arrays (2K + 1, len(list)) of the control points P_j of the arc
@@ -201,12 +211,33 @@ class ArcVertices:
         L = sum(len(li) for li in self.lists)
         return self.absrow * ((gamma(len(Ms) + L + 2) * prod_all + tele) * (1 + gamma(2 * len(Ms) + 4)) * BLANKET)
 
-    def _shift(self, ctrl, d, upper):
-        """The shift of the Cholesky test of one box's vertex matrices: d + rho (-d + rho when ``upper``),
-        rho >= ||E||_2 for their errors E (the largest row sum of the entrywise bound)."""
-        err = self._error(ctrl)
-        rho = float(np.abs(err[self._pidx]).sum(axis=1).max()) * (1 + gamma(self.enc.n + 1)) * BLANKET
-        return _up((-d if upper else d) + rho, 2)  # the sum rounded up
+    def _magnitudes(self, ctrl):
+        """(M, r) per dim of one box: M >= |P| and r >= the errors of its control points (cached per arc)."""
+        out = []
+        for m, r in ctrl:
+            got = self._mags.get(id(m))
+            if got is None:
+                got = self._mags[id(m)] = (float(np.abs(m).max()), float(r.max()), m)  # m kept: its id stays
+            out.append(got[:2])
+        return out
+
+    def _shift(self, ctrls, d, upper):
+        """(shift, scale) of the Cholesky test of the vertex matrices of boxes (``ctrls``, per box the control
+        points): the largest box's d + rho (-d + rho when ``upper``), rho >= ||E||_2 for the errors E of its
+        vertex values (the largest row sum of the entrywise bound of :meth:`_error`, which is sum |coeff| per
+        entry times a factor of the box), and a bound of |every vertex value| (the scale of the test's margin)."""
+        L = sum(len(li) for li in self.lists)
+        fac, top = 0.0, 0.0
+        for ctrl in ctrls:
+            mr = self._magnitudes(ctrl)
+            dd = len(mr)
+            prod_all = math.prod(m + r for m, r in mr)
+            tele = sum(mr[k][1] * math.prod(mr[j][0] + mr[j][1] for j in range(dd) if j != k) for k in range(dd))
+            fac = max(fac, (gamma(dd + L + 2) * prod_all + tele) * (1 + gamma(2 * dd + 4)) * BLANKET)
+            top = max(top, prod_all)
+        rows = float(np.abs(self.absrow[self._pidx]).sum(axis=1).max())
+        rho = rows * fac * (1 + gamma(self.enc.n + 1)) * BLANKET * BLANKET  # one more rounding: the product
+        return _up((-d if upper else d) + rho, 2), float(self.absrow.max()) * top  # the sum rounded up
 
     def _values(self, ctrls, keys, emit):
         """Vertex values of boxes (ctrls: per box, per dim the control points), by mode products of the
@@ -254,67 +285,154 @@ class ArcVertices:
         self._values([ctrl], [tuple(zip(c, h))], lambda members, vals: got.append(vals[:, :, 0]))
         return self.enc._sym(got[0].T), self.enc._sym(self._error(ctrl))
 
-    def certify(self, C, H, d, upper=False):
+    def _plan(self):
+        """The row order of the progressive Cholesky factorisation and the level of each row: the number of
+        contracted dims (in the order ``_perm``) after which every entry the row needs (its own and those of
+        the rows before it) is known. Rows are taken greedily by the lowest level (ties: the later row), so a
+        row of entries that depend on few joints is factored once for many vertices."""
+        E, n, d = len(self.enc.pairs), self.enc.n, len(self.K)
+        where = {a: p for p, a in enumerate(self._perm)}
+        lev = [max([where[a] + 1 for a in range(d) if self._dep[a][e]], default=0) for e in range(E)]
+        order, levels, left = [], [], list(range(n))
+        while left:
+            def need(i):
+                return max(lev[self._pidx[i, j]] for j in order + [i])
+            i = min(left, key=lambda r: (need(r), -r))
+            levels.append(max([need(i)] + levels[-1:]))
+            order.append(i)
+            left.remove(i)
+        return lev, order, levels
+
+    def certify(self, C, H, d, upper=False, blame=True):
         """Which boxes (rows of C, H) the vertex test proves D(q) > d I on (``upper``: D(q) < d I), and per box
         and dim a split score (B x d, NaN where the box passed): how much more often than at random the failing
         vertices use one of the dim's interior control points (the ones off the arc, which splitting the dim
-        brings closer), or where the test does not apply to the box, 1 + h for the dims too wide for it."""
-        B, V = C.shape[0], self.vertices
-        ok = np.zeros(B, bool)
-        culprit = np.full((B, len(self.K)), np.nan)
-        shape = [2 * self.K[a] + 1 for a in self._perm]
-        inner = [(j > 0) & (j < n - 1) for j, n in zip(np.unravel_index(np.arange(V), shape), shape)]
-        base = [(n - 2) / n for n in shape]
+        brings closer), or where the test does not apply to the box, 1 + h for the dims too wide for it
+        (``blame`` False: no scores, all NaN; the verdicts are the same).
 
-        def blame(idx, failed, who):  # failed: (vertices tested, boxes) at vertex indices idx
-            failed = failed.astype(float)
-            cnt = failed.sum(axis=0)
-            for p, a in enumerate(self._perm):
-                culprit[who, a] = (inner[p][idx].astype(float) @ failed) / np.maximum(cnt, 1) - base[p]
+        Every vertex matrix M_v is decided by the test of :func:`lyapkit.certify.psd.cholesky_certifies`
+        (lambda_min(M_v) > d + rho, rho >= the norm of its errors, the largest of the batch's boxes), with
+        the rows of the factorisation in the order of :meth:`_plan`: boxes sorted by their arcs share the
+        mode products of their leading dims (as in :meth:`_values`, each group of entries contracted only in the
+        dims it depends on: the same floats, as the skipped products are by the control points' constant
+        coordinate 1), and a row whose entries depend on those dims only is factored once for all the vertices
+        that share them (the same floats as factoring every vertex matrix on its own in that row order). A
+        pivot that fails there fails every vertex below it."""
+        B, dd = C.shape[0], len(self.K)
+        ok = np.zeros(B, bool)
+        culprit = np.full((B, dd), np.nan)
         boxes, ctrls, keys = [], [], []
         for b in range(B):
-            ctrl = [self.control(self.K[a], float(C[b, a]), float(H[b, a])) for a in range(len(self.K))]
+            ctrl = [self.control(self.K[a], float(C[b, a]), float(H[b, a])) for a in range(dd)]
             if any(x is None for x in ctrl):  # too wide for the test in these dims: split the widest of them
                 culprit[b] = [1.0 + H[b, a] if x is None else -1.0 for a, x in enumerate(ctrl)]
                 continue
             boxes.append(b)
             ctrls.append(ctrl)
             keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
-        pend, owners = [], []
+        if not boxes:
+            return ok, culprit
+        n = self.enc.n
+        lev, order, levels = self._plan()
+        sgn = -1.0 if upper else 1.0
+        # one shift for the batch: lambda_min(M_v) > the largest box's d + rho proves each box's own claim
+        shift, top = self._shift(ctrls, d, upper)
+        t = shift + (1e-12 * (n * top + n * abs(shift)) + 1e-300)  # the margin of cholesky_certifies_t
+        have = (t - shift) * (1 - 4 * U)
+        shape = [2 * self.K[a] + 1 for a in self._perm]
+        base = [(m - 2) / m for m in shape]
+        rows_at = [[p for p, lv in enumerate(levels) if lv == k] for k in range(dd + 1)]
 
-        def flush():
-            if not pend:
+        def factor(k, vals, L, acc, amax, good):
+            """The rows of level k (their entries in ``vals``), broadcast over the vertex axes."""
+            for p in rows_at[k]:
+                i = order[p]
+                for q in range(p):
+                    v = vals[self._pidx[i, order[q]]]
+                    for m in range(q):
+                        v = v - L[p, m] * L[q, m]
+                    L[p, q] = v / L[q, q]
+                a = vals[self._pidx[i, i]] - t
+                s_ = a
+                for m in range(p):
+                    s_ = s_ - L[p, m] * L[p, m]
+                good = good & (s_ > 1e-280)
+                L[p, p] = np.sqrt(np.where(good, s_, 1.0))
+                amax = np.maximum(amax, np.abs(a))
+                for m in range(p + 1):
+                    acc = acc + L[p, m] * L[p, m]
+            return acc, amax, good
+
+        def finish(members, good, acc, amax, J):
+            """Verdicts (and split scores) of the member boxes from the vertex verdicts good (prefix axes, J G)."""
+            G = len(members)
+            full = np.broadcast_to(good & ((gamma(n + 1) * acc + U * amax) * BLANKET < have),
+                                   tuple(shape[:-1]) + (J * G,)).reshape(tuple(shape) + (G,))
+            verdict = full.reshape(-1, G).all(axis=0)
+            who = np.array([boxes[m] for m in members])
+            ok[who] = verdict
+            if blame and not verdict.all():
+                failed = ~full[..., ~verdict]
+                cnt = np.maximum(failed.reshape(-1, failed.shape[-1]).sum(axis=0), 1)
+                for p_, a in enumerate(self._perm):
+                    inner = np.moveaxis(failed, p_, 0)[1:shape[p_] - 1].reshape(-1, failed.shape[-1]).sum(axis=0)
+                    culprit[who[~verdict], a] = inner / cnt - base[p_]
+
+        def contract(x, p, W):
+            """x (a group's tensors) contracted along dim axis p (size L) with W (L, J): sum_i x_i W_i, in the
+            order of i (elementwise: the same floats on every IEEE machine)."""
+            sh = x.shape
+            A, B = int(np.prod(sh[:p + 1], dtype=int)), int(np.prod(sh[p + 2:], dtype=int))
+            x3 = x.reshape(A, sh[p + 1], B)
+            out = x3[:, 0, None, :] * W[0][None, :, None]
+            for i in range(1, W.shape[0]):
+                out += x3[:, i, None, :] * W[i][None, :, None]
+            return out.reshape(sh[:p + 1] + (W.shape[1],) + sh[p + 2:])
+
+        def done(vals, ents, y):
+            vals.update({e: sgn * y[r] for r, e in enumerate(ents)})
+
+        def rec(k, X, members, vals, L, acc, amax, good):
+            """X: the groups (entries, tensors with the dims perm[:k] contracted) whose values are still unknown."""
+            if not good.any():  # a pivot failed at every vertex of this prefix: every member box fails
+                finish(members, np.zeros((1,) * dd, bool), acc, amax, shape[-1])
                 return
-            vals = pend[0] if len(pend) == 1 else np.concatenate(pend, axis=2)  # (entries, V, boxes)
-            if upper:
-                vals = -vals
-            shift = np.array([self._shift(ctrls[m], d, upper) for m in owners])
-            E, G = vals.shape[0], vals.shape[2]
-            # a strided sample of the vertices first: a box that fails usually fails at many of them
-            sub = vals[:, ::self._every]
-            got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift, sub.shape[1]))
-            got = got.reshape(sub.shape[1], G)
-            good = got.all(axis=0)
-            who = np.array([boxes[m] for m in owners])
-            blame(np.arange(0, V, self._every), ~got[:, ~good], who[~good])
-            live = np.flatnonzero(good)
-            if self._every > 1 and len(live):
-                sub = vals if len(live) == G else vals[:, :, live]
-                got = cholesky_certifies_packed(sub.reshape(E, -1), self._pidx, np.tile(shift[live], V))
-                got = got.reshape(V, len(live))
-                good[live] = got.all(axis=0)
-                bad = ~got.all(axis=0)
-                blame(np.arange(V), ~got[:, bad], who[live[bad]])
-            ok[who] = good
-            pend.clear()
-            owners.clear()
+            a = self._perm[k]
+            if k == dd - 1:
+                mids = np.stack([ctrls[b][a][0] for b in members])  # (G, J, L)
+                J = mids.shape[1]
+                W = np.transpose(mids, (2, 1, 0)).reshape(mids.shape[2], -1)  # (L, J G)
+                vals = dict(vals)
+                for ents, x in X:
+                    done(vals, ents, contract(x, k, W))
+                acc, amax, good = factor(dd, vals, dict(L), acc, amax, good)
+                finish(members, good, acc, amax, J)
+                return
+            start = 0
+            while start < len(members):
+                stop = start
+                while stop < len(members) and keys[members[stop]][a] == keys[members[start]][a]:
+                    stop += 1
+                W = ctrls[members[start]][a][0].T  # (L, J)
+                X2, v2 = [], dict(vals)
+                for ents, x in X:
+                    y = contract(x, k, W) if x.shape[k + 1] > 1 else x
+                    if lev[ents[0]] == k + 1:
+                        done(v2, ents, y)
+                    else:
+                        X2.append((ents, y))
+                L2 = dict(L)
+                acc2, amax2, good2 = factor(k + 1, v2, L2, acc, amax, good)
+                rec(k + 1, X2, members[start:stop], v2, L2, acc2, amax2, good2)
+                start = stop
 
-        def emit(members, vals):
-            pend.append(vals)
-            owners.extend(members)
-            if len(owners) * V >= CHUNK:
-                flush()
-
-        self._values(ctrls, keys, emit)
-        flush()
+        one = (1,) * dd
+        vals0 = {}
+        for ents, x in self._groups:
+            if lev[ents[0]] == 0:
+                done(vals0, ents, x)
+        L0 = {}
+        acc0, amax0, good0 = factor(0, vals0, L0, np.zeros(one), np.zeros(one), np.ones(one, bool))
+        srt = sorted(range(len(boxes)), key=lambda b: [keys[b][a] for a in self._perm])
+        rec(0, [(ents, x) for ents, x in self._groups if lev[ents[0]] > 0], srt, vals0, L0, acc0, amax0, good0)
         return ok, culprit

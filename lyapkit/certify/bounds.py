@@ -36,17 +36,18 @@ import flint
 import numpy as np
 
 from ..errors import ModelError
-from .enclosure import (InertiaEnclosure, abs_bound, box_text, configuration_box, enclosure, numeric_polys,
+from .enclosure import (TAGS, InertiaEnclosure, abs_bound, box_text, configuration_box, enclosure, numeric_polys,
                         prismatic_extent, round_outward, sqrt_up, uses_prismatic)
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "prove_lower", "reverify_bounds", "coriolis_bound",
            "gravity_gradient_bound", "robot_bounds", "configuration_box", "box_text", "default_max_boxes",
-           "BOX_WORK", "MAX_BOXES", "METHOD"]
+           "leaf_count", "BOX_WORK", "MAX_BOXES", "METHOD"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb4: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
+METHOD = ("bb5: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
           "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; for revolute joints "
-          "the rational Bezier control-point vertex test; one partition per bound")
+          "the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
+          "that proved it (the recheck runs that test alone)")
 #: work budget of one search: boxes x polynomial terms evaluated per box
 BOX_WORK = 500_000_000
 #: most boxes a search may use (both bounds together), and a stored partition may have
@@ -94,15 +95,22 @@ def _split(c, h, pos):
     return out
 
 
-def _test(enc, C, H, d, upper, scores=True):
-    """enc.test over batches of boxes."""
-    outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=scores) for a in range(0, len(C), BATCH)]
-    return tuple(None if outs[0][k] is None else np.concatenate([o[k] for o in outs]) for k in range(4))
+def _test(enc, C, H, d, upper, scores=True, only=None):
+    """enc.test over batches of boxes: (ok, scores, centre spectrum extremes, tags)."""
+    outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=scores, only=only)
+            for a in range(0, len(C), BATCH)]
+    return tuple(None if outs[0][k] is None else np.concatenate([o[k] for o in outs]) for k in range(5))
+
+
+def leaf_count(partition: str) -> int:
+    """The leaves of a stored partition (or of its two halves ``lower|upper``): its test tags."""
+    return sum(partition.count(t) for t in TAGS)
 
 
 def _search(enc, d, upper, budget, progress, seen):
     """Branch and bound for D(q) > d I (``upper``: D(q) < d I): breadth first, every failing box split in
-    the dim of largest score. Returns (splits, leaves, unresolved boxes, boxes used, infeasible)."""
+    the dim of largest score. Returns (splits, leaves, unresolved boxes, boxes used, infeasible); ``splits``
+    holds the leaves' tags too (node id -> tag)."""
     c0, h0 = enc.root()
     frontier = [(1, c0, h0)]
     nxt, splits, leaves, used, stuck = 2, {}, [], 0, []
@@ -112,7 +120,7 @@ def _search(enc, d, upper, budget, progress, seen):
             return splits, leaves, frontier + stuck, used, None  # out of budget, or a quarter of it proved nothing
         C = np.array([f[1] for f in frontier])
         H = np.array([f[2] for f in frontier])
-        ok, score, lo, hi = _test(enc, C, H, df, upper)
+        ok, score, lo, hi, how = _test(enc, C, H, df, upper)
         used += len(frontier)
         seen[0], seen[1] = min(seen[0], float(lo.min())), max(seen[1], float(hi.max()))
         if progress is not None:
@@ -120,9 +128,10 @@ def _search(enc, d, upper, budget, progress, seen):
         if (hi.max() >= df) if upper else (lo.min() <= df):
             return splits, leaves, frontier + stuck, used, float(hi.max() if upper else lo.min())
         new = []
-        for (nid, c, h), good, sc in zip(frontier, ok, score):
+        for (nid, c, h), good, sc, tag in zip(frontier, ok, score, how):
             if good:
                 leaves.append((nid, c, h))
+                splits[nid] = str(tag)
                 continue
             pos = int(np.argmax(sc))
             halves = _split(c, h, pos)
@@ -155,17 +164,18 @@ def _target(x, upper, tol):
 
 
 def _all_pass(enc, C, H, d, upper, limit):
-    """(every box proves the bound, boxes tested): stops at the first batch with a failure, and fails when
-    testing every box would take more than ``limit`` boxes."""
-    used = 0
+    """(every box proves the bound, boxes tested, their tags): stops at the first batch with a failure, and
+    fails when testing every box would take more than ``limit`` boxes."""
+    used, tags = 0, []
     if len(C) > limit:
-        return False, 0
+        return False, 0, None
     for a in range(0, len(C), BATCH):
-        ok = enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=False)[0]
+        ok, _, _, _, how = enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=False)
         used += len(ok)
         if not ok.all():
-            return False, used
-    return True, used
+            return False, used, None
+        tags += [str(t) for t in how]
+    return True, used, tags
 
 
 def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
@@ -224,20 +234,22 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
         cands.append(cand)
     lo_i, hi_i, found = 0, len(cands) - 1, None  # binary search for the strongest candidate that passes
     if cands:
-        ok, used = _all_pass(enc, C, H, _float_bound(cands[-1], upper), upper, budget - used_total)
+        ok, used, tags = _all_pass(enc, C, H, _float_bound(cands[-1], upper), upper, budget - used_total)
         used_total += used
         if ok:
-            found, hi_i = len(cands) - 1, len(cands) - 2
+            found, hi_i, best_tags = len(cands) - 1, len(cands) - 2, tags
             while lo_i <= hi_i:
                 mid = (lo_i + hi_i) // 2
-                ok, used = _all_pass(enc, C, H, _float_bound(cands[mid], upper), upper, budget - used_total)
+                ok, used, tags = _all_pass(enc, C, H, _float_bound(cands[mid], upper), upper, budget - used_total)
                 used_total += used
                 if ok:
-                    found, hi_i = mid, mid - 1
+                    found, hi_i, best_tags = mid, mid - 1, tags
                 else:
                     lo_i = mid + 1
     if found is None:
         return struct, "", used_total, False
+    for bx, tag in zip(boxes, best_tags):  # the leaves' tags: the tests that proved the bound returned
+        splits[bx[0]] = tag
     return cands[found], _encode(splits, 1), used_total, False
 
 
@@ -290,46 +302,51 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
                               f"the spectrum seen [{seen_lo}, {seen_hi}]: this is a bug in lyapkit, please report it")
     partition = p_lo + "|" + p_hi
     return {"d_min": d_min, "d_max": d_max, "d_min_seen": float(seen_lo), "d_max_seen": float(seen_hi),
-            "boxes": used_lo + used_hi, "leaves": partition.count("."), "max_boxes": budget,
+            "boxes": used_lo + used_hi, "leaves": leaf_count(partition), "max_boxes": budget,
             "dims": [d + 1 for d in enc.dims], "complete": bool(done_lo and done_hi), "tol": tol,
             "method": METHOD, "domain": enc.domain(), "partition": partition}
 
 
 def _encode(splits, root):
-    """Preorder string of the partition: a letter per split (the dim position), '.' per leaf."""
+    """Preorder string of the partition: a letter per split (the dim position), per leaf the tag of the test
+    that proved it (``splits[leaf]``, one of :data:`~lyapkit.certify.enclosure.TAGS`)."""
     out, stack = [], [root]
     while stack:
         nid = stack.pop()
-        if nid in splits:
-            pos, left, right = splits[nid]
+        node = splits[nid]
+        if isinstance(node, str):
+            out.append(node)
+        else:
+            pos, left, right = node
             out.append(chr(97 + pos))
             stack += [right, left]
-        else:
-            out.append(".")
     return "".join(out)
 
 
 def _decode(enc, tree):
-    """The leaves (centres, half-widths) of a preorder split string, or an error message."""
+    """The leaves (centres, half-widths, tags) of a preorder split string, or an error message."""
     dims = enc.dims
-    letters = set("." + "".join(chr(97 + a) for a in range(len(dims))))
+    letters = set(TAGS + "".join(chr(97 + a) for a in range(len(dims))))
     if set(tree) - letters:
-        return None, "the stored partition is not a string of splits over the joints D depends on"
-    if tree.count(".") > MAX_BOXES:
+        return None, ("the stored partition is not a string of splits over the joints D depends on and of leaf "
+                      f"tags ({' '.join(TAGS)})")
+    leaves = leaf_count(tree)
+    if leaves > MAX_BOXES:
         return None, f"the stored partition has more than {MAX_BOXES} leaves"
-    if len(tree) != 2 * tree.count(".") - 1:  # a binary tree has one leaf more than splits
+    if len(tree) != 2 * leaves - 1:  # a binary tree has one leaf more than splits
         return None, "the stored partition is not a tree of splits (leaves and splits do not match)"
-    if not dims and tree != ".":
+    if not dims and len(tree) != 1:
         return None, "D(q) is constant: a partition must be a single box"
     stack = [enc.root()]
-    C, H = [], []
+    C, H, T = [], [], []
     for pos, ch in enumerate(tree):
         if not stack:
             return None, f"the stored partition has extra entries after position {pos}"
         c, h = stack.pop()
-        if ch == ".":
+        if ch in TAGS:
             C.append(c)
             H.append(h)
+            T.append(ch)
             continue
         kids = _split(c, h, ord(ch) - 97)
         if kids is None:
@@ -337,7 +354,7 @@ def _decode(enc, tree):
         stack += [kids[1], kids[0]]
     if stack:
         return None, "the stored partition does not cover the configuration box (it ends early)"
-    return (np.array(C).reshape(len(C), len(dims)), np.array(H).reshape(len(H), len(dims))), None
+    return (np.array(C).reshape(len(C), len(dims)), np.array(H).reshape(len(H), len(dims)), np.array(T)), None
 
 
 def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, stats=None):
@@ -373,8 +390,13 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
         boxes, why = _decode(enc, tree)
         if boxes is None:
             return False, why
-        C, H = boxes
-        ok, _, lo, hi = _test(enc, C, H, _float_bound(d, upper), upper, scores=False)
+        C, H, T = boxes
+        ok, lo, hi = np.zeros(len(C), bool), np.full(len(C), np.inf), np.full(len(C), -np.inf)
+        for tag in TAGS:  # each leaf by exactly the test its tag names: a tag that names another test fails
+            k = np.flatnonzero(T == tag)
+            if len(k):
+                ok[k], _, lo[k], hi[k], _ = _test(enc, C[k], H[k], _float_bound(d, upper), upper, scores=False,
+                                                  only=tag)
         if stats is not None:
             stats["d_min_seen"] = min(stats.get("d_min_seen", math.inf), float(lo.min()))
             stats["d_max_seen"] = max(stats.get("d_max_seen", -math.inf), float(hi.max()))
@@ -385,9 +407,10 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
             k = int(np.flatnonzero(~ok)[0])
             where = ", ".join(f"q{j + 1} = {C[k, a]:.6g} +- {H[k, a]:.3g}" for a, j in enumerate(enc.dims))
             return False, (f"box {k + 1} of the {name} partition ({where}) does not prove "
-                           f"{'D(q) <= ' if upper else 'D(q) >= '}{float(d):.9g} I")
+                           f"{'D(q) <= ' if upper else 'D(q) >= '}{float(d):.9g} I by the test its tag "
+                           f"'{T[k]}' names")
     if stats is not None:
-        stats["leaves"] = partition.count(".")
+        stats["leaves"] = leaf_count(partition)
     return True, f"every one of the {total} boxes of the stored partitions re-verified"
 
 
@@ -410,7 +433,7 @@ def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):
     try:
         d_min, d_max = flint.fmpq(str(data["d_min"])), flint.fmpq(str(data["d_max"]))
         partition = data["partition"]
-        with progress(str(partition).count("."), label) as advance:
+        with progress(leaf_count(str(partition)), label) as advance:
             ok, detail = check_inertia_partition(robot, d_min, d_max, partition, progress=advance, stats=stats)
     except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError) as exc:
         return False, f"malformed bounds data ({exc.__class__.__name__}: {exc})", None

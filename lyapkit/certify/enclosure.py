@@ -35,10 +35,14 @@ from ..errors import ModelError
 from .polyeval import BLANKET, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
-__all__ = ["InertiaEnclosure", "enclosure", "configuration_box", "box_text", "abs_bound", "numeric_polys", "exact_bound",
+__all__ = ["InertiaEnclosure", "enclosure", "TAGS", "TAYLOR", "VERTEX", "CONTROL", "configuration_box", "box_text", "abs_bound", "numeric_polys", "exact_bound",
            "prismatic_extent", "uses_prismatic", "sqrt_up", "round_outward"]
 
 _Q0 = flint.fmpq(0)
+#: the tags of the tests a stored leaf names (:meth:`InertiaEnclosure.test`): the first-order Taylor enclosure
+#: (scaled and interval Cholesky), the preconditioned vertex test, the control-point vertex test
+TAYLOR, VERTEX, CONTROL = ".", "+", "*"
+TAGS = TAYLOR + VERTEX + CONTROL
 #: significant digits the bounds are rounded outwards to
 DIGITS = 9
 
@@ -516,17 +520,32 @@ class InertiaEnclosure:
             self._arcs = ArcVertices(self) if ok else False
         return self._arcs or None
 
-    def test(self, C, H, d, upper=False, vertices=True, scores=True):
+    def test(self, C, H, d, upper=False, vertices=True, scores=True, only=None):
         """Which boxes certify D(q) > d I (``upper``: D(q) < d I) everywhere in them (bool array), per box
-        the split score of each dim (how much its width costs the bound; None without ``scores``) and the
-        extremes of the centre's spectrum."""
+        the split score of each dim (how much its width costs the bound; None without ``scores``), the
+        extremes of the centre's spectrum and per box the tag of the test that proved it (:data:`TAGS`; a
+        space where none did).
+
+        The tests are tried cheapest first: :data:`TAYLOR` (the Jacobi-scaled, then the interval Cholesky test
+        of the first-order enclosure), :data:`VERTEX` (the preconditioned vertex test) and :data:`CONTROL` (the
+        control-point test). ``only`` (a tag) runs that test alone on every box: what a recheck of a stored
+        leaf does. Each test is sound on its own, so a box any of them proves is proved."""
+        if only is not None and only not in TAGS:
+            raise ValueError(f"unknown test tag {only!r}")
         n, dd = self.n, len(self.dims)
         B = C.shape[0]
+        how = np.full(B, " ")
+        if only == CONTROL:  # no Taylor data needed: the centres' spectra (shown, not evidence) from D alone
+            lo, hi = self.spectra(C)
+            ok = np.zeros(B, bool)
+            if dd and B and self.arcs() is not None:
+                ok, _ = self.arcs().certify(C, H, d, upper, blame=False)
+            how[ok] = CONTROL
+            return ok, None, lo, hi, how
         A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
         ev = np.linalg.eigvalsh(A0)
         diag = np.diagonal(A0, axis1=1, axis2=2)
         S = 1.0 / np.sqrt(np.maximum(np.abs(diag), 1e-300 + 1e-9 * np.abs(diag).max(axis=1, keepdims=True)))
-        SS = S[:, :, None] * S[:, None, :]
         sgn = -1.0 if upper else 1.0
         idx = np.arange(n)
         lin = (np.abs(G) * H[:, :, None, None]).sum(axis=1)
@@ -534,21 +553,25 @@ class InertiaEnclosure:
         dI = np.zeros((B, n, n))
         dI[:, idx, idx] = d
         rnd = gamma(dd + 8) * (np.abs(A0) + lin + np.abs(dI))
-        E = SS * (E0 + lin_err + rnd) * BLANKET
-        rho_e = E.sum(axis=2).max(axis=1) * (1 + gamma(n)) * BLANKET
-        rho_r = (SS * Rem).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
-        rho_lin = (SS * lin).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
-        M = SS * (sgn * (A0 - dI))
-        ok = cholesky_certifies(M, rho_e + rho_r + rho_lin)
-        # interval Cholesky of the first-order enclosure (no scaling: a small pivot keeps its own radius)
+        ok = np.zeros(B, bool)
+        if only in (None, TAYLOR):
+            SS = S[:, :, None] * S[:, None, :]
+            E = SS * (E0 + lin_err + rnd) * BLANKET
+            rho_e = E.sum(axis=2).max(axis=1) * (1 + gamma(n)) * BLANKET
+            rho_r = (SS * Rem).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
+            rho_lin = (SS * lin).sum(axis=2).max(axis=1) * (1 + gamma(n + 2)) * BLANKET
+            M = SS * (sgn * (A0 - dI))
+            ok = cholesky_certifies(M, rho_e + rho_r + rho_lin)
+            # interval Cholesky of the first-order enclosure (no scaling: a small pivot keeps its own radius)
+            todo = np.flatnonzero(~ok)
+            if len(todo):
+                t = todo
+                rad = (E0 + lin_err + rnd + lin + Rem)[t] * BLANKET
+                mid = sgn * (A0 - dI)[t]
+                ok[t] = interval_cholesky_certifies(down(mid - rad), up(mid + rad))
+            how[ok] = TAYLOR
         todo = np.flatnonzero(~ok)
-        if len(todo):
-            t = todo
-            rad = (E0 + lin_err + rnd + lin + Rem)[t] * BLANKET
-            mid = sgn * (A0 - dI)[t]
-            ok[t] = interval_cholesky_certifies(down(mid - rad), up(mid + rad))
-        todo = np.flatnonzero(~ok)
-        if vertices and dd and len(todo):
+        if vertices and dd and len(todo) and only in (None, VERTEX):
             signs = np.array(list(np.ndindex(*(2,) * dd)), float) * 2 - 1  # (2^d, d)
             for a in range(0, len(todo), max(1, 4096 // len(signs))):
                 t = todo[a:a + max(1, 4096 // len(signs))]
@@ -559,11 +582,15 @@ class InertiaEnclosure:
                 # a convex combination of positive definite matrices is positive definite
                 good = precond_certifies(Av.reshape(-1, n, n), rad.reshape(-1, n, n))
                 ok[t] = good.reshape(len(t), len(signs)).all(axis=1)
+            how[ok & (how == " ")] = VERTEX
+        if only is not None:
+            return ok, None, ev[:, 0], ev[:, -1], how
         todo, culprit = np.flatnonzero(~ok), None
         if vertices and dd and len(todo) and self.arcs() is not None:
-            ok[todo], culprit = self.arcs().certify(C[todo], H[todo], d, upper)
+            ok[todo], culprit = self.arcs().certify(C[todo], H[todo], d, upper, blame=scores)
+            how[ok & (how == " ")] = CONTROL
         if not scores:
-            return ok, None, ev[:, 0], ev[:, -1]
+            return ok, None, ev[:, 0], ev[:, -1], how
         # split where the width costs the test most: dim k's share h_k (|G_k| + H_k) of the radius, in the
         # coordinates of the preconditioned test (X = L^-T of the centre's shifted matrix; any X will do
         # for a heuristic, the Jacobi scaling where that matrix is not positive definite), by its largest
@@ -583,7 +610,7 @@ class InertiaEnclosure:
             t = todo[pick]
             rank = score[t] / np.maximum(score[t].max(axis=1, keepdims=True), 1e-300)
             score[t] = culprit[pick] + 1e-6 * rank
-        return ok, score, ev[:, 0], ev[:, -1]
+        return ok, score, ev[:, 0], ev[:, -1], how
 
     def spectra(self, Q):
         """Float extremes of the spectrum of D at configurations Q (rows over the dims)."""

@@ -81,13 +81,25 @@ def cholesky_certifies_t(Mt, shift):
     return ok & (have > need)
 
 
+#: matrices factored at once by :func:`cholesky_certifies_packed`: its working set (about 40 arrays of this
+#: length) then stays in a core's cache (measured: 85 ns per 6 x 6 matrix at 16,384, 150 ns at 65,536)
+PACKED_BLOCK = 16_384
+
+
 def cholesky_certifies_packed(P, pidx, shift):
     """:func:`cholesky_certifies` for matrices stored packed: P (entries x N), entry (i, j) in row pidx[i, j].
 
     The same arithmetic as :func:`cholesky_certifies_t` (so the same verdicts), without forming the full
-    n x n x N array."""
-    n = pidx.shape[0]
+    n x n x N array; in blocks of :data:`PACKED_BLOCK` matrices (elementwise: the same results)."""
     shift = np.broadcast_to(np.asarray(shift, float), P.shape[1:])
+    if P.shape[1] <= PACKED_BLOCK:
+        return _packed(P, pidx, shift)
+    return np.concatenate([_packed(P[:, a:a + PACKED_BLOCK], pidx, shift[a:a + PACKED_BLOCK])
+                           for a in range(0, P.shape[1], PACKED_BLOCK)])
+
+
+def _packed(P, pidx, shift):
+    n = pidx.shape[0]
     scale = sum(np.abs(P[pidx[i, i]]) for i in range(n)) + n * np.abs(shift)
     c = 1e-12 * scale + 1e-300
     t = shift + c

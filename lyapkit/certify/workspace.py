@@ -43,7 +43,7 @@ import sympy as sp
 from ..errors import InputError
 from ..models.platform import POSE_NAMES
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
-from .bounds import METHOD, check_spectrum_partition, default_max_boxes, prove_lower, spectrum_bounds
+from .bounds import METHOD, check_spectrum_partition, default_max_boxes, leaf_count, prove_lower, spectrum_bounds
 from .certificate import Certificate, Claim
 from .enclosure import InertiaEnclosure, round_outward, sqrt_up
 from .poses import (batch_legs, exact_pose, inside, pose_box, pose_from_record, pose_record, pose_text,
@@ -138,7 +138,7 @@ class _Problem:
 
 def _bounds_data(b):
     return {"d_min": str(b["d_min"]), "d_max": str(b["d_max"]), "partition": b["partition"],
-            "leaves": b["partition"].count(".")}
+            "leaves": leaf_count(b["partition"])}
 
 
 def _stored_bounds(prob, key, c):
@@ -252,8 +252,8 @@ def _det_claim(prob, b, legs, witness, why=None, amgm=None, amgm_bad=False):
         how = "min |det A| over the product of the certified upper leg lengths"
         if amgm is not None and amgm[0] > det_j:
             det_j = amgm[0]
-            data["amgm"] = {"c": str(amgm[0]), "partition": amgm[1], "leaves": amgm[1].count(".")}
-            how = (f"|det A| - c S^3 > 0 certified on {amgm[1].count('.')} boxes, S the mean of the l_i^2, and "
+            data["amgm"] = {"c": str(amgm[0]), "partition": amgm[1], "leaves": leaf_count(amgm[1])}
+            how = (f"|det A| - c S^3 > 0 certified on {leaf_count(amgm[1])} boxes, S the mean of the l_i^2, and "
                    "prod l_i <= S^3 (AM-GM)")
         data["det_J_min"] = str(det_j)
         return Claim(name, "jacobian", HOLDS, _METHOD, str(det_j), data, None,
