@@ -43,6 +43,8 @@ __all__ = ["ArcVertices"]
 
 #: largest half-width of a box side the test is tried on (tau = tan(h / 2) <= 1.56)
 MAX_HALF_WIDTH = 2.0
+#: vertex matrices (times boxes) beyond which the last dim's work is done in slices of the first dim
+SLICE = 40_000
 
 
 def _up(x: float, k: int = 2) -> float:
@@ -143,7 +145,7 @@ class ArcVertices:
             self._pidx[i, j] = self._pidx[j, i] = e
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
-        self._cache, self._mags = {}, {}
+        self._cache, self._mags, self._fewcache = {}, {}, {}
 
     def control(self, K, c, h):
         """(mid, rad) float arrays (2K + 1, len(list)) of the control points P_j of the arc
@@ -216,7 +218,7 @@ class ArcVertices:
         out = []
         for m, r in ctrl:
             got = self._mags.get(id(m))
-            if got is None:
+            if got is None or got[2] is not m:
                 got = self._mags[id(m)] = (float(np.abs(m).max()), float(r.max()), m)  # m kept: its id stays
             out.append(got[:2])
         return out
@@ -303,7 +305,7 @@ class ArcVertices:
             left.remove(i)
         return lev, order, levels
 
-    def certify(self, C, H, d, upper=False, blame=True):
+    def certify(self, C, H, d, upper=False, blame=True, sample=True):
         """Which boxes (rows of C, H) the vertex test proves D(q) > d I on (``upper``: D(q) < d I), and per box
         and dim a split score (B x d, NaN where the box passed): how much more often than at random the failing
         vertices use one of the dim's interior control points (the ones off the arc, which splitting the dim
@@ -317,7 +319,12 @@ class ArcVertices:
         dims it depends on: the same floats, as the skipped products are by the control points' constant
         coordinate 1), and a row whose entries depend on those dims only is factored once for all the vertices
         that share them (the same floats as factoring every vertex matrix on its own in that row order). A
-        pivot that fails there fails every vertex below it."""
+        pivot that fails there fails every vertex below it.
+
+        ``sample``: the vertices at the first, middle and last control point of every dim are decided first (a
+        box that fails usually fails there, at a small part of the cost); only the boxes that pass them are
+        decided at every vertex. It changes no verdict (a box passes only if every vertex does) and only the
+        split scores of the boxes it rejects (from the vertices tested)."""
         B, dd = C.shape[0], len(self.K)
         ok = np.zeros(B, bool)
         culprit = np.full((B, dd), np.nan)
@@ -332,6 +339,39 @@ class ArcVertices:
             keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
         if not boxes:
             return ok, culprit
+        boxes = np.array(boxes)
+        if sample and self.vertices >= 64:
+            few = [self._few(ctrl) for ctrl in ctrls]
+            inner = [np.array([False, True, False]) for _ in self._perm]
+            good, cul = self._decide(few, keys, d, upper, blame, inner)
+            ok[boxes], culprit[boxes] = good, cul
+            live = np.flatnonzero(good)
+            boxes, ctrls, keys = boxes[live], [ctrls[b] for b in live], [keys[b] for b in live]
+        if len(boxes):
+            inner = [np.arange(2 * self.K[a] + 1) % (2 * self.K[a]) != 0 for a in self._perm]
+            ok[boxes], culprit[boxes] = self._decide(ctrls, keys, d, upper, blame, inner)
+        return ok, culprit
+
+    def _few(self, ctrl):
+        """The control points of one box restricted to the first, middle and last of every dim (cached)."""
+        out = []
+        for m, r in ctrl:
+            got = self._fewcache.get(id(m))
+            if got is None or got[0] is not m:
+                K2 = m.shape[0] - 1
+                pick = [0, K2 // 2, K2]
+                got = self._fewcache[id(m)] = (m, (m[pick], r[pick]))
+            out.append(got[1])
+        return out
+
+    def _decide(self, ctrls, keys, d, upper, blame, inner):
+        """(verdicts, split scores) of boxes given their control points (per box, per dim), the vertex test of
+        :meth:`certify` on the grid of them; ``inner`` per dim (in the order ``_perm``): which of the control
+        points are interior ones (for the split scores)."""
+        dd = len(self.K)
+        ok = np.zeros(len(ctrls), bool)
+        culprit = np.full((len(ctrls), dd), np.nan)
+        boxes = list(range(len(ctrls)))
         n = self.enc.n
         lev, order, levels = self._plan()
         sgn = -1.0 if upper else 1.0
@@ -339,8 +379,8 @@ class ArcVertices:
         shift, top = self._shift(ctrls, d, upper)
         t = shift + (1e-12 * (n * top + n * abs(shift)) + 1e-300)  # the margin of cholesky_certifies_t
         have = (t - shift) * (1 - 4 * U)
-        shape = [2 * self.K[a] + 1 for a in self._perm]
-        base = [(m - 2) / m for m in shape]
+        shape = [len(x) for x in inner]
+        base = [float(x.mean()) for x in inner]
         rows_at = [[p for p, lv in enumerate(levels) if lv == k] for k in range(dd + 1)]
 
         def factor(k, vals, L, acc, amax, good):
@@ -363,11 +403,14 @@ class ArcVertices:
                     acc = acc + L[p, m] * L[p, m]
             return acc, amax, good
 
-        def finish(members, good, acc, amax, J):
-            """Verdicts (and split scores) of the member boxes from the vertex verdicts good (prefix axes, J G)."""
+        def final(acc, amax, good):
+            """The vertex verdicts: every pivot positive and the backward error below the margin."""
+            return good & ((gamma(n + 1) * acc + U * amax) * BLANKET < have)
+
+        def finish(members, full, J):
+            """Verdicts (and split scores) of the member boxes from the vertex verdicts (prefix axes, J G)."""
             G = len(members)
-            full = np.broadcast_to(good & ((gamma(n + 1) * acc + U * amax) * BLANKET < have),
-                                   tuple(shape[:-1]) + (J * G,)).reshape(tuple(shape) + (G,))
+            full = np.broadcast_to(full, tuple(shape[:-1]) + (J * G,)).reshape(tuple(shape) + (G,))
             verdict = full.reshape(-1, G).all(axis=0)
             who = np.array([boxes[m] for m in members])
             ok[who] = verdict
@@ -375,18 +418,20 @@ class ArcVertices:
                 failed = ~full[..., ~verdict]
                 cnt = np.maximum(failed.reshape(-1, failed.shape[-1]).sum(axis=0), 1)
                 for p_, a in enumerate(self._perm):
-                    inner = np.moveaxis(failed, p_, 0)[1:shape[p_] - 1].reshape(-1, failed.shape[-1]).sum(axis=0)
-                    culprit[who[~verdict], a] = inner / cnt - base[p_]
+                    hits = np.moveaxis(failed, p_, 0)[inner[p_]].reshape(-1, failed.shape[-1]).sum(axis=0)
+                    culprit[who[~verdict], a] = hits / cnt - base[p_]
 
         def contract(x, p, W):
             """x (a group's tensors) contracted along dim axis p (size L) with W (L, J): sum_i x_i W_i, in the
             order of i (elementwise: the same floats on every IEEE machine)."""
             sh = x.shape
-            A, B = int(np.prod(sh[:p + 1], dtype=int)), int(np.prod(sh[p + 2:], dtype=int))
+            A, B = math.prod(sh[:p + 1]), math.prod(sh[p + 2:])
             x3 = x.reshape(A, sh[p + 1], B)
             out = x3[:, 0, None, :] * W[0][None, :, None]
+            tmp = np.empty_like(out)
             for i in range(1, W.shape[0]):
-                out += x3[:, i, None, :] * W[i][None, :, None]
+                np.multiply(x3[:, i, None, :], W[i][None, :, None], out=tmp)
+                out += tmp
             return out.reshape(sh[:p + 1] + (W.shape[1],) + sh[p + 2:])
 
         def done(vals, ents, y):
@@ -395,18 +440,32 @@ class ArcVertices:
         def rec(k, X, members, vals, L, acc, amax, good):
             """X: the groups (entries, tensors with the dims perm[:k] contracted) whose values are still unknown."""
             if not good.any():  # a pivot failed at every vertex of this prefix: every member box fails
-                finish(members, np.zeros((1,) * dd, bool), acc, amax, shape[-1])
+                finish(members, np.zeros((1,) * dd, bool), shape[-1])
                 return
             a = self._perm[k]
             if k == dd - 1:
                 mids = np.stack([ctrls[b][a][0] for b in members])  # (G, J, L)
                 J = mids.shape[1]
                 W = np.transpose(mids, (2, 1, 0)).reshape(mids.shape[2], -1)  # (L, J G)
-                vals = dict(vals)
-                for ents, x in X:
-                    done(vals, ents, contract(x, k, W))
-                acc, amax, good = factor(dd, vals, dict(L), acc, amax, good)
-                finish(members, good, acc, amax, J)
+                # in slices of the first dim when the vertices are many (the working set then stays in cache)
+                cut = shape[0] if dd > 1 and math.prod(shape) * len(members) > SLICE else 1
+
+                def part(arr, i, axis=0):
+                    if cut == 1 or arr.shape[axis] == 1:
+                        return arr
+                    return arr[(slice(None),) * axis + (slice(i, i + 1),)]
+
+                pieces = []
+                for i in range(cut):
+                    v2 = {e: part(v, i) for e, v in vals.items()}
+                    for ents, x in X:
+                        done(v2, ents, contract(part(x, i, 1), k, W))
+                    got = final(*factor(dd, v2, {key: part(v, i) for key, v in L.items()}, part(acc, i),
+                                        part(amax, i), part(good, i)))
+                    if cut > 1:
+                        got = np.broadcast_to(got, (1,) + tuple(shape[1:-1]) + (J * len(members),))
+                    pieces.append(got)
+                finish(members, np.concatenate(pieces, axis=0) if cut > 1 else pieces[0], J)
                 return
             start = 0
             while start < len(members):

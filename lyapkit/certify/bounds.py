@@ -63,9 +63,19 @@ INERTIA_FIRST = 2.5
 _DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
 
 
+#: for D(q) over revolute joints, the budget is at least this many boxes per leaf of the coarsest partition the
+#: control-point test can prove anything on (every dim halved twice: its weights need arcs below a half circle),
+#: 4^d leaves: the Panda's six dims need 4,096 of them before one box can be proved
+CONTROL_FLOOR = 8
+
+
 def default_max_boxes(enc) -> int:
-    """The box budget of a robot (both bounds): BOX_WORK / (terms per box), between 200 and 150000."""
-    return int(max(200, min(150_000, BOX_WORK // max(1, enc.cost))))
+    """The box budget of a robot (both bounds): BOX_WORK / (terms per box), for D(q) over revolute joints at
+    least CONTROL_FLOOR 4^d, between 200 and 150000."""
+    base = BOX_WORK // max(1, enc.cost)
+    if enc.inertia and enc.robot.chain.platform is None and enc.arcs() is not None:
+        base = max(base, CONTROL_FLOOR * 4 ** len(enc.dims))
+    return int(max(200, min(150_000, base)))
 
 
 def _float_bound(d, upper):

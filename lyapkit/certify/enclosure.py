@@ -539,7 +539,7 @@ class InertiaEnclosure:
             lo, hi = self.spectra(C)
             ok = np.zeros(B, bool)
             if dd and B and self.arcs() is not None:
-                ok, _ = self.arcs().certify(C, H, d, upper, blame=False)
+                ok, _ = self.arcs().certify(C, H, d, upper, blame=False, sample=False)
             how[ok] = CONTROL
             return ok, None, lo, hi, how
         A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
