@@ -297,12 +297,12 @@ class InertiaEnclosure:
         grad = {k: [R.diff(p, k) for p in flat] for k in self.dims}
         self.hpairs = [(a, b) for a in range(len(self.dims)) for b in range(a, len(self.dims))]
         hess = [R.diff(grad[self.dims[a]][e], self.dims[b]) for a, b in self.hpairs for e in range(len(flat))]
-        self.first = PolyArray(flat + [p for k in self.dims for p in grad[k]], self.nvars, scales)
-        self.second = PolyArray(hess, self.nvars, scales)
+        # the Taylor data is compiled on first use (a recheck of control-point leaves never needs it)
+        self._taylor = (flat + [p for k in self.dims for p in grad[k]], hess, scales, flat)
+        self._first = self._second = self._fourier = None
         self.flat_d = PolyArray(flat, self.nvars, scales)
-        self.fourier = self._fourier_bounds(flat)
         self._arcs = None
-        self.cost = self.first.C.nnz + self.second.C.nnz
+        self.cost = sum(len(p) for p in self._taylor[0]) + sum(len(p) for p in hess)  # the Taylor terms per box
         # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
         # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
@@ -321,6 +321,27 @@ class InertiaEnclosure:
             self.hi_struct = min(abs_bound(robot, trace, xmax), rows)
         else:
             self.lo_struct, self.hi_struct = -rows, rows
+
+    @property
+    def first(self):
+        """D's entries and their gradients compiled (:class:`~lyapkit.certify.polyeval.PolyArray`)."""
+        if self._first is None:
+            self._first = PolyArray(self._taylor[0], self.nvars, self._taylor[2])
+        return self._first
+
+    @property
+    def second(self):
+        """The second derivatives of D's entries compiled."""
+        if self._second is None:
+            self._second = PolyArray(self._taylor[1], self.nvars, self._taylor[2])
+        return self._second
+
+    @property
+    def fourier(self):
+        """The global Fourier bounds of the second and third derivatives (:meth:`_fourier_bounds`), or None."""
+        if self._fourier is None:
+            self._fourier = (self._fourier_bounds(self._taylor[3]),)
+        return self._fourier[0]
 
     def domain(self) -> str:
         """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
