@@ -80,3 +80,41 @@ def test_a_forged_cache_entry_with_a_false_d_max_of_a_subnormal_robot_is_refused
     lam_max = flint.fmpq(1452, 10 ** 326)
     assert not (got["cached"] and got["d_max"] < lam_max), \
         f"the cache gave d_max = {got['d_max']} < lambda_max = 1.452e-323 as re-verified"
+
+
+SUBNORMAL_P10 = """
+name = "p10tiny"
+convention = "standard"
+gravity = [0, 0, "-g"]
+[params]
+mA = "1 + 320648/10**328"
+mB = "1"
+g = "981/100"
+""" + "".join(f"""
+[[joint]]
+type = "prismatic"
+mass = {'"mA - mB"' if i == 9 else 0}
+limits = [0, 1]
+""" for i in range(10))
+
+
+def test_the_search_does_not_certify_a_false_d_max_for_a_subnormal_inertia_matrix(tmp_path):
+    """The same hole without any forged record: the search of ``inertia_bounds`` (a fresh ``lyapkit verify``)
+    itself certifies a false d_max.
+
+    Ten parallel prismatic joints, the last link of mass m = mA - mB = 6.49 * 2^-1074: D = m ones(10),
+    lambda_max = 10 m = 64.9 * 2^-1074 exactly. The compiled entries are fl(m) = 6 * 2^-1074 (a relative
+    error of 8 %, with an error bound of 0: gamma * |m| underflows), so the spectrum seen is 60 * 2^-1074,
+    the first target (5 % above it, itself rounded in subnormal floats) is 63 * 2^-1074, and the Taylor test
+    of the single leaf proves it after the Jacobi scaling: d_max = 3.11e-322 < lambda_max = 3.21e-322."""
+    from lyapkit.certify.bounds import inertia_bounds
+
+    path = tmp_path / "p10tiny.toml"
+    path.write_text(SUBNORMAL_P10)
+    robot = lk.load_robot(str(path))
+    D = sp.Matrix(robot.D).subs(robot.params)
+    lam_max = max(D.eigenvals())
+    assert D == sp.ones(10, 10) * D[0, 0] and lam_max == 10 * D[0, 0]
+    b = inertia_bounds(robot)
+    assert b["d_max"] >= flint.fmpq(int(lam_max.p), int(lam_max.q)), \
+        f"certified d_max = {float(b['d_max']):.4g} < lambda_max = {float(lam_max):.4g} (partition {b['partition']!r})"

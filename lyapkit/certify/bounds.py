@@ -143,6 +143,9 @@ def _search(enc, d, upper, budget, progress, seen):
                 leaves.append((nid, c, h))
                 splits[nid] = str(tag)
                 continue
+            if not len(sc):  # a constant matrix (it depends on no joint): nothing to split, it stays open
+                stuck.append((nid, c, h))
+                continue
             pos = int(np.argmax(sc))
             halves = _split(c, h, pos)
             if halves is None:  # the floats cannot split it exactly: it stays open

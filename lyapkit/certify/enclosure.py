@@ -32,7 +32,7 @@ import flint
 import numpy as np
 
 from ..errors import ModelError
-from .polyeval import BLANKET, U, PolyArray, gamma
+from .polyeval import BLANKET, ETA, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
 __all__ = ["InertiaEnclosure", "enclosure", "TAGS", "TAYLOR", "VERTEX", "CONTROL", "configuration_box", "box_text", "abs_bound", "numeric_polys", "exact_bound",
@@ -573,7 +573,9 @@ class InertiaEnclosure:
         lin_err = (EG * H[:, :, None, None]).sum(axis=1)
         dI = np.zeros((B, n, n))
         dI[:, idx, idx] = d
-        rnd = gamma(dd + 8) * (np.abs(A0) + lin + np.abs(dI))
+        # the rounding of A0 + steps G - d I (and of lin, lin_err themselves), relative, plus an absolute eta per
+        # product for underflow (see lyapkit.certify.polyeval)
+        rnd = gamma(dd + 8) * (np.abs(A0) + lin + np.abs(dI)) + (2 * dd + 8) * ETA
         ok = np.zeros(B, bool)
         if only in (None, TAYLOR):
             SS = S[:, :, None] * S[:, None, :]
