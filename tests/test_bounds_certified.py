@@ -207,6 +207,7 @@ def test_the_control_point_test_decides_like_the_vertex_matrices_eigenvalues():
         lo, hi = enc.spectra(C)
         d = float(np.quantile(hi, f) if upper else np.quantile(lo, f))  # some boxes are above it, some below
         ok, _ = arcs.certify(C, H, d, upper)
+        assert (ok == arcs.certify(C, H, d, upper, blame=False, sample=False)[0]).all()  # the sample only saves work
         for b in range(len(C)):
             M, _ = arcs.matrices(C[b], H[b])
             ev = np.linalg.eigvalsh(M)
@@ -305,3 +306,60 @@ def test_bounds_are_byte_identical_with_one_or_two_blas_threads():
         outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                                 env=env).stdout)
     assert len(outs) == 1
+
+
+@needs_pin
+@pytest.mark.slow
+def test_panda_upper_bound_against_pinocchio(tmp_path):
+    """Issue 15: with its default budget (at least 8 4^6 boxes: the control-point test proves nothing on boxes
+    wider than a quarter circle) the Panda's d_max is certified within 6 % of the largest lambda_max(D) seen (it
+    was the structural bound, 548 % above); no eigenvalue of Pinocchio's crba at 100,000 random configurations
+    is above it; its partition re-verifies and a d_max 1 % lower does not. Its d_min is still the structural 0
+    (the control-point hull of the Panda's wrist needs arcs below an eighth of a circle in all six dims)."""
+    robot, model = _robot_and_model("panda7", tmp_path)
+    b = inertia_bounds(robot)
+    d_max, seen = float(b["d_max"]), b["d_max_seen"]
+    assert seen <= d_max <= 1.06 * seen, (d_max, seen)
+    assert float(b["d_min"]) >= 0
+    data = model.createData()
+    rng = np.random.default_rng(7)
+    high = -np.inf
+    for a in range(0, SAMPLES, 10_000):
+        M = np.empty((10_000, robot.n, robot.n))
+        for k in range(10_000):
+            m = pin.crba(model, data, rng.uniform(-np.pi, np.pi, robot.n))
+            M[k] = np.triu(m) + np.triu(m, 1).T
+        high = max(high, np.linalg.eigvalsh(M)[:, -1].max())
+    assert high <= d_max + 1e-12, (high, d_max)
+    lower, upper = b["partition"].split("|")
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], "|" + upper)[0]
+    ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"] * flint.fmpq(99, 100), "|" + upper)
+    assert not ok and "does not prove" in detail
+
+
+def test_a_sabotaged_shift_of_the_control_point_test_is_refused_by_the_honest_recheck(monkeypatch):
+    """With the shift of the control-point test lowered by 0.05 (its vertex matrices then only need
+    lambda_min > d - 0.05), planar3's control-point leaves "prove" a d_min 0.03 above the honest one, which is
+    above the smallest eigenvalue seen; the honest recheck refuses it."""
+    from lyapkit.certify.bezier import ArcVertices
+
+    robot = lk.load_robot("planar3")
+    honest = inertia_bounds(robot)
+    assert "*" in honest["partition"]
+    lower, upper = honest["partition"].split("|")
+    tree = "".join("*" if ch in enclosure_module.TAGS else ch for ch in lower)  # every leaf by control points
+    raised = honest["d_min"] + flint.fmpq(3, 100)
+    assert float(raised) > honest["d_min_seen"]
+    real = ArcVertices._shift
+
+    def lowered(self, ctrls, d, upper_):
+        shift, top = real(self, ctrls, d, upper_)
+        return shift - 0.05, top
+
+    monkeypatch.setattr(ArcVertices, "_shift", lowered)
+    enclosure_module._ENCLOSURES.clear()
+    assert check_inertia_partition(robot, raised, honest["d_max"], tree + "|" + upper)[0]
+    monkeypatch.undo()
+    enclosure_module._ENCLOSURES.clear()
+    ok, detail = check_inertia_partition(robot, raised, honest["d_max"], tree + "|" + upper)
+    assert not ok and "does not prove" in detail

@@ -18,10 +18,14 @@
   smallest rotor inertia below, the trace above); the result says whether the
   tolerance was met.
 * Its result carries the **two partitions** (``lower|upper``) as preorder
-  strings of splits; :func:`check_inertia_partition` re-verifies every leaf of
-  them with no search, in a fraction of the search's time. The bounds are
-  exact rationals with six significant digits, and the float tests use them
-  rounded inwards, so what is claimed is what was proved.
+  strings of splits (a letter per split, the dim) and leaves, each leaf written
+  as the tag of the test that proved it (``.`` the Taylor enclosure, ``+`` the
+  vertex test, ``*`` the control points); :func:`check_inertia_partition`
+  re-verifies every leaf by exactly that test, with no search: a leaf whose tag
+  names a test that does not prove it fails the recheck, and since every test
+  is sound on its own a recheck that passes is a proof whatever the tags say.
+  The bounds are exact rationals with six significant digits, and the float
+  tests use them rounded inwards, so what is claimed is what was proved.
 * **Coriolis and gravity-gradient bounds** from coefficient sums:
   ||C(q, qd)||_2 <= k_c ||qd|| with k_c^2 = sum_i ||dC/dqd_i||_F^2 bounded
   entrywise, and ||dg/dq||_2 <= k_g likewise, valid on the same box.
