@@ -427,10 +427,14 @@ class ArcVertices:
             sh = x.shape
             A, B = math.prod(sh[:p + 1]), math.prod(sh[p + 2:])
             x3 = x.reshape(A, sh[p + 1], B)
-            out = x3[:, 0, None, :] * W[0][None, :, None]
+            if B == 1:  # the contracted axis is the last: (A, J) products, the long axis innermost
+                x3, w = x3[:, :, 0], W[:, None, :]
+            else:
+                w = W[:, None, :, None]
+            out = x3[:, 0, None] * w[0]
             tmp = np.empty_like(out)
             for i in range(1, W.shape[0]):
-                np.multiply(x3[:, i, None, :], W[i][None, :, None], out=tmp)
+                np.multiply(x3[:, i, None], w[i], out=tmp)
                 out += tmp
             return out.reshape(sh[:p + 1] + (W.shape[1],) + sh[p + 2:])
 

@@ -43,6 +43,9 @@ _Q0 = flint.fmpq(0)
 #: (scaled and interval Cholesky), the preconditioned vertex test, the control-point vertex test
 TAYLOR, VERTEX, CONTROL = ".", "+", "*"
 TAGS = TAYLOR + VERTEX + CONTROL
+#: Taylor terms per box beyond which a search over revolute joints runs the control-point test alone (the Panda's
+#: D: 66,743; the UR5's 5,600, the PUMA's 1,700)
+TAYLOR_COST = 20_000
 #: significant digits the bounds are rounded outwards to
 DIGITS = 9
 
@@ -563,6 +566,16 @@ class InertiaEnclosure:
                 ok, _ = self.arcs().certify(C, H, d, upper, blame=False, sample=False)
             how[ok] = CONTROL
             return ok, None, lo, hi, how
+        if only is None and vertices and dd and self.cost > TAYLOR_COST and self.arcs() is not None:
+            # the control-point test alone: Taylor data this large costs more than that test's sample and proves
+            # nothing the control points do not (measured on the Panda: a third of the search, no box proved);
+            # split scores from the control points alone (ties: the widest dim)
+            lo, hi = self.spectra(C)
+            ok, culprit = self.arcs().certify(C, H, d, upper, blame=scores)
+            how[ok] = CONTROL
+            if not scores:
+                return ok, None, lo, hi, how
+            return ok, np.nan_to_num(culprit, nan=0.0) + 1e-6 * H / H.max(axis=1, keepdims=True), lo, hi, how
         A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
         ev = np.linalg.eigvalsh(A0)
         diag = np.diagonal(A0, axis1=1, axis2=2)
