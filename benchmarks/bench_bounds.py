@@ -4,7 +4,7 @@ For planar2, planar3, puma560, the UR5 and the Panda with its fingers fixed (exa
 in one process each (fresh enclosures):
 
 * the search (`inertia_bounds`, its default budget of boxes) and the recheck of its stored partitions
-  (`check_inertia_partition`) with the ratio recheck / search;
+  (`check_inertia_partition`) with the ratio recheck / search (on the baseline tree too);
 * the certified d_min, d_max against the extremes seen (percent beyond them), the boxes and leaves;
 * the certified k_g and k_c against their sampled maxima;
 * `Manipulator.evaluate` at a float state (compiled CasADi) against the exact path at the same state, and
@@ -53,7 +53,10 @@ r = lk.load_robot(sys.argv[1])
 t = time.perf_counter()
 b = B.inertia_bounds(r)
 t = time.perf_counter() - t
-print(json.dumps({"search": t, "d_min": float(b["d_min"]), "d_max": float(b["d_max"]),
+t2 = time.perf_counter()
+ok, _ = B.check_inertia_partition(r, b["d_min"], b["d_max"], b["partition"])
+t2 = time.perf_counter() - t2
+print(json.dumps({"search": t, "recheck": t2, "holds": ok, "d_min": float(b["d_min"]), "d_max": float(b["d_max"]),
                   "d_min_seen": b["d_min_seen"], "d_max_seen": b["d_max_seen"], "boxes": b["boxes"]}))
 """
 
@@ -135,10 +138,11 @@ def main():
                     print(f"   baseline tree failed: {out.stderr.strip()[-300:]}")
                 else:
                     o = json.loads(out.stdout.strip().splitlines()[-1])
-                    print(f"   baseline tree: search {o['search']:.3g} s ({o['boxes']} boxes), d_min "
-                          f"{_pct(o['d_min'], o['d_min_seen'], False):.2f} % below, d_max "
-                          f"{_pct(o['d_max'], o['d_max_seen'], True):.2f} % above; ratio this / baseline "
-                          f"{t_search / o['search']:.2f}")
+                    print(f"   baseline tree: search {o['search']:.3g} s ({o['boxes']} boxes), recheck {o['recheck']:.3g} s "
+                          f"({'holds' if o['holds'] else 'FAILS'}, ratio recheck / search {o['recheck'] / o['search']:.3f}), "
+                          f"d_min {_pct(o['d_min'], o['d_min_seen'], False):.2f} % below, d_max "
+                          f"{_pct(o['d_max'], o['d_max_seen'], True):.2f} % above; ratio this / baseline: search "
+                          f"{t_search / o['search']:.2f}, recheck {t_re / max(o['recheck'], 1e-9):.2f}")
 
 
 if __name__ == "__main__":
