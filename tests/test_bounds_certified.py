@@ -363,3 +363,44 @@ def test_a_sabotaged_shift_of_the_control_point_test_is_refused_by_the_honest_re
     enclosure_module._ENCLOSURES.clear()
     ok, detail = check_inertia_partition(robot, raised, honest["d_max"], tree + "|" + upper)
     assert not ok and "does not prove" in detail
+
+
+TINY_R2 = """
+name = "r2tiny"
+convention = "standard"
+gravity = [0, "-g", 0]
+[params]
+mA = "1 + 242/10**326"
+mB = "1"
+g = "981/100"
+""" + "".join("""
+[[joint]]
+type = "revolute"
+a = 1
+mass = "mA - mB"
+com = [0, 0, 0]
+inertia = [0, 0, 0]
+limits = ["-pi", "pi"]
+""" for _ in range(2))
+
+
+def test_control_point_leaves_of_a_subnormal_inertia_matrix_do_not_prove_a_false_d_max(tmp_path):
+    """Two revolute links of mass 2.42e-324 (the parameters' difference underflows): D's coefficients compile to
+    subnormal floats, off by up to 100 %. Control-point leaves at any depth must not prove d_max = 1.4e-323, below
+    lambda_max(D(0)) = 1.41048e-323 (the absolute underflow term of their error bound, and the test's absolute
+    margin); the search's d_max is above lambda_max."""
+    import sympy as sp
+
+    path = tmp_path / "r2tiny.toml"
+    path.write_text(TINY_R2)
+    robot = lk.load_robot(str(path))
+    D0 = sp.Matrix(robot.D).subs(robot.params).subs({q: 0 for q in robot.q})
+    lam = max(D0.eigenvals())
+    false = flint.fmpq(14, 10 ** 324)
+    assert sp.Rational(14, 10 ** 324) < lam
+    for tree in ("*", "a**", "aa**a**", "aaa**a**aa**a**"):
+        ok, detail = check_inertia_partition(robot, 0, false, "|" + tree)
+        assert not ok and "does not prove" in detail, (tree, detail)
+    b = inertia_bounds(robot)
+    assert sp.Rational(int(b["d_max"].p), int(b["d_max"].q)) >= lam
+    assert enclosure_module.enclosure(robot).arcs()._tiny > 0

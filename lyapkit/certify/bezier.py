@@ -43,6 +43,8 @@ __all__ = ["ArcVertices"]
 
 #: largest half-width of a box side the test is tried on (tau = tan(h / 2) <= 1.56)
 MAX_HALF_WIDTH = 2.0
+#: the smallest subnormal float: a product that underflows is off by less, and an int / int coefficient too
+ETA = 2.0 ** -1074
 #: vertex matrices (times boxes) beyond which the last dim's work is done in slices of the first dim
 SLICE = 40_000
 
@@ -146,6 +148,10 @@ class ArcVertices:
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
         self._cache, self._mags, self._fewcache = {}, {}, {}
+        # underflow: a vertex value is a tree of at most 2 prod(L_k) products of a coefficient (converted with an
+        # absolute error below ETA when it is subnormal) by control points; each product that underflows is off
+        # by less than ETA, and the later factors (|P| <= M_l + r_l, M_l >= 1) scale that by at most prod_all
+        self._tiny = 3 * math.prod(len(li) for li in self.lists) * ETA
 
     def control(self, K, c, h):
         """(mid, rad) float arrays (2K + 1, len(list)) of the control points P_j of the arc
@@ -205,13 +211,15 @@ class ArcVertices:
         Every value is a sum over terms coeff * prod_k P_k (d products, sum_k L_k additions), so its rounding
         is at most gamma_(d + sum L + 2) sum |terms|; the control points' errors add at most
         sum_k r_k prod_(l != k) (M_l + r_l) per unit of sum |coeff| (the telescoping sum of the products), with
-        M_l >= |P_l| and r_l >= their errors entrywise."""
+        M_l >= |P_l| and r_l >= their errors entrywise; underflow adds less than ``_tiny`` prod_l (M_l + r_l) (see
+        ``__init__``), which no relative bound covers."""
         Ms = [float(np.abs(m).max()) for m, _ in ctrl]
         rs = [float(r.max()) for _, r in ctrl]
         prod_all = math.prod(m + r for m, r in zip(Ms, rs))
         tele = sum(rs[k] * math.prod(Ms[j] + rs[j] for j in range(len(Ms)) if j != k) for k in range(len(Ms)))
         L = sum(len(li) for li in self.lists)
-        return self.absrow * ((gamma(len(Ms) + L + 2) * prod_all + tele) * (1 + gamma(2 * len(Ms) + 4)) * BLANKET)
+        return (self.absrow * ((gamma(len(Ms) + L + 2) * prod_all + tele) * (1 + gamma(2 * len(Ms) + 4)))
+                + self._tiny * prod_all) * BLANKET
 
     def _magnitudes(self, ctrl):
         """(M, r) per dim of one box: M >= |P| and r >= the errors of its control points (cached per arc)."""
@@ -238,7 +246,7 @@ class ArcVertices:
             fac = max(fac, (gamma(dd + L + 2) * prod_all + tele) * (1 + gamma(2 * dd + 4)) * BLANKET)
             top = max(top, prod_all)
         rows = float(np.abs(self.absrow[self._pidx]).sum(axis=1).max())
-        rho = rows * fac * (1 + gamma(self.enc.n + 1)) * BLANKET * BLANKET  # one more rounding: the product
+        rho = (rows * fac + self.enc.n * self._tiny * top) * (1 + gamma(self.enc.n + 1)) * BLANKET * BLANKET
         return _up((-d if upper else d) + rho, 2), float(self.absrow.max()) * top  # the sum rounded up
 
     def _values(self, ctrls, keys, emit):
