@@ -37,14 +37,12 @@ import math
 import flint
 import numpy as np
 
-from .polyeval import BLANKET, U, gamma
+from .polyeval import BLANKET, ETA, U, gamma
 
 __all__ = ["ArcVertices"]
 
 #: largest half-width of a box side the test is tried on (tau = tan(h / 2) <= 1.56)
 MAX_HALF_WIDTH = 2.0
-#: the smallest subnormal float: a product that underflows is off by less, and an int / int coefficient too
-ETA = 2.0 ** -1074
 #: vertex matrices (times boxes) beyond which the last dim's work is done in slices of the first dim
 SLICE = 40_000
 
