@@ -236,16 +236,17 @@ class TrigRing:
 
         ``laurent=False``: the monomial form, without trying angle sums.
         """
+        monomials = len(p), lambda number=None: self.to_expr(p, number)
         if p.is_constant() or laurent is False:
-            return len(p), lambda number=None: self.to_expr(p, number)
+            return monomials
         A = self.angle_sums
         L = A.from_trig(p) if laurent is None else laurent
         if len(L) >= 2 * len(p):  # each real term but the constant stands for two Laurent terms (z^k, z^-k)
-            return len(p), lambda number=None: self.to_expr(p, number)
+            return monomials
         terms = A.terms(L)
         if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
             return len(terms), lambda number=None: A.terms_expr(terms, number)
-        return len(p), lambda number=None: self.to_expr(p, number)
+        return monomials
 
     def to_expr(self, p, number=None):
         """Convert back to a sympy expression in cos(q_i), sin(q_i), ...
@@ -257,28 +258,10 @@ class TrigRing:
         (an ``fmpq`` -> sympy number map, e.g. to Floats for printing; it
         must keep integers as Integers) replaces the exact Rationals.
         """
-        from sympy.core.add import _addsort
-        from sympy.core.mul import _mulsort
-
         number = number or _rational
-        terms = []
         gens = self._gen_expr
-        for monom, coeff in zip(p.monoms(), p.coeffs()):
-            factors = [g if e == 1 else sp.Pow(g, e) for g, e in zip(gens, monom) if e]
-            c = number(coeff)
-            if not factors:
-                terms.append(c)
-                continue
-            _mulsort(factors)
-            if c != 1:
-                factors.insert(0, c)
-            terms.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
-        if not terms:
-            return sp.Integer(0)
-        if len(terms) == 1:
-            return terms[0]
-        _addsort(terms)
-        return sp.Add._from_args(terms)
+        return _sum_of_products((number(coeff), [g if e == 1 else sp.Pow(g, e) for g, e in zip(gens, monom) if e])
+                                for monom, coeff in zip(p.monoms(), p.coeffs()))
 
     def evaluate(self, p, q=None, qd=None, qdd=None, params=None):
         """Exact value of p at a point; q given as exact (cos, sin) pairs or values.
@@ -363,8 +346,10 @@ class AngleSums:
                 args.append(gens[nm])
         self._args = args
         self._unit = [(zi, wi, gens[names[zi]] * gens[names[wi]] - 1) for _, zi, wi in self._pairs]
+        self._zw = {i: (zi, wi) for i, zi, wi in self._pairs}
         self._J2 = self._J ** 2 + 1
         self._gens = gens
+        self._mixed_ring = None
         by_name = dict(zip(src, ring._gen_expr))
         self._rest = [(ix, by_name[nm]) for ix, nm in enumerate(names)
                       if ix and not (nm[0] in "zw" and nm[1:].isdigit())]
@@ -386,17 +371,70 @@ class AngleSums:
             L = divmod(L, self._J2)[1]
         return L
 
-    def from_trig(self, p):
-        """The image of a ring polynomial (reduced)."""
-        return self.reduce(p.compose(*self._args, ctx=self.ctx))
+    def from_trig(self, p, limit=None):
+        """The image of a ring polynomial (reduced).
+
+        With ``limit`` the joints are substituted one at a time (each step reduced, so the cancellations of
+        an angle sum happen as it goes), and None is returned as soon as an intermediate form has more than
+        ``limit`` terms: a spatial arm's D, whose image is dozens of times longer (the 10-joint arm of
+        tests/test_limits.py: 1.8 million Laurent terms for 28,070 monomials, 8 s), is given up early.
+        """
+        if limit is None:
+            return self.reduce(p.compose(*self._args, ctx=self.ctx))
+        mixed, gens, embed = self._mixed()
+        L = p.compose(*embed, ctx=mixed)
+        names = mixed.names()
+        half, J = flint.fmpq(1, 2), gens["J"]
+        for i, _, _ in self._pairs:
+            c, s = f"c{i + 1}", f"s{i + 1}"
+            z, w = gens[f"z{i + 1}"], gens[f"w{i + 1}"]
+            degs = L.degrees()
+            dc = degs[names.index(c)]
+            if not (dc or degs[names.index(s)]):
+                continue
+            cos, sin = (z + w) * half, J * (w - z) * half
+            out = mixed.constant(0)
+            for part, factor in ((L.subs({s: 0}), None), (L.derivative(s), sin)):  # s-degree <= 1 (reduced)
+                power, fact = mixed.constant(1), 1
+                for k in range(dc + 1):
+                    coef = part.subs({c: 0})
+                    if not coef.is_zero():
+                        term = coef * power * flint.fmpq(1, fact)
+                        out += term if factor is None else term * factor
+                    part = part.derivative(c)
+                    if part.is_zero():
+                        break
+                    power, fact = power * cos, fact * (k + 1)
+            zi, wi = names.index(f"z{i + 1}"), names.index(f"w{i + 1}")
+            if out.degrees()[zi] and out.degrees()[wi]:
+                out = divmod(out, z * w - 1)[1]
+            if out.degrees()[0] >= 2:
+                out = divmod(out, J ** 2 + 1)[1]
+            if len(out) > limit:
+                return None
+            L = out
+        return L.compose(*[self._gens.get(nm, self.zero) for nm in names], ctx=self.ctx)  # no c, s are left
+
+    def _mixed(self):
+        """The ring of both kinds of variables (this one's and the angles' c, s), its generators by name, and
+        the embedding of the trigonometric ring into it (built once)."""
+        if self._mixed_ring is None:
+            src = self.ring.ctx.names()
+            names = tuple(self.ctx.names()) + tuple(nm for nm in src if _is_angle(nm))
+            mixed = flint.fmpq_mpoly_ctx.get(names, "lex")
+            gens = dict(zip(names, mixed.gens()))
+            self._mixed_ring = mixed, gens, [gens[nm] for nm in src]
+        return self._mixed_ring
 
     def diff(self, L, i):
         """d/dq_{i+1} of a reduced Laurent form."""
         if self.ring.kinds[i] != "revolute":
             return L.derivative(f"p{i + 1}")
-        z, w = f"z{i + 1}", f"w{i + 1}"
-        if L.degrees()[self.ctx.names().index(z)] == 0 and L.degrees()[self.ctx.names().index(w)] == 0:
+        zi, wi = self._zw[i]
+        degs = L.degrees()
+        if not (degs[zi] or degs[wi]):
             return self.zero
+        z, w = f"z{i + 1}", f"w{i + 1}"
         return self.reduce(self._J * (self._gens[z] * L.derivative(z) - self._gens[w] * L.derivative(w)))
 
     def terms(self, L) -> list:
@@ -420,16 +458,12 @@ class AngleSums:
         return [(c, rest, k, f) for (k, rest, f), c in sorted(acc.items()) if c != 0]
 
     def terms_expr(self, terms, number=None):
-        """The sympy sum of :meth:`terms` (assembled in sympy's canonical order, as :meth:`TrigRing.to_expr`;
-        ``number`` as there)."""
-        from sympy.core.add import _addsort
-        from sympy.core.mul import _mulsort
-
+        """The sympy sum of :meth:`terms` (``number`` as in :meth:`TrigRing.to_expr`)."""
         number = number or _rational
         q = [self.ring.q[i] for i, _, _ in self._pairs]
         trig = {}
-        out = []
-        for c, rest, k, f in terms:
+
+        def term(c, rest, k, f):
             factors = [e if x == 1 else sp.Pow(e, x) for (_, e), x in zip(self._rest, rest) if x]
             if any(k):
                 fn = trig.get((k, f))
@@ -439,18 +473,9 @@ class AngleSums:
                     fn = trig[(k, f)] = (int(sign), fn)  # sympy may take a sign out of sin's argument
                 c = c * fn[0]
                 factors.append(fn[1])
-            c = number(c)
-            if not factors:
-                out.append(c)
-                continue
-            _mulsort(factors)
-            if c != 1:
-                factors.insert(0, c)
-            out.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
-        if len(out) <= 1:
-            return out[0] if out else sp.Integer(0)
-        _addsort(out)
-        return sp.Add._from_args(out)
+            return number(c), factors
+
+        return _sum_of_products(term(*t) for t in terms)
 
     def to_expr(self, L):
         """L as a sympy sum of cos/sin of angle combinations."""
@@ -459,6 +484,27 @@ class AngleSums:
 
 def _rational(c):
     return sp.Rational(int(c.p), int(c.q))
+
+
+def _sum_of_products(terms):
+    """The sympy sum of distinct products (coefficient, [factors]), assembled in sympy's canonical order
+    (``_mulsort``/``_addsort``) instead of through ``Add``/``Mul`` flattening, quadratic in the terms."""
+    from sympy.core.add import _addsort
+    from sympy.core.mul import _mulsort
+
+    out = []
+    for c, factors in terms:
+        if not factors:
+            out.append(c)
+            continue
+        _mulsort(factors)
+        if c != 1:
+            factors.insert(0, c)
+        out.append(sp.Mul._from_args(factors) if len(factors) > 1 else factors[0])
+    if len(out) <= 1:
+        return out[0] if out else sp.Integer(0)
+    _addsort(out)
+    return sp.Add._from_args(out)
 
 
 def _is_angle(name):

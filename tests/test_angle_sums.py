@@ -175,3 +175,18 @@ def test_float_view_of_a_large_robot_is_the_rounded_exact_one():
         shown += 1
         assert build(_number(4)) == round_floats(build(None), 4), label
     assert shown > 10
+
+
+def test_limited_conversion_equals_the_full_one_or_gives_up():
+    """from_trig(p, limit): joint by joint, the same image as the one-shot conversion, or None once a
+    step grows past the limit (what keeps a spatial arm's printed D from an 8 s, 1.8 million term detour)."""
+    for name in ("puma560", "rp", "planar3"):
+        r = lk.load_robot(name)
+        A = r.ring.angle_sums
+        for p in [*r.g_poly, r.P_poly, *(x for row in r.D_poly for x in row)]:
+            assert A.from_trig(p, limit=10 ** 9) == A.from_trig(p)
+    R = TrigRing(["revolute"] * 3, [])
+    p = R.reduce((R.cos(0) * R.cos(1) * R.cos(2)) ** 2)  # 4 monomials, 14 Laurent terms
+    A = R.angle_sums
+    assert A.from_trig(p, limit=4) is None and A.from_trig(p, limit=100) == A.from_trig(p)
+    assert lk.load_robot("planar3").angle_sums_help and not lk.load_robot("puma560").angle_sums_help

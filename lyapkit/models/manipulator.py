@@ -108,18 +108,42 @@ class Manipulator:
         return out
 
     @cached_property
+    def D_compact_forms(self) -> list:
+        """The ``laurent`` argument of :meth:`lyapkit.algebra.TrigRing.compact` for each entry of D: its
+        angle-sum image, or False where the conversion grew past four times the entry's monomials (it could
+        not be shorter; a spatial arm's D can be dozens of times longer, see
+        :meth:`lyapkit.algebra.AngleSums.from_trig`)."""
+        A, n = self.ring.angle_sums, self.n
+        out = [[None] * n for _ in range(n)]
+        for a in range(n):
+            for b in range(a, n):
+                p = self.D_poly[a][b]
+                L = A.from_trig(p, limit=4 * len(p) + 16)
+                out[a][b] = out[b][a] = False if L is None else L
+        return out
+
+    @cached_property
     def angle_sums_help(self) -> bool:
         """Whether D's angle-sum form is shorter than its monomial form (a planar chain's is, by far; a
         spatial arm's, with its products of rotations, is usually longer, and so is its C: the Panda's C
         has 46,648 monomials and 728,508 Laurent terms). When it is not, C is printed in monomials."""
         n = self.n
-        laurent = sum(len(self.D_angle_sums[a][b]) for a in range(n) for b in range(a, n))
-        return laurent < 2 * sum(len(self.D_poly[a][b]) for a in range(n) for b in range(a, n))
+        forms = [self.D_compact_forms[a][b] for a in range(n) for b in range(a, n)]
+        if any(L is False for L in forms):
+            return False
+        return sum(map(len, forms)) < 2 * sum(len(self.D_poly[a][b]) for a in range(n) for b in range(a, n))
+
+    @cached_property
+    def C_compact_forms(self) -> list:
+        """The ``laurent`` argument of :meth:`lyapkit.algebra.TrigRing.compact` for each entry of C:
+        :attr:`C_angle_sums` where angle sums help (:attr:`angle_sums_help`), else False (monomials)."""
+        return self.C_angle_sums if self.angle_sums_help else [[False] * self.n for _ in range(self.n)]
 
     @cached_property
     def C_angle_sums(self) -> list:
         """C(q, qd) from the Christoffel symbols of :attr:`D_angle_sums` (equal to C_poly's image)."""
-        A, n, DL = self.ring.angle_sums, self.n, self.D_angle_sums
+        A, n = self.ring.angle_sums, self.n
+        DL = self.D_compact_forms if self.angle_sums_help else self.D_angle_sums  # the same images where both exist
         dD = [[[None] * n for _ in range(n)] for _ in range(n)]
         for k in range(n):
             for a in range(n):
@@ -140,13 +164,12 @@ class Manipulator:
     @cached_property
     def D(self) -> sp.Matrix:
         """Inertia matrix D(q) = D1(q) + J (symmetric positive definite)."""
-        return self._matrix(self.D_poly, laurent=self.D_angle_sums)
+        return self._matrix(self.D_poly, laurent=self.D_compact_forms)
 
     @cached_property
     def C(self) -> sp.Matrix:
         """Coriolis/centrifugal matrix C(q, qd) from Christoffel symbols."""
-        laurent = self.C_angle_sums if self.angle_sums_help else [[False] * self.n] * self.n
-        return self._matrix(self.C_poly, laurent=laurent)
+        return self._matrix(self.C_poly, laurent=self.C_compact_forms)
 
     @cached_property
     def g(self) -> sp.Matrix:

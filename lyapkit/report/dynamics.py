@@ -118,10 +118,8 @@ def _compact_entries(robot):
     """(label, terms, build) of every entry printed, in order: the compact form (angle sums where shorter,
     :meth:`lyapkit.algebra.TrigRing.compact_form`), its size and ``build(number)`` making it."""
     R, n = robot.ring, robot.n
-    monomials = [[False] * n] * n
-    C_forms = robot.C_angle_sums if robot.angle_sums_help else monomials
-    for name, polys, forms, symmetric in (("D(q)", robot.D_poly, robot.D_angle_sums, True),
-                                          ("C(q, qd)", robot.C_poly, C_forms, False)):
+    for name, polys, forms, symmetric in (("D(q)", robot.D_poly, robot.D_compact_forms, True),
+                                          ("C(q, qd)", robot.C_poly, robot.C_compact_forms, False)):
         for i in range(n):
             for j in range(i if symmetric else 0, n):
                 yield (f"{name}[{i + 1},{j + 1}]", *R.compact_form(polys[i][j], forms[i][j]))
