@@ -303,6 +303,7 @@ class InertiaEnclosure:
         # the Taylor data is compiled on first use (a recheck of control-point leaves never needs it)
         self._taylor = (flat + [p for k in self.dims for p in grad[k]], hess, scales, flat)
         self._first = self._second = self._fourier = None
+        self._third_data = self._fourier_coef = None
         self.flat_d = PolyArray(flat, self.nvars, scales)
         self._arcs = None
         self.cost = sum(len(p) for p in self._taylor[0]) + sum(len(p) for p in hess)  # the Taylor terms per box
@@ -398,6 +399,7 @@ class InertiaEnclosure:
         freqs = np.meshgrid(*[np.fft.fftfreq(nn, 1.0 / nn) for nn in N], indexing="ij")
         absk = [np.abs(f).reshape(-1) for f in freqs]
         coef = np.empty((m, total))
+        series, radii = np.empty((m, total), complex), np.empty(m)
         eta = 100 * (math.log2(total) if total > 1 else 1.0) * 5 * U
         for e in range(m):
             f = vals[:, e]
@@ -405,6 +407,7 @@ class InertiaEnclosure:
             fft_err = eta / (1 - eta) * np.sqrt(np.sum(f * f)) / math.sqrt(total)
             eps = (fft_err + np.sqrt(np.sum(errs[:, e] ** 2)) / math.sqrt(total)) * 2 * BLANKET
             coef[e] = (np.abs(F) + eps) * BLANKET
+            series[e], radii[e] = F, eps
         d = len(dims)
         second = np.empty((len(self.hpairs), m))
         for h, (a, b) in enumerate(self.hpairs):
@@ -413,6 +416,8 @@ class InertiaEnclosure:
         for h, (a, b) in enumerate(self.hpairs):
             for c in range(d):
                 third[h, c] = coef @ (absk[a] * absk[b] * absk[c]) * BLANKET
+        # for the fourth derivatives (:meth:`third_bounds`) and :meth:`fourier_series`
+        self._fourier_coef = (coef, absk, series, radii, [f.reshape(-1) for f in freqs])
         return second, third
 
     # -- boxes -----------------------------------------------------------------------------------
@@ -525,6 +530,171 @@ class InertiaEnclosure:
                 Hk[:, b] += Hab * H[:, a, None, None]
         Rem *= (1 + gamma(3 * len(self.hpairs) + 4)) * BLANKET
         return A0, E0, G, EG, Rem, Hk
+
+    def gradient_enclosure(self, C, H):
+        """Enclosures of the matrix's gradient over boxes: centre values and radii.
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d, over :attr:`dims`).
+
+        Returns
+        -------
+        G, R : ndarray
+            B x d x n x n: for every q in box b, |dM/dq_k(q) - G[b, a]| <= R[b, a] entrywise (k = dims[a]),
+            by the mean value theorem with the bounds of the second derivatives over the box that the Taylor
+            enclosure uses; R covers the rounding of G and of itself.
+        score : ndarray
+            B x d: how much each half-width adds to the radii (a split heuristic, no evidence).
+        """
+        _, _, G, EG, _, Hk = self._matrices(C, H)
+        # Hk[:, a] = sum_b sup|d^2 M / dq_a dq_b| h_b: d products and sums of non-negative floats per entry
+        R = (EG + Hk * (1 + gamma(3 * len(self.hpairs) + 4))) * BLANKET + (len(self.dims) + 1) * ETA
+        score = H * Hk.sum(axis=(2, 3))
+        return G, R, score
+
+    def fourier_series(self):
+        """The Fourier series of the entries, or None (see :meth:`_fourier_bounds`).
+
+        Returns
+        -------
+        (F, eps, freqs) or None
+            F (m x K complex): float coefficients of the entries (:attr:`pairs`) at the K frequencies, each
+            within eps[e] of the exact one (|F~ - F| <= eps, both the FFT's rounding and the values');
+            freqs: per dim the integer frequency of each of the K coefficients (floats).
+        """
+        if self.fourier is None:
+            return None
+        _, _, F, eps, freqs = self._fourier_coef
+        return F, eps, freqs
+
+    def fourier_sup(self, a=None):
+        """Global bounds (n x n) of sup |M_ij| over the torus (``a`` a dim position: of sup |dM_ij / dq_(dims a)|),
+        from the Fourier coefficients: |sum_k F_k exp(i k.q)| <= sum_k |F_k| (|k_a|); None without them
+        (see :meth:`_fourier_bounds`)."""
+        if self.fourier is None:
+            return None
+        coef, absk = self._fourier_coef[:2]
+        w = np.ones(coef.shape[1]) if a is None else absk[a]
+        return self._sym((coef @ w) * (1 + gamma(coef.shape[1] + 1)) * BLANKET + coef.shape[1] * ETA)
+
+    def _third(self):
+        """The third derivatives of the entries compiled (triples a <= b <= c of dims), their index by sorted
+        triple, and the global Fourier bounds of the fourth derivatives (quadruples a <= b <= c <= e)."""
+        if self._third_data is None:
+            d, flat, R = len(self.dims), self._taylor[3], self.ring
+            triples = [(a, b, c) for a in range(d) for b in range(a, d) for c in range(b, d)]
+            hidx = {hp: e for e, hp in enumerate(self.hpairs)}
+            m = len(flat)
+            polys = [R.diff(self._taylor[1][hidx[(a, b)] * m + e], self.dims[c]) for a, b, c in triples
+                     for e in range(m)]
+            coef, absk = self._fourier_coef[:2]
+            fourth = np.empty((len(triples), d, m))
+            for t, (a, b, c) in enumerate(triples):
+                for e in range(d):
+                    fourth[t, e] = coef @ (absk[a] * absk[b] * absk[c] * absk[e]) * BLANKET
+            self._third_data = (PolyArray(polys, self.nvars, self._taylor[2]), {tr: t for t, tr in enumerate(triples)},
+                                fourth)
+        return self._third_data
+
+    def third_bounds(self, X, r, H):
+        """Bounds (B x triples x m) of sup |d^3 M_e / dq_a dq_b dq_c| over boxes: the smaller of the global
+        Fourier bound and the value at the centre (rigorous error) plus the Fourier bound of the fourth
+        derivatives times the half-widths (the mean value theorem); with the index of each sorted triple."""
+        poly, index, fourth = self._third()
+        B, m = X.shape[0], len(self.pairs)
+        tv, te = poly.evaluate(X, r)
+        tv, te = tv.reshape(B, len(index), m), te.reshape(B, len(index), m)
+        local = (np.abs(tv) + te + np.einsum("be,tem->btm", H, fourth)) * (1 + gamma(len(self.dims) + 3)) * BLANKET
+        glob = np.empty((len(index), m))
+        third = self.fourier[1]
+        hidx = {hp: e for e, hp in enumerate(self.hpairs)}
+        for (a, b, c), t in index.items():
+            glob[t] = third[hidx[(a, b)], c]
+        return np.minimum(local + (len(self.dims) + 1) * ETA, glob[None]), index
+
+    def gradient_taylor(self, C, H):
+        """Second-order enclosures of the matrix's gradient over boxes (needs the Fourier bounds).
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d, over :attr:`dims`).
+
+        Returns
+        -------
+        tuple or None
+            (G, EG, K, EK, RG, share): for every q in box b and k = dims[a],
+            dM/dq_k(q) = G[b, a] + sum_c K[b, a, c] (q_c - c_c) + S with |S| <= RG[b, a] + EG[b, a] +
+            sum_c EK[b, a, c] h_c entrywise: G (B x d x n x n) and K (B x d x d x n x n, the second
+            derivatives) at the centres with their rigorous evaluation errors EG, EK, and RG the Taylor
+            remainder from bounds of the third derivatives over the box (:meth:`third_bounds`); share
+            (B x d) each half-width's part of RG (a split heuristic). None when there are no
+            Fourier bounds (a prismatic joint, or too large a grid).
+        """
+        if self.fourier is None:
+            return None
+        n, d, m = self.n, len(self.dims), len(self.pairs)
+        B = C.shape[0]
+        X, r, _ = self._inputs(C, H)
+        vals, errs = self.first.evaluate(X, r)
+        hv, he = self.second.evaluate(X, r)
+        G = self._sym(vals[:, m:].reshape(B, d, m))
+        EG = self._sym(errs[:, m:].reshape(B, d, m))
+        K, EK = np.zeros((B, d, d, n, n)), np.zeros((B, d, d, n, n))
+        sup3, index = self.third_bounds(X, r, H)  # sup over the box of |d^3 M_e / dq_a dq_b dq_c|
+        RG = np.zeros((B, d, m))
+        share = np.zeros((B, d))  # each dim's part of the remainder (a split heuristic)
+        for e, (a, b) in enumerate(self.hpairs):
+            K[:, a, b] = K[:, b, a] = self._sym(hv[:, e * m:(e + 1) * m])
+            EK[:, a, b] = EK[:, b, a] = self._sym(he[:, e * m:(e + 1) * m])
+            w = H[:, a] * H[:, b] * (0.5 if a == b else 1.0)
+            for c in range(d):
+                part = w[:, None] * sup3[:, index[tuple(sorted((a, b, c)))]]
+                RG[:, c] += part
+                share[:, a] += part.sum(axis=1)
+                share[:, b] += part.sum(axis=1)
+        # RG[b, c] = 1/2 sum_ab sup |d^3 M / dq_a dq_b dq_c| h_a h_b: sums of non-negative products
+        RG = self._sym(RG) * (1 + gamma(3 * len(self.hpairs) + 4)) * BLANKET + (len(self.hpairs) + 1) * ETA
+        return G, EG, K, EK, RG, share
+
+    def taylor_first(self, C, H):
+        """The first-order Taylor enclosure over boxes: (A0, E0, G, EG, Rem), for every q in box b
+        M(q) = A0[b] + sum_a G[b, a] (q_a - c_a) + S, |S| <= E0[b] + sum_a EG[b, a] h_a + Rem[b] (the values
+        at the centre with their rigorous errors and the second-order remainder; B x n x n, G and EG
+        B x d x n x n)."""
+        A0, E0, G, EG, Rem, _ = self._matrices(C, H)
+        return A0, E0, G, EG, Rem
+
+    def entry_bounds(self, C, H):
+        """Upper bounds of |M_ij(q)| over boxes, from the first-order Taylor enclosure.
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d, over :attr:`dims`).
+
+        Returns
+        -------
+        U : ndarray
+            B x n x n: |M_ij(q)| <= U[b, i, j] for every q in box b, since
+            M(q) = M(c) + sum_k G_k(c) (q_k - c_k) + R(q) with |R| <= the remainder bound; U covers the
+            rounding of the values, of the sums below and underflow.
+        centre : ndarray
+            B x n x n: the float values at the centres (a guide, no evidence).
+        score : ndarray
+            B x d: how much each half-width adds to U (a split heuristic).
+        """
+        A0, E0, G, EG, Rem, Hk = self._matrices(C, H)
+        d = len(self.dims)
+        lin = (np.abs(G) * H[:, :, None, None]).sum(axis=1)
+        lin_err = (EG * H[:, :, None, None]).sum(axis=1)
+        # sums of d products (lin, lin_err) and of five non-negative terms: relative gamma(2d + 6), and an eta
+        # per product for underflow
+        U = (np.abs(A0) + E0 + lin + lin_err + Rem) * (1 + gamma(2 * d + 6)) * BLANKET + (2 * d + 6) * ETA
+        score = H * (np.abs(G) + EG + Hk).sum(axis=(2, 3))
+        return U, A0, score
 
     def _sym(self, v):
         """Symmetric matrices (..., n, n) from the upper-triangle values (..., pairs)."""
