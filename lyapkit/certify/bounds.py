@@ -48,7 +48,9 @@ from .enclosure import (TAGS, InertiaEnclosure, abs_bound, box_text, configurati
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "prove_lower", "reverify_bounds", "coriolis_bound",
            "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "configuration_box", "box_text",
-           "default_max_boxes", "leaf_count", "BOX_WORK", "MAX_BOXES", "METHOD"]
+           "default_max_boxes", "leaf_count", "BOX_WORK", "MAX_BOXES", "METHOD", "coriolis_k", "gravity_gradient_k",
+           "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes", "perron_upper", "NORM_BOXES",
+           "NORM_TOL"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
 METHOD = ("bb5: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
@@ -759,7 +761,7 @@ def _christoffel_sup(enc):
     return out
 
 
-def _coriolis_boxes(enc):
+def coriolis_boxes(enc):
     """The box function of :func:`_maximise` for k_c, from the enclosure ``enc`` of D: per box a certified
     upper bound of max ||C(q, qd)||_2 / ||qd|| over the box, its float value at the centre, scores.
 
@@ -822,7 +824,7 @@ def _norm_vertex(enc, C, H):
     return bound, H * np.abs(G).sum(axis=3).max(axis=2)
 
 
-def _gravity_boxes(enc):
+def gravity_boxes(enc):
     """The box function of :func:`_maximise` for k_g, from the enclosure ``enc`` of dg/dq (symmetric): per
     box a certified upper bound of ||dg/dq||_2, the smaller of rho(|dg/dq|) <= rho(U) (U the entry bounds
     over the box, capped by the Fourier bounds of the entries) and the vertex bound :func:`_norm_vertex`; the centre's largest |eigenvalue|, scores."""
@@ -898,7 +900,7 @@ def gravity_gradient_bounds(robot):
     None when dg/dq is not symmetric. Computed once per model (tolerance 0.02, :data:`GRAVITY_BOXES`).
 
     ``k_g`` is the smaller of the spectrum bounds' magnitude and the norm search's bound
-    (:func:`norm_search` with the box function of :func:`_gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
+    (:func:`norm_search` with the box function of :func:`gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
     ``k_g_norm_complete``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either.
     """
     if robot in _GRAVITY:
@@ -916,7 +918,7 @@ def gravity_gradient_bounds(robot):
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
         if enc.dims:
-            nb = norm_search(enc, _gravity_boxes(enc), NORM_BOXES, NORM_TOL)
+            nb = norm_search(enc, gravity_boxes(enc), NORM_BOXES, NORM_TOL)
             out.update(k_g=min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]), k_g_norm=nb["bound"],
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
     _GRAVITY[robot] = out
@@ -932,7 +934,7 @@ def norm_search(enc, box_bound, budget, tol):
         Its box (and the enclosures ``box_bound`` uses).
     box_bound : callable
         (centres, half-widths) -> (certified float upper bounds over the boxes, float values at the centres,
-        split scores); :func:`_coriolis_boxes` or :func:`_gravity_boxes`.
+        split scores); :func:`coriolis_boxes` or :func:`gravity_boxes`.
     budget : int
         The most boxes evaluated (a count of work: the same result on every machine).
     tol : float
@@ -956,7 +958,7 @@ _CORIOLIS = weakref.WeakKeyDictionary()
 #: largest C (polynomial terms) whose sum_i C_i^T C_i is searched as a polynomial matrix; beyond it the
 #: products take long and the search does not close (the UR5, 3,776 terms: 10 s for 33.2 against 3.03 seen).
 #: The PUMA (1,193 terms) is searched: k_c = 2.18 in 1.9 s. Every arm also gets the norm search of
-#: :func:`_coriolis_boxes`, which needs no products of polynomials
+#: :func:`coriolis_boxes`, which needs no products of polynomials
 CORIOLIS_TERMS = 1500
 
 
@@ -971,7 +973,7 @@ def coriolis_k(robot):
     M = sum_i C_i^T C_i, so k_c <= sqrt(lambda_max(M(q))) maximised over the box. The smallest of three
     sound bounds: for a C of at most :data:`CORIOLIS_TERMS` terms, M as a polynomial matrix searched by the
     branch and bound of the inertia bounds; for a C that is the Christoffel form of D (checked exactly),
-    the norm search of :func:`_coriolis_boxes` on D's enclosure (entrywise bounds of the Christoffel
+    the norm search of :func:`coriolis_boxes` on D's enclosure (entrywise bounds of the Christoffel
     coefficients per box, from D's Taylor enclosure and capped by D's Fourier series, and Perron roots or
     Weyl's inequality; :data:`NORM_BOXES`); and the coefficient sum. Returns (k_c, sqrt of the largest
     lambda_max(M) seen at evaluated points or None), computed once per model.
@@ -984,7 +986,7 @@ def coriolis_k(robot):
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
         if enc.dims:
-            nb = norm_search(enc, _coriolis_boxes(enc), NORM_BOXES, NORM_TOL)
+            nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL)
             best, seen = min(best, nb["bound"]), nb["seen"]
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
