@@ -6,7 +6,8 @@ in one process each (fresh enclosures):
 * the search (`inertia_bounds`, its default budget of boxes) and the recheck of its stored partitions
   (`check_inertia_partition`) with the ratio recheck / search (on the baseline tree too);
 * the certified d_min, d_max against the extremes seen (percent beyond them), the boxes and leaves;
-* the certified k_g and k_c against their sampled maxima;
+* the certified k_g and k_c against their sampled maxima, and the time each takes (the norm searches of
+  issue 15, the spectrum search of dg/dq, the coefficient sums);
 * `Manipulator.evaluate` at a float state (compiled CasADi) against the exact path at the same state, and
   the batched evaluation per state.
 
@@ -111,7 +112,7 @@ def main():
             kc_op = B.coriolis_seen(robot, Q, rng.normal(size=(1000, robot.n)), rng)
             print(f"   k_g {float(kg):.6g} vs seen {kgs:.6g} ({_pct(float(kg), kgs, True):.1f} % above, {t_kg:.3g} s); "
                   f"k_c {float(kc):.6g} vs max ||C(q, qd)||/||qd|| seen {kc_op:.6g} "
-                  f"({_pct(float(kc), kc_op, True):.1f} % above; sqrt(lambda_max sum C_i^T C_i) seen "
+                  f"({_pct(float(kc), kc_op, True):.1f} % above; largest sqrt(lambda_max sum C_i^T C_i) evaluated "
                   f"{kc_seen if kc_seen is None else round(kc_seen, 6)}; {t_kc:.3g} s)")
             rng = np.random.default_rng(0)
             q, qd = rng.uniform(-3, 3, robot.n), rng.uniform(-1, 1, robot.n)

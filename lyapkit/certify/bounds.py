@@ -26,9 +26,23 @@
   is sound on its own a recheck that passes is a proof whatever the tags say.
   The bounds are exact rationals with six significant digits, and the float
   tests use them rounded inwards, so what is claimed is what was proved.
-* **Coriolis and gravity-gradient bounds** from coefficient sums:
-  ||C(q, qd)||_2 <= k_c ||qd|| with k_c^2 = sum_i ||dC/dqd_i||_F^2 bounded
-  entrywise, and ||dg/dq||_2 <= k_g likewise, valid on the same box.
+* **Coriolis and gravity-gradient bounds** ||C(q, qd)||_2 <= k_c ||qd||_2 and
+  ||dg/dq||_2 <= k_g on the same box, each the smallest of several sound
+  bounds. The **norm search** (:func:`norm_search`, :func:`coriolis_boxes`,
+  :func:`gravity_boxes`) is a best-first branch and bound over boxes: for k_c,
+  ||C(q, qd)|| <= ||qd|| sqrt(lambda_max(sum_i C_i^T C_i)) (Cauchy-Schwarz,
+  C_i = dC/dqd_i; likewise with C_i C_i^T), the Christoffel coefficients
+  C_i[k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (checked exactly
+  against the model's C) get enclosures per box from D's Taylor enclosure,
+  and lambda_max is bounded by the Perron root of the entrywise bounds
+  (Collatz-Wielandt, :func:`perron_upper`), by Weyl's inequality around the
+  centre, or by the vertex matrices of a second-order form (lambda_max is
+  convex); every entry is capped by its global bound from D's Fourier series
+  (the Christoffel combination taken per frequency). For k_g the same on the
+  entries of dg/dq, beside the spectrum search of the inertia bounds. The
+  coefficient sums (sum_i ||dC/dqd_i||_F^2 bounded entrywise, and likewise for
+  dg/dq) remain as caps. The search's budget is a count of boxes
+  (:data:`NORM_BOXES`), so the result is the same on every machine.
 """
 
 from __future__ import annotations
@@ -531,7 +545,12 @@ def _maximise(root, box_bound, budget, tol, batch=64):
     """
     C, H = root
     C, H = C[None].copy(), H[None].copy()
-    UB, est, SC = box_bound(C, H)
+
+    def evaluate(C, H):  # a bound that is not a number is no bound (inf)
+        ub, e, sc = box_bound(C, H)
+        return np.where(np.isnan(ub), np.inf, ub), np.nan_to_num(e, nan=0.0), np.nan_to_num(sc, nan=0.0)
+
+    UB, est, SC = evaluate(C, H)
     best, used = float(est.max()), 1
     stuck = np.zeros(1, bool)  # boxes the floats cannot split exactly
     while True:
@@ -556,7 +575,7 @@ def _maximise(root, box_bound, budget, tol, batch=64):
         if not kc:
             continue
         kc, kh = np.array(kc), np.array(kh)
-        ub, e, sc = box_bound(kc, kh)
+        ub, e, sc = evaluate(kc, kh)
         used += len(kc)
         best = max(best, float(e.max()))
         C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
@@ -919,7 +938,8 @@ def gravity_gradient_bounds(robot):
         out = {**b, "k_g": kg, "k_g_seen": seen}
         if enc.dims:
             nb = norm_search(enc, gravity_boxes(enc), NORM_BOXES, NORM_TOL)
-            out.update(k_g=min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]), k_g_norm=nb["bound"],
+            out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
+                       k_g_norm=nb["bound"],
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
     _GRAVITY[robot] = out
     return out
@@ -943,10 +963,13 @@ def norm_search(enc, box_bound, budget, tol):
     Returns
     -------
     dict
-        ``bound`` (fmpq, >= the norm everywhere on the box, six significant digits rounded up), ``seen``
+        ``bound`` (fmpq, >= the norm everywhere on the box, six significant digits rounded up; None when
+        some box got no finite bound), ``seen``
         (the largest centre value, float), ``boxes``, ``leaves``, ``complete`` (the tolerance was met).
     """
     ub, best, used, done, leaves = _maximise(enc.root(), box_bound, budget, tol)
+    if not math.isfinite(ub) or ub > 1e300:
+        return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False}
     bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=_DIGITS)
     if float(bound) < best * (1 - 1e-9):
         raise ArithmeticError(f"{enc.robot.name}: certified norm bound {float(bound)} is below the value {best} "
@@ -987,7 +1010,7 @@ def coriolis_k(robot):
         enc = enclosure(robot)
         if enc.dims:
             nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL)
-            best, seen = min(best, nb["bound"]), nb["seen"]
+            best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
         Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]

@@ -19,7 +19,12 @@ entries that an entrywise remainder loses (what a weak wrist direction next to
 O(1) entries needs, as on the UR5). The
 coefficient-sum helpers (:func:`abs_bound`, :func:`numeric_polys`,
 :func:`prismatic_extent`) and the outward rounding (:func:`round_outward`,
-:func:`sqrt_up`) serve the Coriolis and gravity bounds too.
+:func:`sqrt_up`) serve the Coriolis and gravity bounds too, and so do the
+enclosures of a matrix's entries and gradient over boxes
+(:meth:`InertiaEnclosure.entry_bounds`, :meth:`~InertiaEnclosure.taylor_first`,
+:meth:`~InertiaEnclosure.gradient_enclosure`, :meth:`~InertiaEnclosure.gradient_taylor`)
+and its Fourier series (:meth:`~InertiaEnclosure.fourier_series`,
+:meth:`~InertiaEnclosure.fourier_sup`), which the norm searches of k_c and k_g use.
 """
 
 from __future__ import annotations
