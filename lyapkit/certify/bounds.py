@@ -490,9 +490,9 @@ PERRON_STEPS = 40
 
 
 def perron_upper(N):
-    """Certified upper bounds of the Perron roots of non-negative float matrices.
+    """Certified upper bounds of Perron roots (Collatz-Wielandt).
 
-    By the Collatz-Wielandt formula rho(N) <= max_r (N x)_r / x_r for every positive vector x (and rho is
+    For non-negative float matrices: by the Collatz-Wielandt formula rho(N) <= max_r (N x)_r / x_r for every positive vector x (and rho is
     monotone in the entries of a non-negative matrix). x is the float Perron vector from a fixed number of
     power iterations, written out entry by entry (no LAPACK: the same x on every IEEE machine); the
     products N x are then bounded upwards: a sum of n non-negative products is at most its float value
@@ -781,9 +781,22 @@ def _christoffel_sup(enc):
 
 
 def coriolis_boxes(enc):
-    """The box function of :func:`_maximise` for k_c, from the enclosure ``enc`` of D: per box a certified
-    upper bound of max ||C(q, qd)||_2 / ||qd|| over the box, its float value at the centre, scores.
+    """Box bounds of k_c from the enclosure of D (for :func:`norm_search`).
 
+    Parameters
+    ----------
+    enc : InertiaEnclosure
+        The enclosure of D(q) (:func:`~lyapkit.certify.enclosure.enclosure`); the model's C must be the
+        Christoffel form of its D (:func:`coriolis_k` checks it exactly).
+
+    Returns
+    -------
+    callable
+        (centres, half-widths) -> (per box a certified float upper bound of max ||C(q, qd)||_2 / ||qd|| over
+        the box, the float value of the bound's quantity at the centre, split scores per dim).
+
+    Notes
+    -----
     The Christoffel coefficients C_i[k, j] = (G_i[k, j] + G_j[k, i] - G_k[i, j]) / 2 (G_i = dD/dq_i) get
     enclosures cen +- rad over the box from the gradient enclosure of D. Then
     ||C(q, qd) v|| = ||sum_i qd_i C_i v|| <= ||qd|| sqrt(sum_i ||C_i v||^2) = ||qd|| sqrt(v^T M v),
@@ -844,9 +857,21 @@ def _norm_vertex(enc, C, H):
 
 
 def gravity_boxes(enc):
-    """The box function of :func:`_maximise` for k_g, from the enclosure ``enc`` of dg/dq (symmetric): per
-    box a certified upper bound of ||dg/dq||_2, the smaller of rho(|dg/dq|) <= rho(U) (U the entry bounds
-    over the box, capped by the Fourier bounds of the entries) and the vertex bound :func:`_norm_vertex`; the centre's largest |eigenvalue|, scores."""
+    """Box bounds of ||dg/dq||_2 (for :func:`norm_search`).
+
+    Parameters
+    ----------
+    enc : InertiaEnclosure
+        The enclosure of the symmetric matrix dg/dq.
+
+    Returns
+    -------
+    callable
+        (centres, half-widths) -> (per box a certified float upper bound of ||dg/dq||_2 over the box: the
+        smaller of rho(|dg/dq|) <= rho(U), U the entry bounds over the box capped by the Fourier bounds of
+        the entries, and the vertex bound of :func:`_norm_vertex`; the centre's largest |eigenvalue|; split
+        scores per dim).
+    """
 
     glob = enc.fourier_sup()
 
@@ -946,7 +971,9 @@ def gravity_gradient_bounds(robot):
 
 
 def norm_search(enc, box_bound, budget, tol):
-    """The certified maximum of a norm over the box of ``enc`` by :func:`_maximise` (exact, rounded up).
+    """Certified maximum of a norm over an enclosure's box.
+
+    The best-first branch and bound :func:`_maximise`, its result rounded up to an exact rational.
 
     Parameters
     ----------

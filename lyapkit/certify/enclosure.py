@@ -537,7 +537,7 @@ class InertiaEnclosure:
         return A0, E0, G, EG, Rem, Hk
 
     def gradient_enclosure(self, C, H):
-        """Enclosures of the matrix's gradient over boxes: centre values and radii.
+        """Enclosures of the gradient over boxes: centres, radii.
 
         Parameters
         ----------
@@ -560,7 +560,9 @@ class InertiaEnclosure:
         return G, R, score
 
     def fourier_series(self):
-        """The Fourier series of the entries, or None (see :meth:`_fourier_bounds`).
+        """The Fourier series of the entries, or None.
+
+        See :meth:`_fourier_bounds`.
 
         Returns
         -------
@@ -575,9 +577,19 @@ class InertiaEnclosure:
         return F, eps, freqs
 
     def fourier_sup(self, a=None):
-        """Global bounds (n x n) of sup |M_ij| over the torus (``a`` a dim position: of sup |dM_ij / dq_(dims a)|),
-        from the Fourier coefficients: |sum_k F_k exp(i k.q)| <= sum_k |F_k| (|k_a|); None without them
-        (see :meth:`_fourier_bounds`)."""
+        """Global bounds of sup |M_ij| from the Fourier series.
+
+        Parameters
+        ----------
+        a : int, optional
+            A dim position: then the bounds are of sup |dM_ij / dq_(dims a)|.
+
+        Returns
+        -------
+        ndarray or None
+            n x n, from |sum_k F_k exp(i k.q)| <= sum_k |F_k| (|k_a|) over the torus; None without the
+            Fourier series (see :meth:`_fourier_bounds`).
+        """
         if self.fourier is None:
             return None
         coef, absk = self._fourier_coef[:2]
@@ -604,9 +616,22 @@ class InertiaEnclosure:
         return self._third_data
 
     def third_bounds(self, X, r, H):
-        """Bounds (B x triples x m) of sup |d^3 M_e / dq_a dq_b dq_c| over boxes: the smaller of the global
-        Fourier bound and the value at the centre (rigorous error) plus the Fourier bound of the fourth
-        derivatives times the half-widths (the mean value theorem); with the index of each sorted triple."""
+        """Bounds of the third derivatives over boxes.
+
+        Parameters
+        ----------
+        X, r : ndarray
+            The ring inputs at the box centres and their radii (:meth:`_inputs`).
+        H : ndarray
+            The half-widths (B x d).
+
+        Returns
+        -------
+        (ndarray, dict)
+            B x triples x m bounds of sup |d^3 M_e / dq_a dq_b dq_c| over the boxes: the smaller of the global
+            Fourier bound and the value at the centre (rigorous error) plus the Fourier bound of the fourth
+            derivatives times the half-widths (the mean value theorem); the index of each sorted triple.
+        """
         poly, index, fourth = self._third()
         B, m = X.shape[0], len(self.pairs)
         tv, te = poly.evaluate(X, r)
@@ -620,7 +645,9 @@ class InertiaEnclosure:
         return np.minimum(local + (len(self.dims) + 1) * ETA, glob[None]), index
 
     def gradient_taylor(self, C, H):
-        """Second-order enclosures of the matrix's gradient over boxes (needs the Fourier bounds).
+        """Second-order enclosures of the gradient over boxes.
+
+        It needs the Fourier bounds (:meth:`_fourier_bounds`).
 
         Parameters
         ----------
@@ -665,15 +692,25 @@ class InertiaEnclosure:
         return G, EG, K, EK, RG, share
 
     def taylor_first(self, C, H):
-        """The first-order Taylor enclosure over boxes: (A0, E0, G, EG, Rem), for every q in box b
-        M(q) = A0[b] + sum_a G[b, a] (q_a - c_a) + S, |S| <= E0[b] + sum_a EG[b, a] h_a + Rem[b] (the values
-        at the centre with their rigorous errors and the second-order remainder; B x n x n, G and EG
-        B x d x n x n)."""
+        """The first-order Taylor enclosure over boxes.
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d, over :attr:`dims`).
+
+        Returns
+        -------
+        A0, E0, G, EG, Rem : ndarray
+            For every q in box b, M(q) = A0[b] + sum_a G[b, a] (q_a - c_a) + S with
+            |S| <= E0[b] + sum_a EG[b, a] h_a + Rem[b]: the values at the centre with their rigorous errors
+            and the second-order remainder (B x n x n; G and EG B x d x n x n).
+        """
         A0, E0, G, EG, Rem, _ = self._matrices(C, H)
         return A0, E0, G, EG, Rem
 
     def entry_bounds(self, C, H):
-        """Upper bounds of |M_ij(q)| over boxes, from the first-order Taylor enclosure.
+        """Upper bounds of |M_ij(q)| over boxes (first order).
 
         Parameters
         ----------
