@@ -88,7 +88,7 @@ def main():
             enc = B.enclosure(robot)
             t_enc = time.perf_counter() - t
             t = time.perf_counter()
-            b = B.inertia_bounds(robot)
+            b = B.inertia_bounds(robot, upper_if_unproved=True)  # d_max tightness even where d_min fails (the Panda)
             t_search = time.perf_counter() - t
             t = time.perf_counter()
             ok, _ = B.check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])

@@ -317,7 +317,7 @@ def test_panda_upper_bound_against_pinocchio(tmp_path):
     is above it; its partition re-verifies and a d_max 1 % lower does not. Its d_min is still the structural 0
     (the control-point hull of the Panda's wrist needs arcs below an eighth of a circle in all six dims)."""
     robot, model = _robot_and_model("panda7", tmp_path)
-    b = inertia_bounds(robot)
+    b = inertia_bounds(robot, upper_if_unproved=True)
     d_max, seen = float(b["d_max"]), b["d_max_seen"]
     assert seen <= d_max <= 1.06 * seen, (d_max, seen)
     assert float(b["d_min"]) >= 0
@@ -404,3 +404,27 @@ def test_control_point_leaves_of_a_subnormal_inertia_matrix_do_not_prove_a_false
     b = inertia_bounds(robot)
     assert sp.Rational(int(b["d_max"].p), int(b["d_max"].q)) >= lam
     assert enclosure_module.enclosure(robot).arcs()._tiny > 0
+
+
+def test_d_max_is_not_searched_when_d_min_cannot_be_proved_positive():
+    """A planar 3R arm whose last link carries no inertia at all: D(q) is singular (lambda_min = 0 exactly), so
+    no d_min > 0 exists and nothing that needs the bounds can hold; the d_max search is then skipped (the trace
+    bound, an empty upper partition that the recheck accepts), and with ``upper_if_unproved`` it is searched and
+    certified below the trace bound."""
+    import sympy as sp
+
+    from lyapkit.dynamics import derive_dynamics
+    from lyapkit.models.dh import DHRow, chain_from_dh
+
+    link = DHRow(a=sp.Integer(1), mass=sp.Integer(2), com=sp.Matrix([sp.Rational(-1, 2), 0, 0]),
+                 inertia=sp.diag(0, 0, sp.Rational(1, 6)))
+    rows = [link, link, DHRow(a=sp.Integer(1))]
+    robot = derive_dynamics(chain_from_dh("massless-tip", rows, gravity=sp.Matrix([0, sp.Rational(-981, 100), 0])))
+    b = inertia_bounds(robot)
+    assert b["d_min"] == 0 and b["partition"] == "|"
+    assert b["d_max"] == enclosure_module.enclosure(robot).hi_struct
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
+    both = inertia_bounds(robot, upper_if_unproved=True)
+    assert both["d_min"] == 0 and both["partition"] != "|"
+    assert both["d_max"] < b["d_max"]
+    assert check_inertia_partition(robot, both["d_min"], both["d_max"], both["partition"])[0]

@@ -289,7 +289,7 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     return cands[found], _encode(splits, 1), used_total, False
 
 
-def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=None):
+def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=None, upper_if_unproved=False):
     """Certified d_min, d_max with d_min I <= D(q) <= d_max I on the configuration box.
 
     Parameters
@@ -308,6 +308,9 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     progress : callable, optional
         Called with the number of boxes evaluated.
 
+    When d_min is not proved positive the d_max search is skipped (no claim that uses the bounds can hold
+    then) and d_max is the structural bound, unless ``upper_if_unproved``.
+
     Returns
     -------
     dict with ``d_min``, ``d_max`` (exact ``fmpq``, certified), ``partition`` (the two preorder split
@@ -317,12 +320,14 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     either way, only looser when incomplete).
     """
     return spectrum_bounds(enclosure(robot), tol=tol, max_boxes=max_boxes, samples=samples, progress=progress,
-                           first=INERTIA_FIRST)
+                           first=INERTIA_FIRST, upper_if_unproved=upper_if_unproved)
 
 
-def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None, first=FIRST):
+def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None, first=FIRST,
+                    upper_if_unproved=False):
     """:func:`inertia_bounds` for the symmetric matrix of any :class:`InertiaEnclosure` (``first``: the first
-    target, in tolerances inside the extreme seen; see :func:`_one_bound`)."""
+    target, in tolerances inside the extreme seen; see :func:`_one_bound`; the d_max search is skipped when the
+    matrix is D(q) and d_min is not proved positive, unless ``upper_if_unproved``)."""
     robot = enc.robot
     budget = default_max_boxes(enc) if max_boxes is None else int(max_boxes)
     if not 1 <= budget <= MAX_BOXES:
@@ -330,7 +335,12 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
     d_min, p_lo, used_lo, done_lo = _one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first)
-    d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first)
+    if enc.inertia and d_min <= 0 and not upper_if_unproved:
+        # D(q) not proved positive definite: nothing that needs the bounds can hold, so the d_max search would be
+        # work for a number only displayed (the Panda: 6,630 leaves of 15,625 vertex matrices); the trace bound
+        d_max, p_hi, used_hi, done_hi = enc.hi_struct, "", 0, False
+    else:
+        d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first)
     seen_lo, seen_hi = seen
     noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))
     if float(d_min) > seen_lo + noise or float(d_max) < seen_hi - noise:

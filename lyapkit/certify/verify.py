@@ -222,6 +222,8 @@ class _Solve:
                   f"(seen {b['d_max_seen']:.6g}) on {b['domain']}, {b['leaves']} boxes")
         if not ok:
             detail += ": the certified d_min is not positive within the budget of boxes"
+            if str(b["partition"]).endswith("|"):
+                detail += " (so d_max is the structural bound, not searched)"
         data = {k: b[k] for k in ("partition", "leaves", "max_boxes", "method", "domain", "dims")}
         data.update(d_min=str(b["d_min"]), d_max=str(b["d_max"]))
         claim = Claim(name, "inertia_bounds", HOLDS if ok else INCONCLUSIVE, "branch and bound, certified Cholesky tests",
