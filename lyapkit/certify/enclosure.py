@@ -871,9 +871,9 @@ class InertiaEnclosure:
         ev = np.linalg.eigvalsh(M)
         return ev[:, 0], ev[:, -1]
 
-    def seen(self, samples, seed=0):
-        """Float extremes of the spectrum over random configurations, refined by local search (a guide
-        for the targets of the search, never evidence)."""
+    def seen(self, samples, seed=0, refine=True):
+        """Float extremes of the spectrum over random configurations, refined by local search unless ``refine``
+        is False (a guide for the targets of the search, or a number displayed; never evidence)."""
         if not self.dims:
             lo, hi = self.spectra(np.zeros((1, 0)))
             return float(lo[0]), float(hi[0])
@@ -882,6 +882,8 @@ class InertiaEnclosure:
         highs = np.array([b for _, b in self.ranges.values()])
         Q = rng.uniform(lows, highs, size=(samples, len(self.dims)))
         lo, hi = self.spectra(Q)
+        if not refine:
+            return float(lo.min()), float(hi.max())
         best = []
         for vals, sign in ((lo, 1.0), (hi, -1.0)):
             start = Q[np.argsort(sign * vals)[:4]]
