@@ -147,9 +147,7 @@ def test_a_sabotaged_control_point_test_is_refused_by_the_honest_recheck(monkeyp
 
 def test_control_point_boxes_hold_against_dense_sampling():
     """Every UR5 box the control-point test proves D(q) > d I on (d close to the smallest eigenvalue there) has
-    no sampled configuration below d; the packed Cholesky it uses gives the verdicts of the full one."""
-    from lyapkit.certify.psd import cholesky_certifies, cholesky_certifies_packed
-
+    no sampled configuration below d."""
     enc = enclosure_module.InertiaEnclosure(lk.load_robot(str(real_urdf_path("ur5"))))
     arcs = enc.arcs()
     rng = np.random.default_rng(7)
@@ -166,11 +164,6 @@ def test_control_point_boxes_hold_against_dense_sampling():
             Q = c + rng.uniform(-1, 1, (50_000, 5)) * h
             assert enc.spectra(Q)[0].min() > d
     assert proved >= 3
-    M = rng.normal(size=(500, 6, 6))
-    M = M @ np.transpose(M, (0, 2, 1)) + 1e-3 * np.eye(6)
-    shift = np.linalg.eigvalsh(M)[:, 0] * rng.uniform(0.9, 1.1, 500)
-    P = np.stack([M[:, i, j] for i, j in enc.pairs])
-    assert (cholesky_certifies_packed(P, arcs._pidx, shift) == cholesky_certifies(M, shift)).all()
 
 
 def test_the_same_robot_gives_byte_identical_bounds():

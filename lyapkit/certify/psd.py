@@ -19,8 +19,7 @@ import numpy as np
 
 from .polyeval import BLANKET, U, gamma
 
-__all__ = ["factor", "factor_t", "cholesky_certifies", "cholesky_certifies_t", "cholesky_certifies_packed",
-           "interval_cholesky_certifies",
+__all__ = ["factor", "factor_t", "cholesky_certifies", "cholesky_certifies_t", "interval_cholesky_certifies",
            "precond_certifies", "down", "up"]
 
 
@@ -77,48 +76,6 @@ def cholesky_certifies_t(Mt, shift):
     A[idx, idx] -= t[None, :]
     Lt, ok = factor_t(A)
     need = (gamma(n + 1) * (Lt * Lt).sum(axis=(0, 1)) + U * np.abs(A[idx, idx]).max(axis=0)) * BLANKET
-    have = (t - shift) * (1 - 4 * U)
-    return ok & (have > need)
-
-
-#: matrices factored at once by :func:`cholesky_certifies_packed`: its working set (about 40 arrays of this
-#: length) then stays in a core's cache (measured: 85 ns per 6 x 6 matrix at 16,384, 150 ns at 65,536)
-PACKED_BLOCK = 16_384
-
-
-def cholesky_certifies_packed(P, pidx, shift):
-    """:func:`cholesky_certifies` for matrices stored packed: P (entries x N), entry (i, j) in row pidx[i, j].
-
-    The same arithmetic as :func:`cholesky_certifies_t` (so the same verdicts), without forming the full
-    n x n x N array; in blocks of :data:`PACKED_BLOCK` matrices (elementwise: the same results)."""
-    shift = np.broadcast_to(np.asarray(shift, float), P.shape[1:])
-    if P.shape[1] <= PACKED_BLOCK:
-        return _packed(P, pidx, shift)
-    return np.concatenate([_packed(P[:, a:a + PACKED_BLOCK], pidx, shift[a:a + PACKED_BLOCK])
-                           for a in range(0, P.shape[1], PACKED_BLOCK)])
-
-
-def _packed(P, pidx, shift):
-    n = pidx.shape[0]
-    scale = sum(np.abs(P[pidx[i, i]]) for i in range(n)) + n * np.abs(shift)
-    c = 1e-12 * scale + 1e-300
-    t = shift + c
-    diag = [P[pidx[i, i]] - t for i in range(n)]
-    ok = np.isfinite(P).all(axis=0)
-    L = {}
-    for j in range(n):
-        s = diag[j].copy()
-        for k in range(j):
-            s = s - L[j, k] * L[j, k]
-        ok &= s > 1e-280
-        d = np.sqrt(np.where(ok, s, 1.0))
-        L[j, j] = d
-        for i in range(j + 1, n):
-            v = P[pidx[i, j]].copy()
-            for k in range(j):
-                v = v - L[i, k] * L[j, k]
-            L[i, j] = v / d
-    need = (gamma(n + 1) * sum(x * x for x in L.values()) + U * np.max(np.abs(np.stack(diag)), axis=0)) * BLANKET
     have = (t - shift) * (1 - 4 * U)
     return ok & (have > need)
 
