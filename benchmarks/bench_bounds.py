@@ -75,6 +75,7 @@ def main():
 
     import lyapkit as lk
     from lyapkit.certify import bounds as B
+    from lyapkit.certify import norms as N
 
     os.environ.setdefault("LYAPKIT_CACHE_DIR", tempfile.mkdtemp())
     with tempfile.TemporaryDirectory() as tmp:
@@ -94,11 +95,11 @@ def main():
             ok, _ = B.check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])
             t_re = time.perf_counter() - t
             t = time.perf_counter()
-            kg, _ = B.gravity_gradient_k(robot)
-            gb = B.gravity_gradient_bounds(robot)
+            kg, _ = N.gravity_gradient_k(robot)
+            gb = N.gravity_gradient_bounds(robot)
             t_kg = time.perf_counter() - t
             t = time.perf_counter()
-            kc, kc_seen = B.coriolis_k(robot)
+            kc, kc_seen = N.coriolis_k(robot)
             t_kc = time.perf_counter() - t
             print(f"{name} ({robot.n} joints, D depends on {len(enc.dims)}): enclosure built in {t_enc:.3g} s")
             print(f"   search {t_search:.3g} s ({b['boxes']} boxes, {b['leaves']} leaves, complete {b['complete']}); "
@@ -109,7 +110,7 @@ def main():
             kgs = gb["k_g_seen"] if gb else float("nan")
             rng = np.random.default_rng(1)
             Q = rng.uniform(-np.pi, np.pi, (1000, robot.n))
-            kc_op = B.coriolis_seen(robot, Q, rng.normal(size=(1000, robot.n)), rng)
+            kc_op = N.coriolis_seen(robot, Q, rng.normal(size=(1000, robot.n)), rng)
             print(f"   k_g {float(kg):.6g} vs seen {kgs:.6g} ({_pct(float(kg), kgs, True):.1f} % above, {t_kg:.3g} s); "
                   f"k_c {float(kc):.6g} vs max ||C(q, qd)||/||qd|| seen {kc_op:.6g} "
                   f"({_pct(float(kc), kc_op, True):.1f} % above; largest sqrt(lambda_max sum C_i^T C_i) evaluated "

@@ -14,7 +14,7 @@ import pytest
 import sympy as sp
 
 import lyapkit as lk
-from lyapkit.certify.bounds import robot_bounds
+from lyapkit.certify.norms import robot_bounds
 from lyapkit.errors import ModelError
 
 
@@ -84,7 +84,7 @@ def test_structural_bound_makes_puma560_tight_below():
 
 def test_puma_k_c_is_searched_and_holds_at_random_states():
     """k_c on the PUMA comes from the branch and bound on sum_i C_i^T C_i, not the coefficient sum (11.2)."""
-    from lyapkit.certify.bounds import coriolis_bound, coriolis_k
+    from lyapkit.certify.norms import coriolis_bound, coriolis_k
 
     r = lk.load_robot("puma560")
     kc, seen = coriolis_k(r)
@@ -103,7 +103,7 @@ def test_coriolis_seen_maximises_over_the_velocity():
     (alternating singular vectors) it reaches 1.8, and k_c is within 25 % of it. The value found is attained:
     it is never above k_c, and never below the ratio at the starting velocities.
     """
-    from lyapkit.certify.bounds import coriolis_k, coriolis_seen
+    from lyapkit.certify.norms import coriolis_k, coriolis_seen
 
     r = lk.load_robot("puma560")
     kc, _ = coriolis_k(r)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import lyapkit as lk
-from lyapkit.certify import bounds as B
+from lyapkit.certify import norms as B
 from lyapkit.certify import enclosure as E
 
 ERD = Path("/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots")

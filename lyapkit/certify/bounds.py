@@ -26,45 +26,22 @@
   is sound on its own a recheck that passes is a proof whatever the tags say.
   The bounds are exact rationals with six significant digits, and the float
   tests use them rounded inwards, so what is claimed is what was proved.
-* **Coriolis and gravity-gradient bounds** ||C(q, qd)||_2 <= k_c ||qd||_2 and
-  ||dg/dq||_2 <= k_g on the same box, each the smallest of several sound
-  bounds. The **norm search** (:func:`norm_search`, :func:`coriolis_boxes`,
-  :func:`gravity_boxes`) is a best-first branch and bound over boxes: for k_c,
-  ||C(q, qd)|| <= ||qd|| sqrt(lambda_max(sum_i C_i^T C_i)) (Cauchy-Schwarz,
-  C_i = dC/dqd_i; likewise with C_i C_i^T), the Christoffel coefficients
-  C_i[k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (checked exactly
-  against the model's C) get enclosures per box from D's Taylor enclosure,
-  and lambda_max is bounded by the Perron root of the entrywise bounds
-  (Collatz-Wielandt, :func:`perron_upper`), by Weyl's inequality around the
-  centre, or by the vertex matrices of a second-order form (lambda_max is
-  convex); every entry is capped by its global bound from D's Fourier series
-  (the Christoffel combination taken per frequency). For k_g the same on the
-  entries of dg/dq, beside the spectrum search of the inertia bounds. The
-  coefficient sums (sum_i ||dC/dqd_i||_F^2 bounded entrywise, and likewise for
-  dg/dq) remain as caps. The search's budget is a count of boxes
-  (:data:`NORM_BOXES`), so the result is the same on every machine.
+* **Coriolis and gravity-gradient bounds** k_c, k_g on the same box: :mod:`lyapkit.certify.norms`.
 """
 
 from __future__ import annotations
 
 import math
-import weakref
 
 import flint
 import numpy as np
 
 from ..errors import ModelError
-from .polyeval import BLANKET, ETA, gamma
-from .polyeval import U as U_
-from .psd import cholesky_certifies
-from .enclosure import (TAGS, InertiaEnclosure, abs_bound, box_text, configuration_box, enclosure, numeric_polys,
-                        prismatic_extent, round_outward, sqrt_up, uses_prismatic)
+from .enclosure import (TAGS, InertiaEnclosure, box_text, configuration_box, enclosure, round_outward)
 
-__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition", "spectrum_bounds", "prove_lower", "reverify_bounds", "coriolis_bound",
-           "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "configuration_box", "box_text",
-           "default_max_boxes", "leaf_count", "BOX_WORK", "MAX_BOXES", "METHOD", "coriolis_k", "gravity_gradient_k",
-           "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes", "perron_upper", "NORM_BOXES",
-           "NORM_TOL"]
+__all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
+           "spectrum_bounds", "prove_lower", "reverify_bounds", "configuration_box", "box_text", "default_max_boxes",
+           "leaf_count", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
 METHOD = ("bb5: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
@@ -83,7 +60,8 @@ _Q0 = flint.fmpq(0)
 #: while for dg/dq a dearer first attempt would leave no room for the tol / 2 one
 FIRST = 5
 INERTIA_FIRST = 2.5
-_DIGITS = 6  # significant digits of the targets (so float noise in the sampling never changes a certificate)
+#: significant digits of the targets (so float noise in the sampling never changes a certificate)
+TARGET_DIGITS = 6
 
 
 #: for D(q) over revolute joints, the budget is at least this many boxes per leaf of the coarsest partition the
@@ -108,7 +86,7 @@ def _float_bound(d, upper):
         math.nextafter(math.nextafter(f, math.inf), math.inf)
 
 
-def _split(c, h, pos):
+def split_box(c, h, pos):
     """The two children of the box (c, h) split in dim ``pos``: exactly [c - h, c] and [c, c + h] (every
     centre and half-width is dyadic, see InertiaEnclosure.root), or None when the floats cannot hold the
     children exactly (then the box is not split)."""
@@ -170,7 +148,7 @@ def _search(enc, d, upper, budget, progress, seen):
                 stuck.append((nid, c, h))
                 continue
             pos = int(np.argmax(sc))
-            halves = _split(c, h, pos)
+            halves = split_box(c, h, pos)
             if halves is None:  # the floats cannot split it exactly: it stays open
                 stuck.append((nid, c, h))
                 continue
@@ -196,7 +174,7 @@ def prove_lower(enc, d, budget, progress=None):
 
 def _target(x, upper, tol):
     v = x + tol * abs(x) if upper else x - tol * abs(x)
-    return round_outward(flint.fmpq(*float(v).as_integer_ratio()), up=upper, digits=_DIGITS)
+    return round_outward(flint.fmpq(*float(v).as_integer_ratio()), up=upper, digits=TARGET_DIGITS)
 
 
 def _all_pass(enc, C, H, d, upper, limit):
@@ -214,7 +192,7 @@ def _all_pass(enc, C, H, d, upper, limit):
     return True, used, tags
 
 
-def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
+def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     """(certified exact bound, partition string, boxes used, complete) for one side.
 
     Targets ever closer to the extreme seen: ``first tol`` (with up to three quarters of the budget), then
@@ -264,7 +242,7 @@ def _one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     H = np.array([bx[2] for bx in boxes])
     cands = []
     for f in ((1.25, 1.5, 2, 4, 10) if upper else (0.75, 0.5, 0.25, 0.1, 0.01)):
-        cand = round_outward(target * flint.fmpq(*float(f).as_integer_ratio()), up=upper, digits=_DIGITS)
+        cand = round_outward(target * flint.fmpq(*float(f).as_integer_ratio()), up=upper, digits=TARGET_DIGITS)
         if weaker(cand, struct):
             break
         cands.append(cand)
@@ -297,7 +275,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
     robot : Manipulator
     tol : float
         The tolerance: targets 2.5 tol, tol / 2 and tol / 20 inside the extremes seen (rounded outwards to
-        six digits) are proved box by box while the budget allows (see :func:`_one_bound`).
+        six digits) are proved box by box while the budget allows (see :func:`one_bound`).
     max_boxes : int, optional
         Budget of boxes of both bounds together (default :func:`default_max_boxes`, a fixed amount of
         work); the lower bound may use half, the upper bound the rest.
@@ -326,7 +304,7 @@ def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=No
 def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=None, first=FIRST,
                     upper_if_unproved=False):
     """:func:`inertia_bounds` for the symmetric matrix of any :class:`InertiaEnclosure` (``first``: the first
-    target, in tolerances inside the extreme seen; see :func:`_one_bound`; the d_max search is skipped when the
+    target, in tolerances inside the extreme seen; see :func:`one_bound`; the d_max search is skipped when the
     matrix is D(q) and d_min is not proved positive, unless ``upper_if_unproved``)."""
     robot = enc.robot
     budget = default_max_boxes(enc) if max_boxes is None else int(max_boxes)
@@ -334,13 +312,13 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
-    d_min, p_lo, used_lo, done_lo = _one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first)
+    d_min, p_lo, used_lo, done_lo = one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first)
     if enc.inertia and d_min <= 0 and not upper_if_unproved:
         # D(q) not proved positive definite: nothing that needs the bounds can hold, so the d_max search would be
         # work for a number only displayed (the Panda: 6,630 leaves of 15,625 vertex matrices); the trace bound
         d_max, p_hi, used_hi, done_hi = enc.hi_struct, "", 0, False
     else:
-        d_max, p_hi, used_hi, done_hi = _one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first)
+        d_max, p_hi, used_hi, done_hi = one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first)
     seen_lo, seen_hi = seen
     noise = 1e-9 * max(abs(seen_lo), abs(seen_hi))
     if float(d_min) > seen_lo + noise or float(d_max) < seen_hi - noise:
@@ -394,7 +372,7 @@ def _decode(enc, tree):
             H.append(h)
             T.append(ch)
             continue
-        kids = _split(c, h, ord(ch) - 97)
+        kids = split_box(c, h, ord(ch) - 97)
         if kids is None:
             return None, f"the stored partition splits a box the floats cannot split exactly (position {pos})"
         stack += [kids[1], kids[0]]
@@ -491,628 +469,3 @@ def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):
     return True, detail, {"d_min": d_min, "d_max": d_max, "partition": partition, "leaves": stats["leaves"],
                           "d_min_seen": stats["d_min_seen"], "d_max_seen": stats["d_max_seen"], "method": METHOD,
                           "domain": box_text(robot), "dims": [d + 1 for d in enclosure(robot).dims]}
-
-
-# -- maxima of norms by entrywise box bounds and Perron roots ------------------------------------------
-
-#: power iterations for the Perron vector of a Collatz-Wielandt bound (the bound is sound for any positive
-#: vector; each iteration can only lower it)
-PERRON_STEPS = 40
-
-
-def perron_upper(N):
-    """Certified upper bounds of Perron roots (Collatz-Wielandt).
-
-    For non-negative float matrices: by the Collatz-Wielandt formula rho(N) <= max_r (N x)_r / x_r for every positive vector x (and rho is
-    monotone in the entries of a non-negative matrix). x is the float Perron vector from a fixed number of
-    power iterations, written out entry by entry (no LAPACK: the same x on every IEEE machine); the
-    products N x are then bounded upwards: a sum of n non-negative products is at most its float value
-    times 1 + 2 gamma_(n+1), plus an eta per product for underflow, and the quotient is rounded up.
-
-    Parameters
-    ----------
-    N : ndarray
-        B x n x n non-negative floats, taken as exact.
-
-    Returns
-    -------
-    ndarray
-        B floats, rho(N[b]) <= the b-th.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> float(perron_upper(np.array([[[2.0, 1.0], [1.0, 2.0]]]))[0]) >= 3.0
-    True
-    """
-    N = np.asarray(N, float)
-    B, n, _ = N.shape
-
-    def times(x):
-        y = np.zeros((B, n))
-        for j in range(n):
-            y = y + N[:, :, j] * x[:, None, j]
-        return y
-
-    x = np.ones((B, n))
-    for _ in range(PERRON_STEPS):
-        y = times(x)
-        top = y.max(axis=1, keepdims=True)
-        x = np.where(top > 0, np.maximum(y / np.where(top > 0, top, 1.0), 1e-200), 1.0)
-    y = (times(x) * (1 + 2 * gamma(n + 1)) + n * ETA) * BLANKET
-    ratio = np.nextafter(np.nextafter(y / x, np.inf), np.inf)
-    return ratio.max(axis=1)
-
-
-def _maximise(root, box_bound, budget, tol, batch=64):
-    """Best-first branch and bound of a certified upper bound over boxes.
-
-    ``box_bound(C, H)`` gives per box a certified upper bound of the quantity over the box, its float value
-    at the centre (a guide) and split scores per dim. The ``batch`` boxes of largest bound above
-    (1 + tol) times the largest centre value are split (each in its dim of largest score) until none is
-    left or the next round would pass ``budget`` boxes. Returns (the largest bound over the leaves, the
-    largest centre value, boxes used, whether the tolerance was met, the leaves (centres, half-widths,
-    bounds)).
-    """
-    C, H = root
-    C, H = C[None].copy(), H[None].copy()
-
-    def evaluate(C, H):  # a bound that is not a number is no bound (inf)
-        ub, e, sc = box_bound(C, H)
-        return np.where(np.isnan(ub), np.inf, ub), np.nan_to_num(e, nan=0.0), np.nan_to_num(sc, nan=0.0)
-
-    UB, est, SC = evaluate(C, H)
-    best, used = float(est.max()), 1
-    stuck = np.zeros(1, bool)  # boxes the floats cannot split exactly
-    while True:
-        thr = best * (1 + tol)
-        order = np.argsort(-UB, kind="stable")
-        top = order[:batch]
-        top = top[(UB[top] > thr) & ~stuck[top]]
-        if not len(top):
-            return float(UB.max()), best, used, bool(UB.max() <= thr), (C, H, UB)
-        if used + 2 * len(top) > budget:
-            return float(UB.max()), best, used, False, (C, H, UB)
-        kc, kh, keep = [], [], np.ones(len(UB), bool)
-        for t in top:
-            halves = _split(C[t], H[t], int(np.argmax(SC[t]))) if C.shape[1] else None
-            if halves is None:
-                stuck[t] = True
-                continue
-            keep[t] = False
-            for c2, h2 in halves:
-                kc.append(c2)
-                kh.append(h2)
-        if not kc:
-            continue
-        kc, kh = np.array(kc), np.array(kh)
-        ub, e, sc = evaluate(kc, kh)
-        used += len(kc)
-        best = max(best, float(e.max()))
-        C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
-        UB, SC = np.concatenate([UB[keep], ub]), np.concatenate([SC[keep], sc])
-        stuck = np.concatenate([stuck[keep], np.zeros(len(kc), bool)])
-
-
-def _christoffel_of_d(robot):
-    """Whether C(q, qd) is the Christoffel form of D(q), exactly in the ring:
-    dC/dqd_i [k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (what the box bounds of k_c use)."""
-    n, R = robot.n, robot.ring
-    Dp = [numeric_polys(robot, row) for row in robot.D_poly]
-    dD = [[[R.diff(Dp[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
-    half = flint.fmpq(1, 2)
-    for k, row in enumerate(numeric_polys(robot, r) for r in robot.C_poly):
-        for j in range(n):
-            for i in range(n):
-                want = (dD[i][k][j] + dD[j][k][i] - dD[k][i][j]) * half
-                if R.reduce(row[j].derivative(f"qd{i + 1}") - want) != R.zero:
-                    return False
-    return True
-
-
-def _gram_upper(cen, rad, glob=None):
-    """Certified upper bounds of lambda_max(sum_i X_i^T X_i) over every X_i with |X_i - cen_i| <= rad_i
-    (entrywise; arrays B x n x m x m, [b, i] the matrix X_i), and the float value at X = cen.
-
-    Two bounds, the smaller kept: with U = |cen| + rad, x^T M x = sum_i ||X_i x||^2 <= sum_i ||U_i |x| ||^2,
-    so lambda_max <= rho(sum_i U_i^T U_i) (a Perron root, :func:`perron_upper`); and by Weyl's inequality
-    lambda_max <= lambda_max(M_c) + rho(R), M_c = fl(sum_i cen_i^T cen_i), R >= |M - M_c| entrywise
-    (R = sum_i |cen_i|^T rad_i + rad_i^T |cen_i| + rad_i^T rad_i plus the rounding of M_c), with
-    lambda_max(M_c) < t proved by a certified Cholesky factorisation of t I - M_c. ``glob`` (n x m x m),
-    optional: bounds of |X_i| valid everywhere, which cap U entrywise.
-    """
-    B, n, m, _ = cen.shape
-    K = n * m  # products per entry of each sum
-    Ub = (np.abs(cen) + rad) * (1 + U_) + ETA
-    if glob is not None:
-        Ub = np.minimum(Ub, glob[None])
-    A = np.abs(cen)
-    N, Mc, R, Ma = (np.zeros((B, m, m)) for _ in range(4))
-    for i in range(n):
-        for k in range(m):
-            u, c, r, a = Ub[:, i, k], cen[:, i, k], rad[:, i, k], A[:, i, k]
-            N = N + u[:, :, None] * u[:, None, :]
-            Mc = Mc + c[:, :, None] * c[:, None, :]
-            R = R + (a[:, :, None] * r[:, None, :] + r[:, :, None] * a[:, None, :] + r[:, :, None] * r[:, None, :])
-            Ma = Ma + a[:, :, None] * a[:, None, :]
-    N = (N * (1 + 2 * gamma(K + 1)) + K * ETA) * BLANKET
-    R = ((R * (1 + 2 * gamma(3 * K + 2)) + 3 * K * ETA) + gamma(K + 1) * Ma * (1 + 2 * gamma(K + 1)) + K * ETA) * BLANKET
-    perron = perron_upper(N)
-    ev = np.linalg.eigvalsh(Mc)[:, -1]
-    # t: just above the float lambda_max, on a grid of 24-bit mantissas (the same t wherever the float
-    # eigenvalue differs in its last bits), then proved by the certified Cholesky test of t I - M_c
-    t = np.maximum(ev, 0.0) * (1 + 1e-9) + 1e-300
-    mant, ex = np.frexp(t)
-    t = np.ldexp(np.ceil(mant * 2.0 ** 24), ex - 24)
-    proved = cholesky_certifies(-Mc, -t)
-    weyl = np.where(proved, t + perron_upper(R), np.inf) * (1 + 2 * U_)
-    return np.minimum(perron, np.nextafter(weyl, np.inf)), ev
-
-
-def _lambda_max_upper(A):
-    """Certified upper bounds t of lambda_max of float symmetric matrices A (... x n x n, taken as exact):
-    just above the float eigenvalue, on a grid of 24-bit mantissas (the same t wherever the float eigenvalue
-    differs in its last bits), proved by the certified Cholesky test of t I - A; inf where that fails."""
-    shape = A.shape[:-2]
-    n = A.shape[-1]
-    A = A.reshape(-1, n, n)
-    ev = np.linalg.eigvalsh(A)[:, -1]
-    t = ev + 1e-9 * np.abs(A).sum(axis=(1, 2)) + 1e-300
-    mant, ex = np.frexp(t)
-    t = np.ldexp(np.ceil(mant * 2.0 ** 24), ex - 24)
-    proved = cholesky_certifies(-A, -t)
-    return np.where(proved, t, np.inf).reshape(shape), ev.reshape(shape)
-
-
-def _sym_pairs(P, Q):
-    """sum over (i, k) of P[b, i, k, j] Q[b, i, k, l] + the same with P and Q swapped (B x m x m), looped in
-    a fixed order."""
-    B, n, m, _ = P.shape
-    out = np.zeros((B, m, m))
-    for i in range(n):
-        for k in range(m):
-            p, q = P[:, i, k], Q[:, i, k]
-            out = out + (p[:, :, None] * q[:, None, :] + q[:, :, None] * p[:, None, :])
-    return out
-
-
-def _gram_vertex(cen, E, srad, H, frac):
-    """Certified upper bounds of lambda_max(sum_i X_i^T X_i) over a box, second order in its half-widths.
-
-    On the box, X_i = cen_i + sum_a d_a E_ia + S_i with |d_a| <= H_a, |S_i| <= srad_i (arrays: cen, srad
-    B x n x m x m, E B x d x n x m x m). Then sum_i X_i^T X_i = M_c + sum_a d_a F_a + Rest,
-    F_a = sum_i cen_i^T E_ia + E_ia^T cen_i, with |Rest| <= sum_i L_i^T L_i + P_i^T srad_i + srad_i^T P_i
-    + srad_i^T srad_i (L_i = sum_a H_a |E_ia|, P_i = |cen_i| + L_i). lambda_max is convex, so
-    lambda_max(M_c + sum_a d_a F_a) is at most its largest value at the 2^d vertices d = +-H, each bounded
-    by :func:`_lambda_max_upper`; Weyl's inequality adds rho(|Rest| + the rounding of the vertex matrices).
-    Split scores: each dim's first-order spread h_a ||F_a|| (a row-sum norm) plus its part ``frac`` of
-    rho(|Rest|).
-    """
-    B, d = H.shape
-    n, m = cen.shape[1], cen.shape[2]
-    K = n * m
-    A = np.abs(cen)
-    L = np.zeros_like(cen)
-    for a in range(d):
-        L = L + H[:, a, None, None, None] * np.abs(E[:, a])
-    L = L * (1 + gamma(2 * d + 2)) + d * ETA
-    P = (A + L) * (1 + 2 * U_) + ETA
-    Mc = np.zeros((B, m, m))
-    Ma, LL, PS, SS = (np.zeros((B, m, m)) for _ in range(4))
-    for i in range(n):
-        for k in range(m):
-            c, a_, l_, p_, s_ = cen[:, i, k], A[:, i, k], L[:, i, k], P[:, i, k], srad[:, i, k]
-            Mc = Mc + c[:, :, None] * c[:, None, :]
-            Ma = Ma + a_[:, :, None] * a_[:, None, :]
-            LL = LL + l_[:, :, None] * l_[:, None, :]
-            PS = PS + (p_[:, :, None] * s_[:, None, :] + s_[:, :, None] * p_[:, None, :])
-            SS = SS + s_[:, :, None] * s_[:, None, :]
-    F = np.stack([_sym_pairs(cen, E[:, a]) for a in range(d)], axis=1) if d else np.zeros((B, 0, m, m))
-    Fa = np.stack([_sym_pairs(A, np.abs(E[:, a])) for a in range(d)], axis=1) if d else np.zeros((B, 0, m, m))
-    up2 = 1 + 2 * gamma(2 * K + 2)
-    # the rounding of M_c and F_a (sums of K or 2K products), then of the vertex sums M_c + sum_a s_a H_a F_a
-    rnd = (gamma(K + 1) * Ma + (gamma(2 * K + 1) * Fa * H[:, :, None, None]).sum(axis=1)) * up2 + 3 * K * (d + 1) * ETA
-    spread = (np.abs(F) * H[:, :, None, None]).sum(axis=1)
-    rnd = rnd + gamma(d + 2) * (np.abs(Mc) + spread) * up2 + (d + 2) * ETA
-    rest = ((LL + PS + SS) * up2 + 3 * K * ETA + rnd) * (1 + gamma(4)) * BLANKET
-    signs = np.array(list(np.ndindex(*(2,) * d)), float) * 2 - 1 if d else np.zeros((1, 0))
-    V = Mc[:, None] + np.einsum("vk,bkij->bvij", signs, F * H[:, :, None, None])
-    t, ev = _lambda_max_upper(V)
-    top = t.max(axis=1)
-    rho = perron_upper(rest)
-    bound = np.nextafter((top + rho) * (1 + 2 * U_), np.inf)
-    score = H * np.abs(F).sum(axis=3).max(axis=2) + rho[:, None] * frac
-    return bound, np.linalg.eigvalsh(Mc)[:, -1], score
-
-
-def _christoffel(X):
-    """(X[i, k, j] + X[j, k, i] - X[k, i, j]) / 2 over the last three axes (exact but for one rounding per
-    sum), and the same of |X| with plus signs (what bounds its rounding and radii)."""
-    t1, t2, t3 = X, np.swapaxes(X, -3, -1), np.swapaxes(X, -3, -2)
-    return 0.5 * (t1 + t2 - t3), 0.5 * (np.abs(t1) + np.abs(t2) + np.abs(t3))
-
-
-def _coriolis_vertex(enc, C, H):
-    """The second-order bound of k_c over boxes (:func:`_gram_vertex` on both products), or None without
-    the Fourier bounds of D's third derivatives."""
-    got = enc.gradient_taylor(C, H)
-    if got is None:
-        return None
-    G, EG, K, EK, RG, share = got
-    n, dims = enc.n, enc.dims
-    B, d = H.shape
-    Gf, Rf = np.zeros((B, n, n, n)), np.zeros((B, n, n, n))
-    Kf, EKf = np.zeros((B, d, n, n, n)), np.zeros((B, d, n, n, n))
-    Gf[:, dims], Rf[:, dims] = G, EG + RG
-    Kf[:, :, dims], EKf[:, :, dims] = K, EK
-    cen, mag = _christoffel(Gf)
-    E, magE = _christoffel(Kf)
-    _, radR = _christoffel(Rf)
-    _, radK = _christoffel(EKf)
-    # |C_i(q) - cen_i - sum_a d_a E_ia| <= srad: the gradient's remainder and errors, the errors of the second
-    # derivatives times H, and the rounding of cen and E (a few sums each)
-    srad = radR + gamma(3) * mag
-    for a in range(d):
-        srad = srad + H[:, a, None, None, None] * (radK[:, a] + gamma(3) * magE[:, a])
-    srad = srad * (1 + gamma(2 * d + 8)) * BLANKET + (2 * d + 8) * ETA
-    frac = share / np.maximum(share.sum(axis=1, keepdims=True), 1e-300)
-    b1, e1, s1 = _gram_vertex(cen, E, srad, H, frac)
-    b2, e2, s2 = _gram_vertex(np.swapaxes(cen, -1, -2), np.swapaxes(E, -1, -2), np.swapaxes(srad, -1, -2), H, frac)
-    return np.minimum(b1, b2), np.minimum(e1, e2), np.where((b1 <= b2)[:, None], s1, s2)
-
-
-def _christoffel_sup(enc):
-    """Global bounds U[i, k, j] >= sup_q |C_i[k, j](q)| from the Fourier series of D (``enc`` its enclosure),
-    or None without it. The coefficient of C_i[k, j] at frequency f is
-    (i / 2) (f_i F_kj(f) + f_j F_ki(f) - f_k F_ij(f)) (f_x = 0 for a joint D does not depend on), so
-    |C_i[k, j]| <= sum_f of its modulus: the float combination, plus the coefficients' errors eps times |f|,
-    plus the rounding of the combination and of the sum."""
-    got = enc.fourier_series()
-    if got is None:
-        return None
-    F, eps, freqs = got
-    n, K = enc.n, F.shape[1]
-    index = {}
-    for e, (a, b) in enumerate(enc.pairs):
-        index[(a, b)] = index[(b, a)] = e
-    fj = [np.zeros(K) for _ in range(n)]
-    for a, k in enumerate(enc.dims):
-        fj[k] = freqs[a]
-    out = np.zeros((n, n, n))
-    for i in range(n):
-        for k in range(n):
-            for j in range(n):
-                e1, e2, e3 = index[(k, j)], index[(k, i)], index[(i, j)]
-                z = fj[i] * F[e1] + fj[j] * F[e2] - fj[k] * F[e3]
-                mag = np.abs(fj[i]) * np.abs(F[e1]) + np.abs(fj[j]) * np.abs(F[e2]) + np.abs(fj[k]) * np.abs(F[e3])
-                err = np.abs(fj[i]) * eps[e1] + np.abs(fj[j]) * eps[e2] + np.abs(fj[k]) * eps[e3]
-                term = (np.abs(z) + gamma(6) * mag) * (1 + 4 * U_) + err
-                out[i, k, j] = 0.5 * term.sum() * (1 + gamma(K + 4)) * BLANKET + K * ETA
-    return out
-
-
-def coriolis_boxes(enc):
-    """Box bounds of k_c from the enclosure of D (for :func:`norm_search`).
-
-    Parameters
-    ----------
-    enc : InertiaEnclosure
-        The enclosure of D(q) (:func:`~lyapkit.certify.enclosure.enclosure`); the model's C must be the
-        Christoffel form of its D (:func:`coriolis_k` checks it exactly).
-
-    Returns
-    -------
-    callable
-        (centres, half-widths) -> (per box a certified float upper bound of max ||C(q, qd)||_2 / ||qd|| over
-        the box, the float value of the bound's quantity at the centre, split scores per dim).
-
-    Notes
-    -----
-    The Christoffel coefficients C_i[k, j] = (G_i[k, j] + G_j[k, i] - G_k[i, j]) / 2 (G_i = dD/dq_i) get
-    enclosures cen +- rad over the box from the gradient enclosure of D. Then
-    ||C(q, qd) v|| = ||sum_i qd_i C_i v|| <= ||qd|| sqrt(sum_i ||C_i v||^2) = ||qd|| sqrt(v^T M v),
-    M = sum_i C_i^T C_i; and likewise ||C(q, qd)^T u|| <= ||qd|| sqrt(u^T M' u), M' = sum_i C_i C_i^T
-    (||C|| = ||C^T||). The smaller of the two bounds of :func:`_gram_upper` is kept.
-    """
-    n, dims = enc.n, enc.dims
-    glob = _christoffel_sup(enc)
-
-    def bound(C, H):
-        G, R, score = enc.gradient_enclosure(C, H)
-        B = len(C)
-        Gf, Rf = np.zeros((B, n, n, n)), np.zeros((B, n, n, n))  # [b, i, k, j]: dD_kj / dq_i
-        Gf[:, dims], Rf[:, dims] = G, R
-        terms = (Gf, Gf.transpose(0, 3, 2, 1), Gf.transpose(0, 2, 1, 3))  # G_i[k,j], G_j[k,i], G_k[i,j]
-        rads = (Rf, Rf.transpose(0, 3, 2, 1), Rf.transpose(0, 2, 1, 3))
-        cen = 0.5 * (terms[0] + terms[1] - terms[2])
-        mag = 0.5 * (np.abs(terms[0]) + np.abs(terms[1]) + np.abs(terms[2]))
-        # |C_i[k, j](q) - cen| <= the radii + the rounding of cen (two sums), every sum rounded upwards
-        rad = (0.5 * (rads[0] + rads[1] + rads[2]) + gamma(3) * mag) * (1 + gamma(6)) * BLANKET + 4 * ETA
-        if glob is not None:  # |C - cen| <= sup |C| + |cen| on the whole torus
-            rad = np.minimum(rad, (glob[None] + np.abs(cen)) * (1 + 2 * U_))
-        b1, e1 = _gram_upper(cen, rad, glob)
-        b2, e2 = _gram_upper(cen.transpose(0, 1, 3, 2), rad.transpose(0, 1, 3, 2),
-                             None if glob is None else glob.transpose(0, 2, 1))
-        lam = np.minimum(b1, b2)
-        vert = _coriolis_vertex(enc, C, H)
-        if vert is not None:
-            score = np.where((vert[0] < lam)[:, None], vert[2], score)
-            lam = np.minimum(lam, vert[0])
-        ub = np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf)
-        return ub, np.sqrt(np.maximum(np.minimum(e1, e2), 0.0)), score
-
-    return bound
-
-
-def _norm_vertex(enc, C, H):
-    """Certified upper bounds of ||M(q)||_2 over boxes for a symmetric matrix M (second order in h).
-
-    M(q) = A0 + sum_a d_a G_a + S with |S| <= the errors and the remainder (:meth:`InertiaEnclosure.taylor_first`);
-    lambda_max and -lambda_min are convex, so over the box they are at most their largest values at the 2^d
-    vertex matrices A0 +- h G (:func:`_lambda_max_upper` of V and -V), plus rho(|S| + the rounding of the
-    vertex sums) by Weyl's inequality. Returns (bounds, split scores: h_a times the row-sum norm of G_a).
-    """
-    A0, E0, G, EG, Rem = enc.taylor_first(C, H)
-    B, d = H.shape
-    Hb = H[:, :, None, None]
-    spread = (np.abs(G) * Hb).sum(axis=1)
-    rest = (E0 + (EG * Hb).sum(axis=1) + Rem + gamma(d + 2) * (np.abs(A0) + spread)) * (1 + gamma(d + 4)) * BLANKET \
-        + (2 * d + 6) * ETA
-    signs = np.array(list(np.ndindex(*(2,) * d)), float) * 2 - 1
-    V = A0[:, None] + np.einsum("vk,bkij->bvij", signs, G * Hb)
-    hi, _ = _lambda_max_upper(V)
-    lo, _ = _lambda_max_upper(-V)
-    top = np.maximum(hi.max(axis=1), lo.max(axis=1))
-    bound = np.nextafter((top + perron_upper(rest)) * (1 + 2 * U_), np.inf)
-    return bound, H * np.abs(G).sum(axis=3).max(axis=2)
-
-
-def gravity_boxes(enc):
-    """Box bounds of ||dg/dq||_2 (for :func:`norm_search`).
-
-    Parameters
-    ----------
-    enc : InertiaEnclosure
-        The enclosure of the symmetric matrix dg/dq.
-
-    Returns
-    -------
-    callable
-        (centres, half-widths) -> (per box a certified float upper bound of ||dg/dq||_2 over the box: the
-        smaller of rho(|dg/dq|) <= rho(U), U the entry bounds over the box capped by the Fourier bounds of
-        the entries, and the vertex bound of :func:`_norm_vertex`; the centre's largest |eigenvalue|; split
-        scores per dim).
-    """
-
-    glob = enc.fourier_sup()
-
-    def bound(C, H):
-        U, A0, score = enc.entry_bounds(C, H)
-        if glob is not None:  # the Fourier bounds of the entries hold on every box
-            U = np.minimum(U, glob[None])
-        ev = np.linalg.eigvalsh(A0)
-        ub = perron_upper(U)
-        if H.shape[1]:
-            ub = np.minimum(ub, _norm_vertex(enc, C, H)[0])  # the entry bounds' split scores (measured better)
-        return ub, np.maximum(np.abs(ev[:, 0]), np.abs(ev[:, -1])), score
-
-    return bound
-
-
-def coriolis_bound(robot):
-    """Certified upper bound of k_c^2, ||C(q, qd)||_2 <= k_c ||qd||_2 on the configuration box (exact)."""
-    n = robot.n
-    xmax = prismatic_extent(robot)
-    total = _Q0
-    for i in range(n):
-        for a in range(n):
-            for b in range(n):
-                p = numeric_polys(robot, [robot.C_poly[a][b]])[0].derivative(f"qd{i + 1}")
-                total += abs_bound(robot, p, xmax) ** 2
-    return total
-
-
-def gravity_gradient_bound(robot):
-    """Certified k_g^2 with ||dg/dq||_2 <= k_g on the configuration box (exact upper bound of k_g^2)."""
-    n = robot.n
-    g = numeric_polys(robot, robot.g_poly)
-    xmax = prismatic_extent(robot)
-    total = _Q0
-    for a in range(n):
-        for k in range(n):
-            total += abs_bound(robot, robot.ring.diff(g[a], k), xmax) ** 2
-    return total
-
-
-_GRAVITY = weakref.WeakKeyDictionary()
-
-
-def gravity_gradient_k(robot):
-    """k_g >= ||dg/dq||_2 on the configuration box (exact), and the domain it holds on.
-
-    dg/dq is the Hessian of the potential energy, a symmetric matrix, so ||dg/dq||_2 is its largest
-    |eigenvalue|. The smallest of three sound bounds (see :func:`gravity_gradient_bounds`): the spectrum
-    search of the inertia bounds (-k I <= dg/dq <= k I), the box search for max ||dg/dq||_2 by entrywise
-    bounds and Perron roots (capped by the Fourier series of the entries), and the coefficient sum
-    sqrt(sum_ak sup |d g_a / dq_k|^2).
-    """
-    where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
-    coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
-    b = gravity_gradient_bounds(robot)
-    return (coeff if b is None else min(b["k_g"], coeff)), where
-
-
-#: box budget of the k_g spectrum search (its matrix depends on fewer joints than D)
-GRAVITY_BOXES = 6000
-#: box budget of the k_g (and k_c) norm search by Perron roots (:func:`norm_search`)
-NORM_BOXES = 4000
-#: its tolerance: the search stops when the largest bound is within it of the largest value at a box centre
-NORM_TOL = 0.02
-
-
-def gravity_gradient_bounds(robot):
-    """Certified bounds of the spectrum of dg/dq (k_g = the larger magnitude), with the extremes seen;
-    None when dg/dq is not symmetric. Computed once per model (tolerance 0.02, :data:`GRAVITY_BOXES`).
-
-    ``k_g`` is the smaller of the spectrum bounds' magnitude and the norm search's bound
-    (:func:`norm_search` with the box function of :func:`gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
-    ``k_g_norm_complete``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either.
-    """
-    if robot in _GRAVITY:
-        return _GRAVITY[robot]
-    R = robot.ring
-    g = numeric_polys(robot, robot.g_poly)
-    K = [[R.diff(g[a], k) for k in range(robot.n)] for a in range(robot.n)]
-    try:
-        enc = InertiaEnclosure(robot, K, name="dg/dq")
-    except ModelError:
-        out = None
-    else:
-        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(GRAVITY_BOXES, default_max_boxes(enc)), samples=1000)
-        kg = max(abs(b["d_min"]), abs(b["d_max"]))
-        seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
-        out = {**b, "k_g": kg, "k_g_seen": seen}
-        if enc.dims:
-            nb = norm_search(enc, gravity_boxes(enc), NORM_BOXES, NORM_TOL)
-            out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
-                       k_g_norm=nb["bound"],
-                       k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
-    _GRAVITY[robot] = out
-    return out
-
-
-def norm_search(enc, box_bound, budget, tol):
-    """Certified maximum of a norm over an enclosure's box.
-
-    The best-first branch and bound :func:`_maximise`, its result rounded up to an exact rational.
-
-    Parameters
-    ----------
-    enc : InertiaEnclosure
-        Its box (and the enclosures ``box_bound`` uses).
-    box_bound : callable
-        (centres, half-widths) -> (certified float upper bounds over the boxes, float values at the centres,
-        split scores); :func:`coriolis_boxes` or :func:`gravity_boxes`.
-    budget : int
-        The most boxes evaluated (a count of work: the same result on every machine).
-    tol : float
-        The search stops when the largest bound is within ``tol`` of the largest centre value.
-
-    Returns
-    -------
-    dict
-        ``bound`` (fmpq, >= the norm everywhere on the box, six significant digits rounded up; None when
-        some box got no finite bound), ``seen``
-        (the largest centre value, float), ``boxes``, ``leaves``, ``complete`` (the tolerance was met).
-    """
-    ub, best, used, done, leaves = _maximise(enc.root(), box_bound, budget, tol)
-    if not math.isfinite(ub) or ub > 1e300:
-        return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False}
-    bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=_DIGITS)
-    if float(bound) < best * (1 - 1e-9):
-        raise ArithmeticError(f"{enc.robot.name}: certified norm bound {float(bound)} is below the value {best} "
-                              "at a box centre: this is a bug in lyapkit, please report it")
-    return {"bound": bound, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": done}
-
-
-_CORIOLIS = weakref.WeakKeyDictionary()
-#: largest C (polynomial terms) whose sum_i C_i^T C_i is searched as a polynomial matrix; beyond it the
-#: products take long and the search does not close (the UR5, 3,776 terms: 10 s for 33.2 against 3.03 seen).
-#: The PUMA (1,193 terms) is searched: k_c = 2.18 in 1.9 s. Every arm also gets the norm search of
-#: :func:`coriolis_boxes`, which needs no products of polynomials
-CORIOLIS_TERMS = 1500
-
-
-#: box budget of the polynomial-matrix k_c search
-CORIOLIS_BOXES = 3000
-
-
-def coriolis_k(robot):
-    """k_c >= ||C(q, qd)||_2 / ||qd|| on the configuration box (exact), and what was seen.
-
-    With C(q, qd) = sum_i qd_i C_i(q): ||C x|| = ||[C_1 x ... C_n x] qd|| <= ||qd|| sqrt(x^T M x) with
-    M = sum_i C_i^T C_i, so k_c <= sqrt(lambda_max(M(q))) maximised over the box. The smallest of three
-    sound bounds: for a C of at most :data:`CORIOLIS_TERMS` terms, M as a polynomial matrix searched by the
-    branch and bound of the inertia bounds; for a C that is the Christoffel form of D (checked exactly),
-    the norm search of :func:`coriolis_boxes` on D's enclosure (entrywise bounds of the Christoffel
-    coefficients per box, from D's Taylor enclosure and capped by D's Fourier series, and Perron roots or
-    Weyl's inequality; :data:`NORM_BOXES`); and the coefficient sum. Returns (k_c, sqrt of the largest
-    lambda_max(M) seen at evaluated points or None), computed once per model.
-    """
-    if robot in _CORIOLIS:
-        return _CORIOLIS[robot]
-    n, R = robot.n, robot.ring
-    best = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
-    seen = None
-    if robot.chain.platform is None and _christoffel_of_d(robot):
-        enc = enclosure(robot)
-        if enc.dims:
-            nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL)
-            best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
-    if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
-        Cp = [numeric_polys(robot, row) for row in robot.C_poly]
-        Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
-        M = [[None] * n for _ in range(n)]
-        for a in range(n):
-            for b in range(a, n):
-                acc = R.zero
-                for i in range(n):
-                    for k in range(n):
-                        acc = acc + Ci[i][k][a] * Ci[i][k][b]
-                M[a][b] = M[b][a] = R.reduce(acc)
-        try:
-            enc = InertiaEnclosure(robot, M, name="sum_i C_i^T C_i")
-        except ModelError:
-            pass
-        else:
-            seen_lo, seen_hi = enc.seen(1000)
-            d_max, _, _, _ = _one_bound(enc, seen_hi, True, 0.02, min(CORIOLIS_BOXES, default_max_boxes(enc)),
-                                        None, [seen_lo, seen_hi])
-            best = min(best, round_outward(sqrt_up(d_max), up=True))
-            seen = max(seen or 0.0, math.sqrt(max(seen_hi, 0.0)))
-    _CORIOLIS[robot] = (best, seen)
-    return _CORIOLIS[robot]
-
-
-def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
-    """The largest ||C(q, qd)||_2 / ||qd|| found at the configurations Q, maximised over qd (seen, not proved).
-
-    C(q, qd) v = sum_i qd_i C_i(q) v is bilinear in (qd, v), so its largest value over unit qd and v is
-    approached by alternating maximisation: for a fixed qd the best v is the top right singular vector of
-    C(q, qd), for a fixed v the best qd that of the matrix qd -> C(q, qd) v. Each step can only increase
-    the value. It starts from the rows of QD (so it is never below ||C(q, QD)||_2 / ||QD||) and from
-    ``starts`` - 1 further random directions; the C_i(q) = C(q, e_i) come from the compiled numeric model.
-    """
-    f = robot.numeric()
-    n, S = robot.n, len(Q)
-    Ci = np.stack([f.batch(Q, np.tile(np.eye(n)[i], (S, 1)))["C"] for i in range(n)], axis=1)  # S, i, k, j
-    best = np.zeros(S)
-    for t in range(starts):
-        x = QD if t == 0 else rng.normal(size=(S, n))
-        x = x / np.linalg.norm(x, axis=1, keepdims=True)
-        for _ in range(steps):
-            v = np.linalg.svd(np.einsum("sikj,si->skj", Ci, x))[2][:, 0, :]
-            _, sv, vt = np.linalg.svd(np.einsum("sikj,sj->ski", Ci, v))
-            best = np.maximum(best, sv[:, 0])
-            x = vt[:, 0, :]
-        best = np.maximum(best, np.linalg.svd(np.einsum("sikj,si->skj", Ci, x), compute_uv=False)[:, 0])
-    return float(best.max())
-
-
-def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
-    """All certified robot bounds, with the extremes seen on random samples (the model's numeric function)."""
-    ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
-    kc, _ = coriolis_k(robot)
-    kg, _ = gravity_gradient_k(robot)
-    gb = gravity_gradient_bounds(robot)
-    n = robot.n
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-math.pi, math.pi, (samples, n))
-    box = robot.chain.platform is not None  # a platform's angles are sampled in its workspace box
-    for i, b in enumerate(robot.chain.bodies):
-        if (b.kind == "prismatic" or box) and b.limits:
-            Q[:, i] = rng.uniform(float(b.limits[0]), float(b.limits[1]), samples)
-    QD = rng.normal(size=(samples, n))
-    kc_seen = coriolis_seen(robot, Q, QD, rng)
-    kg_seen = gb["k_g_seen"] if gb is not None else 0.0
-    return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}

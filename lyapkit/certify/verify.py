@@ -388,7 +388,7 @@ class CertifyTools:
 
     def gravity_gradient(self):
         """k_g with ||dg/dq|| <= k_g, exact, and the domain it holds on."""
-        from .bounds import gravity_gradient_k
+        from .norms import gravity_gradient_k
 
         kg, where = gravity_gradient_k(self.robot)
         self.out["domain"] = None if where == "all q" else where
