@@ -22,9 +22,10 @@ import sympy as sp
 from scipy.optimize import minimize
 
 import lyapkit as lk
-from lyapkit.certify import bounds as B
+from lyapkit.certify import norms as B
 from lyapkit.certify import enclosure as E
 from lyapkit.dynamics import derive_dynamics
+from lyapkit.errors import ModelError
 from lyapkit.models.dh import DHRow, chain_from_dh
 
 Rat = sp.Rational
@@ -482,58 +483,58 @@ def test_same_bounds_on_a_fresh_model_and_a_second_search():
 
 
 def test_christoffel_check_rejects_terms_it_can_see():
-    """A qd^2 term, or an extra term linear in qd, in one entry of C: the exact check says no (so the norm
-    search, which bounds the Christoffel form of D, is not used for that C)."""
+    """A qd^2 term in one entry of C: the model is refused (no k_c bounds it); an extra term linear in qd: the
+    exact check says no (so the norm search, which bounds the Christoffel form of D, is not used for that C)."""
     r = lk.load_robot("planar2")
     R = r.ring
     assert B._christoffel_of_d(r)
     r.C_poly[0][0] = R.reduce(r.C_poly[0][0] + R.qd_(0) * R.qd_(0))
-    assert not B._christoffel_of_d(r)
+    with pytest.raises(ModelError, match="not linear in qd"):
+        B._christoffel_of_d(r)
     r = lk.load_robot("planar2")
     r.C_poly[0][1] = R.reduce(r.C_poly[0][1] + R.sin(1) * R.qd_(0))
     assert not B._christoffel_of_d(r)
 
 
-# -- holes ----------------------------------------------------------------------------------------------
+# -- holes found by the review, fixed (each failed before its fix) ------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="hole: the Christoffel check compares only dC/dqd_i, so a qd-free "
-                   "term in C passes it and k_c is certified for a C with C(q, 0) != 0")
-def test_christoffel_check_misses_a_velocity_free_term():
-    """``_christoffel_of_d`` (and the coefficient sum ``coriolis_bound``) look only at dC/dqd_i, so a C that
-    is the Christoffel form of D *plus a term without qd* passes the "exact check that C is the Christoffel
-    form of D". Take planar2 and add cos(q1) to C[0][0] (Manipulator's C_poly is a plain attribute; only
-    derive_dynamics builds models today, so this needs a hand-modified or future non-Christoffel model):
-    the check says True and k_c = 0.866013 (= the unmodified value), but at q = 0, qd = 1e-3 e_1 the model's
-    ||C(q, qd)||_2 is 1.0 > k_c ||qd|| = 8.7e-4 (and at qd = 0 it is 1 > 0: no finite k_c exists).
-    The check should also require C(q, 0) == 0 (or compare C with the Christoffel form times qd)."""
+def test_a_velocity_free_term_in_c_is_refused():
+    """Hole (fixed): ``_christoffel_of_d`` and the coefficient sum ``coriolis_bound`` looked only at dC/dqd_i, so
+    planar2 with cos(q1) added to C[0][0] passed the exact Christoffel check and got k_c = 0.866026 (the
+    unmodified value), while at q = 0, qd = 1e-3 e_1 its ||C(q, qd)||_2 is 1.0 > k_c ||qd|| = 8.7e-4 (and at
+    qd = 0 no finite k_c exists). Now every k_c requires C = sum_i qd_i dC/dqd_i exactly and refuses the model
+    in one line; a C linear in qd is still accepted."""
     r = lk.load_robot("planar2")
     R = r.ring
+    ok = float(B.coriolis_k(r)[0])
+    assert ok == pytest.approx(0.866026, rel=1e-5)
     r.C_poly[0][0] = R.reduce(r.C_poly[0][0] + R.cos(0))
-    kc = float(B.coriolis_k(r)[0])
-    qd = (Fraction(1, 1000), Fraction(0))
-    vals = {s: v for s, v in r.params.items()}
-    Cat = np.array([[float(sp.Rational(R.to_expr(p).subs(vals).subs({r.q[0]: 0, r.q[1]: 0, r.qd[0]: sp.Rational(1, 1000),
-                                                                      r.qd[1]: 0})))
-                     for p in row] for row in r.C_poly])
-    assert np.linalg.norm(Cat, 2) <= kc * float(np.hypot(*map(float, qd)))
+    with pytest.raises(ModelError, match="not linear in qd"):
+        B.require_linear_in_qd(r)
+    with pytest.raises(ModelError, match="not linear in qd"):
+        B.coriolis_bound(r)
+    r2 = lk.load_robot("planar2")
+    R2 = r2.ring
+    r2.C_poly[1][1] = R2.reduce(r2.C_poly[1][1] + R2.qd_(0) * R2.qd_(1))  # degree 2 in qd: refused too
+    with pytest.raises(ModelError, match="not linear in qd"):
+        B.coriolis_k(r2)
 
 
-@pytest.mark.xfail(strict=True, reason="hole: k_c / k_g are cached per model object, so a model whose "
-                   "parameters are changed in place keeps the old (now false) bounds")
-def test_cached_k_g_survives_an_in_place_parameter_change():
-    """``_GRAVITY`` / ``_CORIOLIS`` (and ``enclosure``'s cache) are keyed by the model object, while the
-    polynomials are read through ``robot.params`` at every use (:func:`numeric_polys`). planar2 (symbolic,
-    m2 = 1): k_g = 21.1052; then ``robot.params[m2] = 10``: gravity_gradient_k still returns 21.1052, while
-    the same model's ||dg/dq||_2 at q = (pi/2, 0) is now 171.675 (its maximum), and an uncached piece such
-    as gravity_gradient_bound already sees m2 = 10 (k_g^2 <= 69314). Pre-existing design (the caches predate the norm search),
-    but it certifies a false k_g for that object; keying the caches on the parameter values (or making
-    params read-only) would close it."""
+def test_a_models_parameters_cannot_change_in_place():
+    """Hole (fixed): ``_GRAVITY``, ``_CORIOLIS`` and ``enclosure``'s cache are keyed by the model object, while
+    the polynomials are read through ``robot.params``: planar2's k_g = 21.1052, then ``robot.params[m2] = 10``
+    and gravity_gradient_k still returned 21.1052 although ||dg/dq||_2 at q = (pi/2, 0) is then 171.675. A
+    model's parameters are now read-only (a model with other values is a new model), and that new model gets
+    its own bounds."""
     r = lk.load_robot("planar2")
     kg_before = float(B.gravity_gradient_k(r)[0])
-    m2 = next(s for s in r.params if str(s) == "m2")
-    r.params[m2] = sp.Integer(10)
-    kg = float(B.gravity_gradient_k(r)[0])
-    _, G = _exprs(r)
-    at = np.array(G.subs({r.q[0]: sp.pi / 2, r.q[1]: 0}), float)
     assert kg_before == pytest.approx(21.1052, rel=1e-5)
+    m2 = next(s for s in r.params if str(s) == "m2")
+    with pytest.raises(TypeError):
+        r.params[m2] = sp.Integer(10)
+    heavy = lk.load_robot("planar2", params={"m2": 10})
+    kg = float(B.gravity_gradient_k(heavy)[0])
+    _, G = _exprs(heavy)
+    at = np.array(G.subs({heavy.q[0]: sp.pi / 2, heavy.q[1]: 0}), float)
     assert np.linalg.norm(at, 2) <= kg
+    assert float(B.gravity_gradient_k(r)[0]) == kg_before

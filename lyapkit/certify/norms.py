@@ -35,7 +35,7 @@ from .polyeval import BLANKET, ETA, gamma
 from .polyeval import U as U_
 from .psd import cholesky_certifies
 
-__all__ = ["coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
+__all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
            "gravity_gradient_k", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
            "perron_upper", "NORM_BOXES", "NORM_TOL"]
 
@@ -145,7 +145,9 @@ def _maximise(root, box_bound, budget, tol, batch=64):
 
 def _christoffel_of_d(robot):
     """Whether C(q, qd) is the Christoffel form of D(q), exactly in the ring:
-    dC/dqd_i [k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (what the box bounds of k_c use)."""
+    dC/dqd_i [k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (what the box bounds of k_c use), with C linear
+    in qd (:func:`require_linear_in_qd`, which raises otherwise)."""
+    require_linear_in_qd(robot)
     n, R = robot.n, robot.ring
     Dp = [numeric_polys(robot, row) for row in robot.D_poly]
     dD = [[[R.diff(Dp[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
@@ -448,8 +450,25 @@ def gravity_boxes(enc):
     return bound
 
 
+def require_linear_in_qd(robot):
+    """Refuse a model whose C(q, qd) is not linear and homogeneous in qd (exactly: C = sum_i qd_i dC/dqd_i in the
+    ring). Every k_c below bounds the coefficients dC/dqd_i, so a term without qd (or of higher degree) would
+    escape them; then no finite k_c with ||C(q, qd)|| <= k_c ||qd|| need exist."""
+    n, R = robot.n, robot.ring
+    for a, row in enumerate(robot.C_poly):
+        for b, p in enumerate(numeric_polys(robot, row)):
+            lin = R.zero
+            for i in range(n):
+                lin = lin + R.qd_(i) * p.derivative(f"qd{i + 1}")
+            if R.reduce(p - lin) != R.zero:
+                raise ModelError(f"{robot.name}: C[{a + 1},{b + 1}] is not linear in qd (it has a term without qd or "
+                                 "of higher degree): ||C(q, qd)|| <= k_c ||qd|| has no certified k_c")
+
+
 def coriolis_bound(robot):
-    """Certified upper bound of k_c^2, ||C(q, qd)||_2 <= k_c ||qd||_2 on the configuration box (exact)."""
+    """Certified upper bound of k_c^2, ||C(q, qd)||_2 <= k_c ||qd||_2 on the configuration box (exact); C must be
+    linear in qd (:func:`require_linear_in_qd`)."""
+    require_linear_in_qd(robot)
     n = robot.n
     xmax = prismatic_extent(robot)
     total = _Q0

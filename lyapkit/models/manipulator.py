@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 from fractions import Fraction
 from functools import cached_property
+from types import MappingProxyType
 
 import flint
 import numpy as np
@@ -56,7 +57,9 @@ class Manipulator:
         self.substituted = dict(substituted or {})
         self.chain = chain
         self.ring = ring
-        self.params = dict(params)
+        # read-only: the certified bounds, compiled functions and caches of a model are computed from these values
+        # once (a model with other values is a new model: load_robot(..., params=...))
+        self.params = MappingProxyType(dict(params))
         self.symbolic = symbolic
         self.D_poly, self.C_poly, self.g_poly = D_poly, C_poly, g_poly
         self.P_poly, self.J_poly, self.B_poly, self.dD_poly = P_poly, J_poly, B_poly, dD_poly
