@@ -40,8 +40,9 @@ class Manipulator:
         The kinematic tree it was derived from.
     ring : TrigRing
         The polynomial ring holding the exact forms.
-    params : dict
-        Parameter symbol -> exact value (all parameters, kept or substituted).
+    params : mapping
+        Parameter symbol -> exact value (all parameters, kept or substituted); read-only on the model, whose
+        certified bounds and compiled functions are computed from it once.
     symbolic : bool
         Whether the parameters are kept as symbols in D, C, g.
     substituted : dict
