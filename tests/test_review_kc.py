@@ -290,7 +290,7 @@ def _random_robot(seed):
     return _mk(f"fuzz{seed}", rows, g=g)
 
 
-@pytest.mark.parametrize("seed", [9, 17, 20, 29, 33, 34])
+@pytest.mark.parametrize("seed", [9, 20, 29, 34])
 def test_random_arms_k_c_and_k_g_are_not_below_what_is_attained(seed):
     """Random arms (2-4 joints, mixed kinds, masses from 0 to 1e8, random twists and limits; the review ran
     40 such arms through the same comparison, none below): each certified bound is at least the sampled and

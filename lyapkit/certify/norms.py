@@ -84,12 +84,13 @@ def perron_upper(N):
         return y
 
     x = np.ones((B, n))
-    for _ in range(PERRON_STEPS):
-        y = times(x)
-        top = y.max(axis=1, keepdims=True)
-        x = np.where(top > 0, np.maximum(y / np.where(top > 0, top, 1.0), 1e-200), 1.0)
-    y = (times(x) * (1 + 2 * gamma(n + 1)) + n * ETA) * BLANKET
-    ratio = np.nextafter(np.nextafter(y / x, np.inf), np.inf)
+    with np.errstate(over="ignore", invalid="ignore"):  # an inf or NaN entry gives an inf or NaN bound: no bound
+        for _ in range(PERRON_STEPS):
+            y = times(x)
+            top = y.max(axis=1, keepdims=True)
+            x = np.where(top > 0, np.maximum(y / np.where(top > 0, top, 1.0), 1e-200), 1.0)
+        y = (times(x) * (1 + 2 * gamma(n + 1)) + n * ETA) * BLANKET
+        ratio = np.nextafter(np.nextafter(y / x, np.inf), np.inf)
     return ratio.max(axis=1)
 
 
