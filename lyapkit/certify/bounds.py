@@ -54,7 +54,6 @@ BOX_WORK = 500_000_000
 MAX_BOXES = 400_000
 #: boxes tested together
 BATCH = 4096
-_Q0 = flint.fmpq(0)
 #: the first target of a bound, in tolerances inside the extreme seen (then tol / 2, tol / 20); D's own bounds
 #: start closer (INERTIA_FIRST): the control-point test makes 5 % as cheap as 10 % there (measured on the UR5),
 #: while for dg/dq a dearer first attempt would leave no room for the tol / 2 one

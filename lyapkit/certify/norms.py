@@ -190,14 +190,8 @@ def _gram_upper(cen, rad, glob=None):
     N = (N * (1 + 2 * gamma(K + 1)) + K * ETA) * BLANKET
     R = ((R * (1 + 2 * gamma(3 * K + 2)) + 3 * K * ETA) + gamma(K + 1) * Ma * (1 + 2 * gamma(K + 1)) + K * ETA) * BLANKET
     perron = perron_upper(N)
-    ev = np.linalg.eigvalsh(Mc)[:, -1]
-    # t: just above the float lambda_max, on a grid of 24-bit mantissas (the same t wherever the float
-    # eigenvalue differs in its last bits), then proved by the certified Cholesky test of t I - M_c
-    t = np.maximum(ev, 0.0) * (1 + 1e-9) + 1e-300
-    mant, ex = np.frexp(t)
-    t = np.ldexp(np.ceil(mant * 2.0 ** 24), ex - 24)
-    proved = cholesky_certifies(-Mc, -t)
-    weyl = np.where(proved, t + perron_upper(R), np.inf) * (1 + 2 * U_)
+    t, ev = _lambda_max_upper(Mc)  # inf where the Cholesky proof fails
+    weyl = (t + perron_upper(R)) * (1 + 2 * U_)
     return np.minimum(perron, np.nextafter(weyl, np.inf)), ev
 
 
@@ -374,12 +368,10 @@ def coriolis_boxes(enc):
         B = len(C)
         Gf, Rf = np.zeros((B, n, n, n)), np.zeros((B, n, n, n))  # [b, i, k, j]: dD_kj / dq_i
         Gf[:, dims], Rf[:, dims] = G, R
-        terms = (Gf, Gf.transpose(0, 3, 2, 1), Gf.transpose(0, 2, 1, 3))  # G_i[k,j], G_j[k,i], G_k[i,j]
-        rads = (Rf, Rf.transpose(0, 3, 2, 1), Rf.transpose(0, 2, 1, 3))
-        cen = 0.5 * (terms[0] + terms[1] - terms[2])
-        mag = 0.5 * (np.abs(terms[0]) + np.abs(terms[1]) + np.abs(terms[2]))
+        cen, mag = _christoffel(Gf)
+        _, radsum = _christoffel(Rf)  # Rf >= 0: half the sum of the three radii
         # |C_i[k, j](q) - cen| <= the radii + the rounding of cen (two sums), every sum rounded upwards
-        rad = (0.5 * (rads[0] + rads[1] + rads[2]) + gamma(3) * mag) * (1 + gamma(6)) * BLANKET + 4 * ETA
+        rad = (radsum + gamma(3) * mag) * (1 + gamma(6)) * BLANKET + 4 * ETA
         if glob is not None:  # |C - cen| <= sup |C| + |cen| on the whole torus
             rad = np.minimum(rad, (glob[None] + np.abs(cen)) * (1 + 2 * U_))
         b1, e1 = _gram_upper(cen, rad, glob)
