@@ -34,7 +34,7 @@ from .models.transforms import exact_cos_sin
 from .progress import progress
 
 __all__ = ["derive_dynamics", "load_robot", "planar2", "puma560", "resolve_params", "world_kinematics", "MAX_SYMBOLIC_JOINTS", "MAX_INERTIA_TERMS",
-           "Frames"]
+           "Frames", "jacobian_columns"]
 
 #: Chains with more joints than this are refused before any derivation. D, C
 #: and g are built as expanded trigonometric polynomials, whose size grows
@@ -173,7 +173,7 @@ def world_kinematics(ring, chain, subs=None):
     return Frames(ring, chain, subs).world
 
 
-def _jacobian_columns(ring, frames, i, com):
+def jacobian_columns(ring, frames, i, com):
     """Body-frame linear and angular Jacobian columns of body i's centre of mass."""
     cols_v, cols_w = {}, {}
     for j, (Rr, pr) in frames.relative(i).items():
@@ -194,7 +194,7 @@ def _add_body(ring, frames, D, P, gvec, i, b, conv, convm):
     Ic = convm(b.inertia)
     if m.is_zero() and all(e.is_zero() for row in Ic for e in row):
         return P
-    cols_v, cols_w = _jacobian_columns(ring, frames, i, com)
+    cols_v, cols_w = jacobian_columns(ring, frames, i, com)
     js = sorted(cols_v)
     Iw = {}
     for j in js:

@@ -26,6 +26,11 @@
   is sound on its own a recheck that passes is a proof whatever the tags say.
   The bounds are exact rationals with six significant digits, and the float
   tests use them rounded inwards, so what is claimed is what was proved.
+* The **kinetic floor** (:mod:`lyapkit.certify.floor`): for an all-revolute chain, d_min I <= D(q) on the
+  whole torus from the rotational kinetic energy of the bodies, one small exact certificate instead of a
+  partition (stored as the lower partition ``K...``). It is the structural lower bound when it beats the rotor
+  inertias: targets no better than it are not searched, and it is what d_min falls back to (the Panda, where
+  no box search closes).
 * **Coriolis and gravity-gradient bounds** k_c, k_g on the same box: :mod:`lyapkit.certify.norms`.
 """
 
@@ -38,13 +43,14 @@ import numpy as np
 
 from ..errors import ModelError
 from .enclosure import (TAGS, InertiaEnclosure, box_text, configuration_box, enclosure, round_outward)
+from .floor import FLOOR_TAG, check_kinetic_floor, kinetic_floor
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
            "spectrum_bounds", "prove_lower", "reverify_bounds", "configuration_box", "box_text", "default_max_boxes",
            "leaf_count", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb5: float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
+METHOD = ("bb6: the kinetic floor for d_min (an exact certificate on the whole torus); float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
           "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; for revolute joints "
           "the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
           "that proved it (the recheck runs that test alone)")
@@ -191,7 +197,7 @@ def _all_pass(enc, C, H, d, upper, limit):
     return True, used, tags
 
 
-def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
+def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST, struct=None):
     """(certified exact bound, partition string, boxes used, complete) for one side.
 
     Targets ever closer to the extreme seen: ``first tol`` (with up to three quarters of the budget), then
@@ -199,9 +205,11 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     the previous one took fits in what it would get; the tightest bound proved is kept, and ``complete``
     says whether it is within ``tol``. An attempt in which not one box is proved after a quarter of its budget is abandoned. If
     not even the loose target is proved, its boxes are tested at weaker bounds (the weakest first: the
-    bound is monotone in d, so a failure there ends it), else the structural bound holds.
+    bound is monotone in d, so a failure there ends it), else the structural bound holds: ``struct``, a pair
+    (bound, its partition text), default the enclosure's (with the text ""). A target no better than it is not
+    searched, and when it already meets ``tol / 2`` the last refinement is not tried.
     """
-    struct = enc.hi_struct if upper else enc.lo_struct
+    struct, struct_text = struct or (enc.hi_struct if upper else enc.lo_struct, "")
 
     def weaker(a, b):  # a is no better than b
         return a >= b if upper else a <= b
@@ -209,10 +217,12 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     used_total, best, level, last = 0, None, -1, None
     for attempt, (t, share) in enumerate(((first * tol, 3 * budget // 4), (tol / 2, budget), (tol / 20, budget // 8))):
         if attempt == 2:
+            if best is not None and best[1] == struct_text:
+                break  # the structural bound is within tol / 2: a search for tol / 20 is not worth its boxes
             share = used_total + share  # the last refinement gets an eighth of the budget on top
         target = _target(extreme, upper, t)
         if weaker(target, struct):  # the structural bound is as good as this target
-            best, level = (struct, ""), attempt
+            best, level = (struct, struct_text), attempt
             continue
         beyond = None
         for _ in range(4):  # a centre beyond the target (the sampling missed the extreme): retarget
@@ -235,7 +245,7 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
     if best is not None:
         return best[0], best[1], used_total, level >= 1
     if last is None:
-        return struct, "", used_total, False
+        return struct, struct_text, used_total, False
     target, splits, boxes = last
     C = np.array([bx[1] for bx in boxes])
     H = np.array([bx[2] for bx in boxes])
@@ -260,7 +270,7 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST):
                 else:
                     lo_i = mid + 1
     if found is None:
-        return struct, "", used_total, False
+        return struct, struct_text, used_total, False
     for bx, tag in zip(boxes, best_tags):  # the leaves' tags: the tests that proved the bound returned
         splits[bx[0]] = tag
     return cands[found], _encode(splits, 1), used_total, False
@@ -311,7 +321,12 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
-    d_min, p_lo, used_lo, done_lo = one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first)
+    floor = None
+    if enc.inertia:  # the kinetic floor, when it beats the rotor inertias (and the search cannot beat it cheaply)
+        d, text = kinetic_floor(robot)
+        if d is not None and d > enc.lo_struct:
+            floor = (d, text)
+    d_min, p_lo, used_lo, done_lo = one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first, floor)
     if enc.inertia and d_min <= 0 and not upper_if_unproved:
         # D(q) not proved positive definite: nothing that needs the bounds can hold, so the d_max search would be
         # work for a number only displayed (the Panda: 6,630 leaves of 15,625 vertex matrices); the trace bound
@@ -401,9 +416,17 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
         return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"
     if not isinstance(partition, str) or partition.count("|") != 1:
         return False, "the stored partition is not two split strings 'lower|upper'"
-    total = 0
+    total, floor = 0, False
     for tree, d, upper, name in ((partition.split("|")[0], d_min, False, "d_min"),
                                  (partition.split("|")[1], d_max, True, "d_max")):
+        if not upper and tree.startswith(FLOOR_TAG):
+            if not enc.inertia:
+                return False, f"a kinetic floor is stored for {enc.name}, which is not D(q)"
+            ok, why = check_kinetic_floor(enc.robot, d, tree)
+            if not ok:
+                return False, f"the stored kinetic floor d_min = {float(d):.9g} does not re-verify: {why}"
+            floor = True
+            continue
         if tree == "":
             struct = enc.hi_struct if upper else enc.lo_struct
             if (d < struct) if upper else (d > struct):
@@ -434,7 +457,8 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
                            f"'{T[k]}' names")
     if stats is not None:
         stats["leaves"] = leaf_count(partition)
-    return True, f"every one of the {total} boxes of the stored partitions re-verified"
+    what = f"every one of the {total} boxes of the stored partitions re-verified"
+    return True, what + (", and the kinetic floor d_min decided exactly" if floor else "")
 
 
 def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):

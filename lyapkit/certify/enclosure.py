@@ -37,6 +37,7 @@ import flint
 import numpy as np
 
 from ..errors import ModelError
+from .floor import kinetic_identity
 from .polyeval import BLANKET, ETA, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
@@ -313,7 +314,7 @@ class InertiaEnclosure:
         self._arcs = None
         self.cost = sum(len(p) for p in self._taylor[0]) + sum(len(p) for p in hess)  # the Taylor terms per box
         # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
-        # forms with m_i >= 0 and I_i >= 0, validated exactly when the robot was loaded), so
+        # forms with m_i >= 0 and I_i >= 0, checked exactly by floor.kinetic_identity), so
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
         # for any other symmetric matrix: |lambda| <= the largest row sum of sup |M_ij|.
         xmax = prismatic_extent(robot)
@@ -321,7 +322,11 @@ class InertiaEnclosure:
             if robot.kinds[k] == "prismatic":
                 xmax[k] = max(abs(_frac_q(lo)), abs(_frac_q(hi)))
         rows = max(sum((abs_bound(robot, Dp[i][j], xmax) for j in range(n)), _Q0) for i in range(n))
-        if inertia:
+        if inertia and robot.chain.platform is None and not kinetic_identity(robot)[0]:
+            # D is not the kinetic energy of the model's chain (a model edited by hand): neither D - J >= 0 nor
+            # D >= 0 is known, so only the bound of any symmetric matrix holds
+            self.lo_struct, self.hi_struct = -rows, rows
+        elif inertia:
             Jd = numeric_polys(robot, robot.J_poly)
             self.lo_struct = min((p.leading_coefficient() if not p.is_zero() else _Q0) for p in Jd)
             trace = Dp[0][0]
