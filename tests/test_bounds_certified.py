@@ -70,14 +70,15 @@ def test_certified_bounds_hold_against_pinocchio(name, boxes, tmp_path):
 
 @needs_pin
 def test_ur5_positive_lower_bound_against_pinocchio():
-    """Issue 15: with its default budget the search proves a positive d_min for the UR5 (the rotor inertias are
-    0, so the structural bound is 0) within 6 % of the smallest lambda_min(D) seen, by the control-point vertex
-    test; no eigenvalue of Pinocchio's crba at 100,000 random configurations is below it; its partition
-    re-verifies, and neither a higher d_min on it nor the same d_min on a single box does."""
+    """Issue 15: the UR5's d_min (its rotor inertias are 0) is its kinetic floor, within 1 % of the smallest
+    lambda_min(D) seen, with no box search; no eigenvalue of Pinocchio's crba at 100,000 random configurations
+    is below it; its certificate re-verifies, and neither a higher d_min with it nor the same d_min on a single
+    box does."""
     robot, model = _robot_and_model("ur5", None)
     b = inertia_bounds(robot)
     d_min, seen = float(b["d_min"]), b["d_min_seen"]
-    assert 0 < d_min <= seen and seen - d_min <= 0.06 * seen, (d_min, seen)
+    assert 0 < d_min <= seen and seen - d_min <= 0.01 * seen, (d_min, seen)
+    assert b["partition"].startswith("K")
     data = model.createData()
     rng = np.random.default_rng(15)
     Q = rng.uniform(-np.pi, np.pi, (SAMPLES, robot.n))
@@ -92,7 +93,7 @@ def test_ur5_positive_lower_bound_against_pinocchio():
     lower, upper = b["partition"].split("|")
     assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
     ok, detail = check_inertia_partition(robot, flint.fmpq(16, 1000), b["d_max"], b["partition"])  # above 0.01582
-    assert not ok and "does not prove" in detail
+    assert not ok and "does not re-verify" in detail
     assert not check_inertia_partition(robot, b["d_min"], b["d_max"], ".|" + upper)[0]
 
 
@@ -266,7 +267,7 @@ def test_a_recheck_runs_the_tagged_test_alone_and_an_edited_tag_fails():
 
 def test_an_edited_partition_or_a_raised_bound_fails_the_recheck():
     """Raising d_min (lowering d_max) by 0.1 % beyond what the stored partition proves, or swapping a split
-    letter of the partition, makes the recheck fail (PUMA 560: control-point leaves)."""
+    letter of the partition, makes the recheck fail (PUMA 560: control-point leaves of d_max)."""
     robot = lk.load_robot("puma560")
     b = inertia_bounds(robot)
     lower, upper = b["partition"].split("|")
@@ -278,10 +279,11 @@ def test_an_edited_partition_or_a_raised_bound_fails_the_recheck():
                                        float(b["d_max"]) * 0.999 > b["d_max_seen"] else
                                        flint.fmpq(*float(b["d_max_seen"] * 0.99).as_integer_ratio()),
                                        b["partition"])[0]
-    i = next(i for i, ch in enumerate(lower) if ch not in enclosure_module.TAGS and i > 0)
-    other = "b" if lower[i] != "b" else "c"
-    edited = lower[:i] + other + lower[i + 1:]
-    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], edited + "|" + upper)[0]
+    assert lower == ""  # d_min is the rotor inertias' min J, 0.4 % below what is seen: nothing is searched
+    i = next(i for i, ch in enumerate(upper) if ch not in enclosure_module.TAGS and i > 0)
+    other = "b" if upper[i] != "b" else "c"
+    edited = upper[:i] + other + upper[i + 1:]
+    assert not check_inertia_partition(robot, b["d_min"], b["d_max"], lower + "|" + edited)[0]
 
 
 def test_bounds_are_byte_identical_with_one_or_two_blas_threads():
@@ -306,27 +308,28 @@ def test_bounds_are_byte_identical_with_one_or_two_blas_threads():
 def test_panda_upper_bound_against_pinocchio(tmp_path):
     """Issue 15: with its default budget (at least 8 4^6 boxes: the control-point test proves nothing on boxes
     wider than a quarter circle) the Panda's d_max is certified within 6 % of the largest lambda_max(D) seen (it
-    was the structural bound, 548 % above); no eigenvalue of Pinocchio's crba at 100,000 random configurations
-    is above it; its partition re-verifies and a d_max 1 % lower does not. Its d_min is still the structural 0
-    (the control-point hull of the Panda's wrist needs arcs below an eighth of a circle in all six dims)."""
+    was the structural bound, 548 % above); its d_min is the kinetic floor, 0.0035 (no box search closes on the
+    Panda's wrist), within 25 % of what is seen. No eigenvalue of Pinocchio's crba at 100,000 random
+    configurations is outside them; the bounds re-verify and a d_max 1 % lower does not."""
     robot, model = _robot_and_model("panda7", tmp_path)
-    b = inertia_bounds(robot, upper_if_unproved=True)
+    b = inertia_bounds(robot)
     d_max, seen = float(b["d_max"]), b["d_max_seen"]
     assert seen <= d_max <= 1.06 * seen, (d_max, seen)
-    assert float(b["d_min"]) >= 0
+    assert b["partition"].startswith("K") and 0.75 * b["d_min_seen"] <= float(b["d_min"]) <= b["d_min_seen"]
     data = model.createData()
     rng = np.random.default_rng(7)
-    high = -np.inf
+    high, low = -np.inf, np.inf
     for a in range(0, SAMPLES, 10_000):
         M = np.empty((10_000, robot.n, robot.n))
         for k in range(10_000):
             m = pin.crba(model, data, rng.uniform(-np.pi, np.pi, robot.n))
             M[k] = np.triu(m) + np.triu(m, 1).T
-        high = max(high, np.linalg.eigvalsh(M)[:, -1].max())
+        ev = np.linalg.eigvalsh(M)
+        high, low = max(high, ev[:, -1].max()), min(low, ev[:, 0].min())
     assert high <= d_max + 1e-12, (high, d_max)
-    lower, upper = b["partition"].split("|")
-    assert check_inertia_partition(robot, b["d_min"], b["d_max"], "|" + upper)[0]
-    ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"] * flint.fmpq(99, 100), "|" + upper)
+    assert low >= float(b["d_min"]) - 1e-12, (low, b["d_min"])
+    assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
+    ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"] * flint.fmpq(99, 100), b["partition"])
     assert not ok and "does not prove" in detail
 
 
