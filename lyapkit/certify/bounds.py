@@ -26,11 +26,11 @@
   is sound on its own a recheck that passes is a proof whatever the tags say.
   The bounds are exact rationals with six significant digits, and the float
   tests use them rounded inwards, so what is claimed is what was proved.
-* The **kinetic floor** (:mod:`lyapkit.certify.floor`): for an all-revolute chain, d_min I <= D(q) on the
-  whole torus from the rotational kinetic energy of the bodies, one small exact certificate instead of a
-  partition (stored as the lower partition ``K...``). It is the structural lower bound when it beats the rotor
-  inertias: targets no better than it are not searched, and it is what d_min falls back to (the Panda, where
-  no box search closes).
+* The **kinetic floor and ceiling** (:mod:`lyapkit.certify.kinetic`): for an all-revolute chain whose bodies
+  have full spatial inertias, d_min I <= D(q) <= d_max I on the whole torus from the structure of the kinetic
+  energy, each one small exact certificate instead of a partition (stored as the partition ``K...`` or
+  ``C...``). They are the structural bounds when they beat the rotor and trace bounds: targets no better than
+  them are not searched (on the UR5 and the Panda both are within 0.5 % of the extremes seen, so nothing is).
 * **Coriolis and gravity-gradient bounds** k_c, k_g on the same box: :mod:`lyapkit.certify.norms`.
 """
 
@@ -43,14 +43,15 @@ import numpy as np
 
 from ..errors import ModelError
 from .enclosure import (TAGS, InertiaEnclosure, box_text, configuration_box, enclosure, round_outward)
-from .floor import FLOOR_TAG, check_kinetic_floor, kinetic_floor
+from .kinetic import (CEILING_TAG, FLOOR_TAG, check_kinetic_ceiling, check_kinetic_floor, kinetic_ceiling,
+                      kinetic_floor)
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
            "spectrum_bounds", "prove_lower", "reverify_bounds", "configuration_box", "box_text", "default_max_boxes",
-           "leaf_count", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
+           "leaf_count", "proof_text", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb6: the kinetic floor for d_min (an exact certificate on the whole torus); float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
+METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
           "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; for revolute joints "
           "the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
           "that proved it (the recheck runs that test alone)")
@@ -116,6 +117,18 @@ def _test(enc, C, H, d, upper, scores=True, only=None):
     outs = [enc.test(C[a:a + BATCH], H[a:a + BATCH], d, upper, scores=scores, only=only)
             for a in range(0, len(C), BATCH)]
     return tuple(None if outs[0][k] is None else np.concatenate([o[k] for o in outs]) for k in range(5))
+
+
+def proof_text(partition: str) -> str:
+    """What proves stored bounds, in words: boxes, the kinetic floor or ceiling, structure."""
+    parts = str(partition).split("|")
+    kinds = [("the kinetic floor" if p.startswith(FLOOR_TAG) else "the kinetic ceiling" if p.startswith(CEILING_TAG)
+              else None) for p in parts]
+    leaves = sum(leaf_count(p) for p, k in zip(parts, kinds) if k is None)
+    words = [k for k in kinds if k]
+    if leaves or not words:
+        words.append(f"{leaves} box{'' if leaves == 1 else 'es'}")
+    return " and ".join(words)
 
 
 def leaf_count(partition: str) -> int:
@@ -321,13 +334,19 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
         raise ModelError(f"max_boxes = {budget}: expected 1 to {MAX_BOXES}")
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
-    floor = None
-    if enc.inertia:  # the kinetic floor, when it beats the rotor inertias (and the search cannot beat it cheaply)
+    floor = ceiling = None
+    if enc.inertia:  # the kinetic floor and ceiling, where they beat the rotor and trace bounds
         d, text = kinetic_floor(robot)
         if d is not None and d > enc.lo_struct:
             floor = (d, text)
+        d, text = kinetic_ceiling(robot)
+        if d is not None and d < enc.hi_struct:
+            ceiling = (d, text)
     d_min, p_lo, used_lo, done_lo = one_bound(enc, lo_seen, False, tol, budget // 2, progress, seen, first, floor)
-    if enc.inertia and d_min <= 0 and not upper_if_unproved:
+    if ceiling is not None:
+        d_max, p_hi, used_hi, done_hi = one_bound(enc, hi_seen, True, tol, budget - used_lo, progress, seen, first,
+                                                  ceiling)
+    elif enc.inertia and d_min <= 0 and not upper_if_unproved:
         # D(q) not proved positive definite: nothing that needs the bounds can hold, so the d_max search would be
         # work for a number only displayed (the Panda: 6,630 leaves of 15,625 vertex matrices); the trace bound
         d_max, p_hi, used_hi, done_hi = enc.hi_struct, "", 0, False
@@ -416,16 +435,18 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
         return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"
     if not isinstance(partition, str) or partition.count("|") != 1:
         return False, "the stored partition is not two split strings 'lower|upper'"
-    total, floor = 0, False
+    total, kinetic = 0, []
     for tree, d, upper, name in ((partition.split("|")[0], d_min, False, "d_min"),
                                  (partition.split("|")[1], d_max, True, "d_max")):
-        if not upper and tree.startswith(FLOOR_TAG):
+        tag, check, what = (CEILING_TAG, check_kinetic_ceiling, "ceiling") if upper else \
+            (FLOOR_TAG, check_kinetic_floor, "floor")
+        if tree.startswith(tag):
             if not enc.inertia:
-                return False, f"a kinetic floor is stored for {enc.name}, which is not D(q)"
-            ok, why = check_kinetic_floor(enc.robot, d, tree)
+                return False, f"a kinetic {what} is stored for {enc.name}, which is not D(q)"
+            ok, why = check(enc.robot, d, tree)
             if not ok:
-                return False, f"the stored kinetic floor d_min = {float(d):.9g} does not re-verify: {why}"
-            floor = True
+                return False, f"the stored kinetic {what} {name} = {float(d):.9g} does not re-verify: {why}"
+            kinetic.append(what)
             continue
         if tree == "":
             struct = enc.hi_struct if upper else enc.lo_struct
@@ -457,8 +478,9 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
                            f"'{T[k]}' names")
     if stats is not None:
         stats["leaves"] = leaf_count(partition)
-    what = f"every one of the {total} boxes of the stored partitions re-verified"
-    return True, what + (", and the kinetic floor d_min decided exactly" if floor else "")
+    what = [f"every one of the {total} boxes of the stored partitions re-verified"] if total else []
+    what += [f"the kinetic {k} decided exactly" for k in kinetic]
+    return True, ", and ".join(what) if what else "both bounds are structural (recomputed and compared)"
 
 
 def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):

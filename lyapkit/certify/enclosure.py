@@ -37,7 +37,7 @@ import flint
 import numpy as np
 
 from ..errors import ModelError
-from .floor import kinetic_identity
+from .kinetic import kinetic_identity
 from .polyeval import BLANKET, ETA, U, PolyArray, gamma
 from .psd import cholesky_certifies, down, interval_cholesky_certifies, precond_certifies, up
 
@@ -314,7 +314,7 @@ class InertiaEnclosure:
         self._arcs = None
         self.cost = sum(len(p) for p in self._taylor[0]) + sum(len(p) for p in hess)  # the Taylor terms per box
         # structural bounds, valid on the whole box: D = J + D_links with D_links >= 0 (a sum of Gram
-        # forms with m_i >= 0 and I_i >= 0, checked exactly by floor.kinetic_identity), so
+        # forms with m_i >= 0 and I_i >= 0, checked exactly by kinetic.kinetic_identity), so
         # lambda_min(D) >= min J_ii (Weyl); lambda_max(D) <= min(trace D, max row sum of |D_ij|).
         # for any other symmetric matrix: |lambda| <= the largest row sum of sup |M_ij|.
         xmax = prismatic_extent(robot)

@@ -216,10 +216,12 @@ class _Solve:
                      {**data, **ev, **(extra or {})}, None, detail)
 
     def inertia(self, name, robot, max_boxes):
+        from .bounds import proof_text
+
         b = cached_inertia_bounds(robot, max_boxes=max_boxes)
         ok = b["d_min"] > 0
         detail = (f"d_min = {float(b['d_min']):.9g} (seen {b['d_min_seen']:.6g}), d_max = {float(b['d_max']):.9g} "
-                  f"(seen {b['d_max_seen']:.6g}) on {b['domain']}, {b['leaves']} boxes")
+                  f"(seen {b['d_max_seen']:.6g}) on {b['domain']}, {proof_text(b['partition'])}")
         if not ok:
             detail += ": the certified d_min is not positive within the budget of boxes"
             if str(b["partition"]).endswith("|"):
@@ -582,6 +584,9 @@ def _result(loop, a, cert, out):
     if b is not None:
         bounds = {"d_min": float(b["d_min"]), "d_max": float(b["d_max"]), "d_min_exact": str(b["d_min"]),
                   "d_max_exact": str(b["d_max"]), "cached": b.get("cached"), "domain": b.get("domain")}
+        from .bounds import proof_text
+
+        bounds["proof"] = proof_text(b["partition"])
         for k in ("d_min_seen", "d_max_seen", "complete", "boxes", "leaves", "max_boxes"):
             if k in b:
                 bounds[k] = b[k]

@@ -1,4 +1,4 @@
-"""The kinetic floor (lyapkit.certify.floor): d I <= D(q) on the whole torus, from one exact certificate.
+"""The kinetic floor (lyapkit.certify.kinetic): d I <= D(q) on the whole torus, from one exact certificate.
 
 * It holds: at random configurations of a spatial 3R arm and of the UR5 no eigenvalue of D is below it
   (the Panda's is checked against Pinocchio's crba at 100,000 configurations in test_bounds_certified).
@@ -15,7 +15,7 @@ import sympy as sp
 
 import lyapkit as lk
 from lyapkit.certify import enclosure as E
-from lyapkit.certify import floor as F
+from lyapkit.certify import kinetic as F
 from lyapkit.certify.bounds import check_inertia_partition, inertia_bounds
 from lyapkit.dynamics import derive_dynamics
 from lyapkit.models.dh import DHRow, chain_from_dh
