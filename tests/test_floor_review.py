@@ -40,10 +40,10 @@ def test_floor_still_rechecks_after_D_is_edited_in_place():
     robot.D_poly[2][2] = R.reduce(robot.D_poly[2][2] - R.const(sp.Integer(1)))
     low = _lowest_eig(robot, Q_PROBE)
     assert low < -0.7  # D(q) is now indefinite
-    assert not F.kinetic_identity(robot)[0], "D was edited: it is no longer its chain's kinetic energy"
-    assert not F.check_kinetic_floor(robot, d, text)[0], (float(d), low)
     ok, detail = check_inertia_partition(robot, d, E.enclosure(robot).hi_struct, text + "|")
     assert not ok, f"d_min = {float(d):.6g} accepted ({detail}) while lambda_min(D(q)) = {low:.3g}"
+    assert not F.check_kinetic_floor(robot, d, text)[0], (float(d), low)
+    assert not F.kinetic_identity(robot)[0], "D was edited: it is no longer its chain's kinetic energy"
 
 
 def test_structural_bound_after_rotor_inertia_is_edited_in_place():
