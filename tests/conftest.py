@@ -86,3 +86,21 @@ def run_inprocess(args):
     if result.exception is not None and not isinstance(result.exception, SystemExit):
         stderr += "".join(traceback.format_exception(*result.exc_info))
     return Run(result.exit_code, result.stdout, stderr, time.perf_counter() - t0)
+
+
+def with_polys(robot, **edits):
+    """A new Manipulator like ``robot`` with some exact forms replaced (a model edited by hand; the model's own
+    forms are read-only). Each edit is a form or a function of the model's form returning the new one, e.g.
+    ``C_poly=lambda C: ...``; nested tuples come back as nested lists to edit."""
+    import lyapkit as lk
+
+    def lists(x):
+        return [lists(v) for v in x] if isinstance(x, tuple) else x
+
+    fields = dict(name=robot.name, chain=robot.chain, ring=robot.ring, params=robot.params,
+                  symbolic=robot.symbolic, D_poly=robot.D_poly, C_poly=robot.C_poly, g_poly=robot.g_poly,
+                  P_poly=robot.P_poly, J_poly=robot.J_poly, B_poly=robot.B_poly, dD_poly=robot.dD_poly,
+                  substituted=robot.substituted)
+    for k, v in edits.items():
+        fields[k] = v(lists(fields[k])) if callable(v) else v
+    return lk.Manipulator(**fields)

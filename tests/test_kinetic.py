@@ -1,9 +1,11 @@
-"""The kinetic floor (lyapkit.certify.kinetic): d I <= D(q) on the whole torus, from one exact certificate.
+"""The kinetic floor and ceiling (lyapkit.certify.kinetic): d_min I <= D(q) <= d_max I on the whole torus.
 
-* It holds: at random configurations of a spatial 3R arm and of the UR5 no eigenvalue of D is below it
-  (the Panda's is checked against Pinocchio's crba at 100,000 configurations in test_bounds_certified).
-* Every way of making it lie fails: a higher d, edited or truncated numbers, another model's certificate,
-  a model whose D is not its chain's kinetic energy, a massless tip (D singular), a prismatic joint.
+* They hold: at random configurations of a spatial 3R arm, planar2, the PUMA and the UR5 no eigenvalue of D
+  is outside them (the Panda's are checked against Pinocchio's crba at 100,000 configurations in
+  test_bounds_certified), and they are tight.
+* Every way of making them lie fails: a higher floor, a lower ceiling, edited or truncated numbers, another
+  model's certificate, a model whose D is not its chain's kinetic energy; a massless tip (D singular) gets
+  no floor, a prismatic joint neither.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from lyapkit.certify import kinetic as F
 from lyapkit.certify.bounds import check_inertia_partition, inertia_bounds
 from lyapkit.dynamics import derive_dynamics
 from lyapkit.models.dh import DHRow, chain_from_dh
-from conftest import real_urdf_path
+from conftest import real_urdf_path, with_polys
 
 HALF = sp.Rational(1, 2)
 PI2 = sp.pi / 2
@@ -41,60 +43,79 @@ def _arm(name="spatial3", tip_inertia=True, prismatic=False):
     return derive_dynamics(chain_from_dh(name, rows, gravity=sp.Matrix([0, 0, sp.Rational(-981, 100)])))
 
 
-def _lowest(robot, samples, seed):
+def _set(M, i, j, v):
+    M[i][j] = v
+    return M
+
+
+def _extremes(robot, samples, seed):
     rng = np.random.default_rng(seed)
-    Q = rng.uniform(-np.pi, np.pi, (samples, robot.n))
-    return min(np.linalg.eigvalsh(np.array(robot.evaluate(q)["D"], float))[0] for q in Q)
+    ev = [np.linalg.eigvalsh(np.array(robot.evaluate(q)["D"], float)) for q in rng.uniform(-np.pi, np.pi, (samples, robot.n))]
+    return min(e[0] for e in ev), max(e[-1] for e in ev)
 
 
-def test_floor_holds_at_random_configurations_and_rechecks():
+def test_floor_and_ceiling_hold_at_random_configurations_and_recheck():
     robot = _arm()
     d, text = F.kinetic_floor(robot)
-    assert d is not None and d > 0, text
-    low = _lowest(robot, 3000, 1)
-    assert float(d) <= low, (float(d), low)
-    assert float(d) >= 0.5 * low  # not a vacuous bound
-    assert F.check_kinetic_floor(robot, d, text) == (True, F.check_kinetic_floor(robot, d, text)[1])
-    assert F.check_kinetic_floor(robot, d, text)[0]
+    c, ctext = F.kinetic_ceiling(robot)
+    assert d is not None and d > 0 and c is not None, (text, ctext)
+    low, high = _extremes(robot, 3000, 1)
+    assert 0.9 * low <= float(d) <= low, (float(d), low)  # sound, and not vacuous
+    assert high <= float(c) <= 1.1 * high, (float(c), high)
+    assert F.check_kinetic_floor(robot, d, text)[0] and F.check_kinetic_ceiling(robot, c, ctext)[0]
 
 
-def test_ur5_floor_is_within_one_percent_of_the_smallest_eigenvalue_seen():
+def test_ur5_bounds_are_its_floor_and_ceiling_within_a_tenth_of_a_percent():
     robot = lk.load_robot(str(real_urdf_path("ur5")))
-    d, text = F.kinetic_floor(robot)
-    low = _lowest(robot, 2000, 2)
-    assert float(d) <= low <= 1.01 * float(d) + 1e-3 * low, (float(d), low)
-    b = inertia_bounds(robot)  # the floor is what d_min is, and the box search for it is skipped
-    assert b["d_min"] == d and b["partition"].startswith(F.FLOOR_TAG)
+    b = inertia_bounds(robot)  # no box search: both structural bounds are within every target
+    assert b["partition"].startswith(F.FLOOR_TAG) and b["partition"].split("|")[1].startswith(F.CEILING_TAG)
+    assert b["boxes"] == 0 and b["leaves"] == 0
+    assert b["d_min_seen"] * 0.999 <= float(b["d_min"]) <= b["d_min_seen"]
+    assert b["d_max_seen"] <= float(b["d_max"]) <= 1.001 * b["d_max_seen"]
     ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])
-    assert ok and "kinetic floor" in detail, detail
+    assert ok and "kinetic floor" in detail and "kinetic ceiling" in detail, detail
 
 
-def test_a_higher_or_edited_floor_fails():
+def test_a_higher_floor_or_a_lower_ceiling_or_edited_numbers_fail():
     robot = _arm()
     d, text = F.kinetic_floor(robot)
+    c, ctext = F.kinetic_ceiling(robot)
     ok, why = F.check_kinetic_floor(robot, d * flint.fmpq(101, 100), text)
-    assert not ok and "not positive semidefinite" in why, why
+    assert not ok and "proves" in why, why
+    ok, why = F.check_kinetic_ceiling(robot, c * flint.fmpq(99, 100), ctext)
+    assert not ok and "proves" in why, why
     assert not F.check_kinetic_floor(robot, -d, text)[0]
     rows = text[1:].split(";")
-    zeroed = F.FLOOR_TAG + ";".join([",".join(["0"] * 8)] + rows[1:])
-    ok, why = F.check_kinetic_floor(robot, d, zeroed)
-    assert not ok and "joint 1" in why, why
-    halved = rows[:]
-    nums = halved[1].split(",")
-    nums[6] = "0"  # alpha of joint 2 removed: its inequality no longer closes
-    halved[1] = ",".join(nums)
-    assert not F.check_kinetic_floor(robot, d, F.FLOOR_TAG + ";".join(halved))[0]
-    for bad in (text[:-3], F.FLOOR_TAG + ";".join(rows[:-1]), text.replace(",", ",x", 1), text[1:], text + ";1"):
-        ok, why = F.check_kinetic_floor(robot, d, bad)
-        assert not ok, bad
-    ok, why = check_inertia_partition(robot, d * 2, E.enclosure(robot).hi_struct, text + "|")
+    raised = rows[:-1] + [str(F._dyadic(2 * float(flint.fmpq(*[int(t) for t in rows[-1].split("/")]))))]
+    ok, why = F.check_kinetic_floor(robot, d, F.FLOOR_TAG + ";".join(raised))  # r doubled
+    assert not ok and "not positive semidefinite" in why, why
+    zeroed = F.FLOOR_TAG + ";".join([",".join(["0"] * 28)] + rows[1:])
+    assert not F.check_kinetic_floor(robot, d, zeroed)[0]
+    nums = rows[1].split(",")
+    nums[21:] = ["0"] * 7  # joint 2's G removed: its inequality no longer closes
+    assert not F.check_kinetic_floor(robot, d, F.FLOOR_TAG + ";".join([rows[0], ",".join(nums)] + rows[2:]))[0]
+    crow = ctext[1:].split(";")
+    ok, why = F.check_kinetic_ceiling(robot, c, F.CEILING_TAG + ";".join(crow[:1] + [",".join(["0"] * 7)] + crow[2:]))
+    assert not ok and "joint 2" in why, why
+    for bad in (F.FLOOR_TAG + ";".join(rows[:-1]), text.replace(",", ",x", 1), text[1:], text + ";1",
+                text.replace("/", "//", 1), text.replace("/", "/0*", 1)):
+        assert not F.check_kinetic_floor(robot, d, bad)[0], bad
+    for bad in (ctext[1:], ctext + ";1", F.FLOOR_TAG + ctext[1:], ctext.replace(",", ",,", 1)):
+        assert not F.check_kinetic_ceiling(robot, c, bad)[0], bad
+    hi = E.enclosure(robot).hi_struct
+    ok, why = check_inertia_partition(robot, d * 2, hi, text + "|")
     assert not ok and "does not re-verify" in why, why
+    ok, why = check_inertia_partition(robot, 0, c / 2, "|" + ctext)
+    assert not ok and "does not re-verify" in why, why
+    ok, why = check_inertia_partition(robot, 0, c, "|" + text)  # a floor where the ceiling goes
+    assert not ok, why
 
 
 def test_another_models_certificate_does_not_verify():
     robot, other = _arm(), _arm("other")
     d, text = F.kinetic_floor(robot)
-    other.D_poly[2][2] = other.ring.reduce(other.D_poly[2][2] - other.ring.const(sp.Rational(1, 100)))
+    R = other.ring
+    other = with_polys(other, D_poly=lambda D: _set(D, 2, 2, R.reduce(D[2][2] - R.const(sp.Rational(1, 100)))))
     ok, why = F.kinetic_identity(other)
     assert not ok and "D[3,3]" in why, why
     ok, why = F.check_kinetic_floor(other, d, text)
@@ -104,16 +125,24 @@ def test_another_models_certificate_does_not_verify():
     assert enc.lo_struct < 0  # nothing structural is known of a D that is not its chain's kinetic energy
 
 
-def test_no_floor_for_a_massless_tip_or_a_prismatic_joint():
-    d, why = F.kinetic_floor(_arm("tipless", tip_inertia=False))
-    assert d is None and "singular" in why, why
+def test_no_floor_for_a_massless_tip_and_none_for_a_prismatic_joint():
+    tipless = _arm("tipless", tip_inertia=False)
+    d, why = F.kinetic_floor(tipless)  # D(q) is singular: no floor exists
+    assert d is None, why
+    c, _ = F.kinetic_ceiling(tipless)
+    assert c is not None and _extremes(tipless, 1000, 3)[1] <= float(c)
     robot = _arm("prismatic", prismatic=True)
     assert F.kinetic_identity(robot)[0]  # D - J >= 0 is still known
-    d, why = F.kinetic_floor(robot)
-    assert d is None and "prismatic" in why, why
+    for bound in (F.kinetic_floor, F.kinetic_ceiling):
+        d, why = bound(robot)
+        assert d is None and "prismatic" in why, why
 
 
 @pytest.mark.parametrize("name", ["planar2", "puma560"])
-def test_builtin_models_are_their_chains_kinetic_energy(name):
-    ok, why = F.kinetic_identity(lk.load_robot(name))
+def test_builtin_models_are_their_chains_kinetic_energy_and_get_a_ceiling(name):
+    robot = lk.load_robot(name)  # planar2 keeps its parameters as symbols: the bounds use their values
+    ok, why = F.kinetic_identity(robot)
     assert ok, why
+    c, why = F.kinetic_ceiling(robot)
+    high = _extremes(robot, 500, 4)[1]
+    assert c is not None and high <= float(c) <= 1.02 * high, (why, high)

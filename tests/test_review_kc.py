@@ -27,6 +27,7 @@ from lyapkit.certify import enclosure as E
 from lyapkit.dynamics import derive_dynamics
 from lyapkit.errors import ModelError
 from lyapkit.models.dh import DHRow, chain_from_dh
+from conftest import with_polys
 
 Rat = sp.Rational
 GY = sp.Matrix([0, Rat(-981, 100), 0])
@@ -36,6 +37,11 @@ GZ = sp.Matrix([0, 0, Rat(-981, 100)])
 # -- odd robots ---------------------------------------------------------------------------------------
 
 HALF_BACK, TWELFTH = Rat(-1, 2), Rat(1, 12)
+
+
+def _set(M, i, j, v):
+    M[i][j] = v
+    return M
 
 
 def _link(a=1, m=1, lc=HALF_BACK, I=TWELFTH, **kw):
@@ -488,11 +494,10 @@ def test_christoffel_check_rejects_terms_it_can_see():
     r = lk.load_robot("planar2")
     R = r.ring
     assert B._christoffel_of_d(r)
-    r.C_poly[0][0] = R.reduce(r.C_poly[0][0] + R.qd_(0) * R.qd_(0))
+    r = with_polys(r, C_poly=lambda C: _set(C, 0, 0, R.reduce(C[0][0] + R.qd_(0) * R.qd_(0))))
     with pytest.raises(ModelError, match="not linear in qd"):
         B._christoffel_of_d(r)
-    r = lk.load_robot("planar2")
-    r.C_poly[0][1] = R.reduce(r.C_poly[0][1] + R.sin(1) * R.qd_(0))
+    r = with_polys(lk.load_robot("planar2"), C_poly=lambda C: _set(C, 0, 1, R.reduce(C[0][1] + R.sin(1) * R.qd_(0))))
     assert not B._christoffel_of_d(r)
 
 
@@ -508,14 +513,14 @@ def test_a_velocity_free_term_in_c_is_refused():
     R = r.ring
     ok = float(B.coriolis_k(r)[0])
     assert ok == pytest.approx(0.866026, rel=1e-5)
-    r.C_poly[0][0] = R.reduce(r.C_poly[0][0] + R.cos(0))
+    r = with_polys(r, C_poly=lambda C: _set(C, 0, 0, R.reduce(C[0][0] + R.cos(0))))
     with pytest.raises(ModelError, match="not linear in qd"):
         B.require_linear_in_qd(r)
     with pytest.raises(ModelError, match="not linear in qd"):
         B.coriolis_bound(r)
     r2 = lk.load_robot("planar2")
     R2 = r2.ring
-    r2.C_poly[1][1] = R2.reduce(r2.C_poly[1][1] + R2.qd_(0) * R2.qd_(1))  # degree 2 in qd: refused too
+    r2 = with_polys(r2, C_poly=lambda C: _set(C, 1, 1, R2.reduce(C[1][1] + R2.qd_(0) * R2.qd_(1))))  # degree 2: refused
     with pytest.raises(ModelError, match="not linear in qd"):
         B.coriolis_k(r2)
 

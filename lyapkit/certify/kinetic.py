@@ -162,6 +162,8 @@ def _structure(robot):
         if v is None or v < 0:
             return out("a rotor inertia that is not a nonnegative number")
         Dc[j][j] = Dc[j][j] + v
+    if any(robot.D_poly[a][c] != robot.D_poly[c][a] for a in range(n) for c in range(a)):
+        return out("D is not symmetric")
     D = numeric_polys(robot, [robot.D_poly[a][c] for a in range(n) for c in range(a, n)])
     k = 0
     for a in range(n):

@@ -26,6 +26,11 @@ from ..errors import InputError
 __all__ = ["Manipulator", "NumericDynamics"]
 
 
+def _frozen(x):
+    """Nested lists of polynomials as nested tuples."""
+    return tuple(_frozen(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
 class Manipulator:
     """A robot manipulator model with exact dynamics.
 
@@ -42,7 +47,9 @@ class Manipulator:
         The polynomial ring holding the exact forms.
     params : mapping
         Parameter symbol -> exact value (all parameters, kept or substituted); read-only on the model, whose
-        certified bounds and compiled functions are computed from it once.
+        certified bounds and compiled functions are computed from it once. The exact forms ``D_poly``,
+        ``C_poly``, ``g_poly``, ``J_poly``, ``B_poly``, ``dD_poly`` are tuples for the same reason: a model
+        with other forms is a new ``Manipulator``.
     symbolic : bool
         Whether the parameters are kept as symbols in D, C, g.
     substituted : dict
@@ -62,8 +69,11 @@ class Manipulator:
         # once (a model with other values is a new model: load_robot(..., params=...))
         self.params = MappingProxyType(dict(params))
         self.symbolic = symbolic
-        self.D_poly, self.C_poly, self.g_poly = D_poly, C_poly, g_poly
-        self.P_poly, self.J_poly, self.B_poly, self.dD_poly = P_poly, J_poly, B_poly, dD_poly
+        # read-only too (tuples): the kinetic structure, the enclosures and the bounds are decided once per model
+        # object from these forms, so an edit in place would leave them vouching for a model that is gone
+        self.D_poly, self.C_poly, self.g_poly = _frozen(D_poly), _frozen(C_poly), _frozen(g_poly)
+        self.P_poly, self.J_poly, self.B_poly = P_poly, _frozen(J_poly), _frozen(B_poly)
+        self.dD_poly = _frozen(dD_poly)
         self.q, self.qd, self.qdd = ring.q, ring.qd, ring.qdd
 
     def __repr__(self):
