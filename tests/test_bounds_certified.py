@@ -306,16 +306,16 @@ def test_bounds_are_byte_identical_with_one_or_two_blas_threads():
 @needs_pin
 @pytest.mark.slow
 def test_panda_upper_bound_against_pinocchio(tmp_path):
-    """Issue 15: with its default budget (at least 8 4^6 boxes: the control-point test proves nothing on boxes
-    wider than a quarter circle) the Panda's d_max is certified within 6 % of the largest lambda_max(D) seen (it
-    was the structural bound, 548 % above); its d_min is the kinetic floor, 0.0035 (no box search closes on the
-    Panda's wrist), within 25 % of what is seen. No eigenvalue of Pinocchio's crba at 100,000 random
-    configurations is outside them; the bounds re-verify and a d_max 1 % lower does not."""
+    """Issue 15: the Panda's bounds are its kinetic floor and ceiling (no box search closes on its wrist's
+    smallest eigenvalue; the control-point search for d_max needed 6,630 leaves for 5 %): both within 1 % of the
+    extremes seen. No eigenvalue of Pinocchio's crba at 100,000 random configurations is outside them; the bounds
+    re-verify and a d_max 1 % lower does not."""
     robot, model = _robot_and_model("panda7", tmp_path)
     b = inertia_bounds(robot)
     d_max, seen = float(b["d_max"]), b["d_max_seen"]
-    assert seen <= d_max <= 1.06 * seen, (d_max, seen)
-    assert b["partition"].startswith("K") and 0.75 * b["d_min_seen"] <= float(b["d_min"]) <= b["d_min_seen"]
+    assert seen <= d_max <= 1.01 * seen, (d_max, seen)
+    assert b["partition"].startswith("K") and 0.99 * b["d_min_seen"] <= float(b["d_min"]) <= b["d_min_seen"]
+    assert b["boxes"] == 0
     data = model.createData()
     rng = np.random.default_rng(7)
     high, low = -np.inf, np.inf
@@ -330,7 +330,7 @@ def test_panda_upper_bound_against_pinocchio(tmp_path):
     assert low >= float(b["d_min"]) - 1e-12, (low, b["d_min"])
     assert check_inertia_partition(robot, b["d_min"], b["d_max"], b["partition"])[0]
     ok, detail = check_inertia_partition(robot, b["d_min"], b["d_max"] * flint.fmpq(99, 100), b["partition"])
-    assert not ok and "does not prove" in detail
+    assert not ok and "does not re-verify" in detail
 
 
 def test_a_sabotaged_shift_of_the_control_point_test_is_refused_by_the_honest_recheck(monkeypatch):

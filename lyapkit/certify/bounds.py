@@ -66,6 +66,9 @@ BATCH = 4096
 #: while for dg/dq a dearer first attempt would leave no room for the tol / 2 one
 FIRST = 5
 INERTIA_FIRST = 2.5
+#: the kinetic floor and ceiling are tried for D(q) depending on at least this many joints: with one or two the
+#: box search takes a fraction of a second (planar2: 4 boxes), less than importing cvxpy and solving (0.7 s)
+KINETIC_DIMS = 3
 #: significant digits of the targets (so float noise in the sampling never changes a certificate)
 TARGET_DIGITS = 6
 
@@ -335,7 +338,8 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
     floor = ceiling = None
-    if enc.inertia:  # the kinetic floor and ceiling, where they beat the rotor and trace bounds
+    if enc.inertia and len(enc.dims) >= KINETIC_DIMS:  # the kinetic floor and ceiling, where they beat the rotor and
+        # trace bounds (below KINETIC_DIMS joints the box search is cheaper than importing the solver)
         d, text = kinetic_floor(robot)
         if d is not None and d > enc.lo_struct:
             floor = (d, text)
