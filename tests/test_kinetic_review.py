@@ -1,0 +1,67 @@
+"""Adversarial review of the kinetic floor and ceiling (lyapkit.certify.kinetic): failing tests, one per hole.
+
+What held (no test here): the floor and ceiling against the extreme eigenvalues found by dense sampling plus
+Nelder-Mead (and Pinocchio's crba for URDFs) on the UR5, the Panda (7 DOF), PUMA 560, planar2/3, random URDF
+trees with tilted / negative axes, rpy joint origins, inertial origins with rpy far off the axes, full
+off-diagonal inertias, fixed links merged, branching, massless links, heavy tips, anisotropic inertias,
+masses scaled by 1e-3 and 1e3, one joint; random DH / MDH tables with theta and d offsets and rotor inertias;
+a symbolic model and one with a pinned parameter. Every one was sound (and tight).
+
+The holes are in what the certificates are decided *against*: the kinetic structure, floor and ceiling are
+cached per model object (``_STRUCTURE``, ``_FLOOR``, ``_CEILING``, the enclosure), while the attributes they
+were decided from (``D_poly``, ``J_poly``, ``params``) are read-only only against edits in place; assigning the
+attribute is allowed, and the rechecks then verify the old certificate against the cached structure of a
+model that is gone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+import lyapkit as lk
+from lyapkit.certify import kinetic as F
+from lyapkit.certify.bounds import check_inertia_partition
+from test_kinetic import _arm
+
+Q_PROBE = [0.3, 0.5, 0.7]
+
+
+def _eig(robot, q):
+    D = np.array(robot.evaluate(q)["D"], float)
+    return np.linalg.eigvalsh((D + D.T) / 2)
+
+
+def test_ceiling_rechecks_after_D_poly_is_reassigned():
+    """The spatial 3R arm's ceiling 3.33162 is certified; then ``robot.D_poly = <D with D[1,1] + 10>`` (an
+    assignment, not an edit in place: no error). D(q) now has lambda_max = 12.31 at q = (0.3, 0.5, 0.7), yet
+    check_kinetic_ceiling(robot, 3.33162, text) and check_inertia_partition(robot, d_min, 3.33162, ...) both
+    accept (the structure decided for the old D is cached on the model object)."""
+    robot = _arm("review-reassign-D")
+    d, text = F.kinetic_floor(robot)
+    c, ctext = F.kinetic_ceiling(robot)
+    assert c is not None and float(c) < 3.4
+    R = robot.ring
+    D = [list(row) for row in robot.D_poly]
+    D[0][0] = R.reduce(D[0][0] + R.const(sp.Integer(10)))
+    robot.D_poly = tuple(tuple(row) for row in D)
+    high = _eig(robot, Q_PROBE)[-1]
+    assert high > 12
+    ok, why = F.check_kinetic_ceiling(robot, c, ctext)
+    assert not ok, f"ceiling {float(c):.6g} re-verified ({why}) while lambda_max(D(q)) = {high:.4g}"
+    ok, why = check_inertia_partition(robot, d, c, text + "|" + ctext)
+    assert not ok, f"d_max = {float(c):.6g} re-verified ({why}) while lambda_max(D(q)) = {high:.4g}"
+
+
+def test_ceiling_rechecks_after_params_are_reassigned():
+    """planar2 (symbolic parameters; the bounds use their values) gets the ceiling 2.93373; then
+    ``robot.params = {...masses x 10...}`` (the mapping is read-only, the attribute is not). evaluate() now gives
+    lambda_max(D) = 27.24 at q = (0.1, 0.2), and check_kinetic_ceiling(robot, 2.93373, text) still accepts."""
+    robot = lk.load_robot("planar2")
+    c, ctext = F.kinetic_ceiling(robot)
+    assert c is not None and float(c) < 3
+    robot.params = {k: (v * 10 if str(k).startswith("m") else v) for k, v in robot.params.items()}
+    high = _eig(robot, [0.1, 0.2])[-1]
+    assert high > 27
+    ok, why = F.check_kinetic_ceiling(robot, c, ctext)
+    assert not ok, f"ceiling {float(c):.6g} re-verified ({why}) while lambda_max(D(q)) = {high:.4g}"
