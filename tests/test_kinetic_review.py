@@ -65,3 +65,30 @@ def test_ceiling_rechecks_after_params_are_reassigned():
     assert high > 27
     ok, why = F.check_kinetic_ceiling(robot, c, ctext)
     assert not ok, f"ceiling {float(c):.6g} re-verified ({why}) while lambda_max(D(q)) = {high:.4g}"
+
+
+def test_floor_mixes_fresh_rotor_inertias_with_the_cached_structure():
+    """The structure (D = the chain's kinetic energy + J, with J = 0 here) is cached; check_kinetic_floor reads
+    the rotor inertias afresh. After ``robot.J_poly = (1, 1, 1)`` (D_poly untouched, so D(q) is unchanged:
+    lambda_min = 0.146 at q = (0.3, 0.5, 0.7)) the floor's own text re-verifies
+    d_min = d + 1 = 1.10172: the bound r s_b + J_b uses the new J, the identity was decided with the old."""
+    robot = _arm("review-reassign-J")
+    d, text = F.kinetic_floor(robot)
+    assert d is not None and float(d) < 0.11
+    R = robot.ring
+    robot.J_poly = tuple(R.const(sp.Integer(1)) for _ in range(robot.n))
+    low = _eig(robot, Q_PROBE)[0]
+    assert low < 0.2
+    ok, why = F.check_kinetic_floor(robot, d + 1, text)
+    assert not ok, f"floor {float(d + 1):.6g} re-verified ({why}) while lambda_min(D(q)) = {low:.3g}"
+
+
+def test_check_kinetic_floor_and_ceiling_take_a_float_bound_without_a_traceback():
+    """check_kinetic_floor / check_kinetic_ceiling document '(ok, detail)', but a float bound (0.05) raises
+    TypeError('cannot create fmpq from object of type float') from flint.fmpq(d) instead of a clean answer."""
+    robot = _arm("review-float")
+    d, text = F.kinetic_floor(robot)
+    c, ctext = F.kinetic_ceiling(robot)
+    for check, bound, cert in ((F.check_kinetic_floor, 0.05, text), (F.check_kinetic_ceiling, 4.0, ctext)):
+        got = check(robot, bound, cert)
+        assert isinstance(got, tuple) and len(got) == 2
