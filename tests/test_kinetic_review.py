@@ -92,3 +92,21 @@ def test_check_kinetic_floor_and_ceiling_take_a_float_bound_without_a_traceback(
     for check, bound, cert in ((F.check_kinetic_floor, 0.05, text), (F.check_kinetic_ceiling, 4.0, ctext)):
         got = check(robot, bound, cert)
         assert isinstance(got, tuple) and len(got) == 2
+
+
+def test_structural_floor_after_J_poly_is_reassigned_once_the_identity_is_decided():
+    """The earlier review's 'stale J' hole, reopened by assignment: kinetic_identity(robot) is decided (J = 0),
+    then ``robot.J_poly = (1, 1, 1)`` with D_poly untouched. The enclosure, built afterwards, takes
+    lo_struct = min J = 1 on the cached identity, and check_inertia_partition(robot, 1, hi_struct, '|') accepts
+    d_min = 1 by structure while lambda_min(D(q)) = 0.146 at q = (0.3, 0.5, 0.7)."""
+    from lyapkit.certify import enclosure as E
+
+    robot = _arm("review-reassign-J-struct")
+    assert F.kinetic_identity(robot)[0]
+    R = robot.ring
+    robot.J_poly = tuple(R.const(sp.Integer(1)) for _ in range(robot.n))
+    low = _eig(robot, Q_PROBE)[0]
+    assert low < 0.2
+    enc = E.enclosure(robot)
+    ok, why = check_inertia_partition(robot, 1, enc.hi_struct, "|")
+    assert not ok, f"d_min = 1 accepted by structure ({why}) while lambda_min(D(q)) = {low:.3g}"
