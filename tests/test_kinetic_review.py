@@ -85,7 +85,8 @@ def test_floor_mixes_fresh_rotor_inertias_with_the_cached_structure():
 
 def test_check_kinetic_floor_and_ceiling_take_a_float_bound_without_a_traceback():
     """check_kinetic_floor / check_kinetic_ceiling document '(ok, detail)', but a float bound (0.05) raises
-    TypeError('cannot create fmpq from object of type float') from flint.fmpq(d) instead of a clean answer."""
+    TypeError('cannot create fmpq from object of type float') from flint.fmpq(d) instead of a clean answer (a
+    robustness nit, not a lie: check_inertia_partition raises the same way; reverify_bounds catches it)."""
     robot = _arm("review-float")
     d, text = F.kinetic_floor(robot)
     c, ctext = F.kinetic_ceiling(robot)
