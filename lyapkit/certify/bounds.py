@@ -434,7 +434,11 @@ def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, st
 
 def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, stats=None):
     """:func:`check_inertia_partition` for the symmetric matrix (and box) of any :class:`InertiaEnclosure`."""
-    d_min, d_max = flint.fmpq(d_min), flint.fmpq(d_max)
+    try:
+        d_min, d_max = (flint.fmpq(*d.as_integer_ratio()) if isinstance(d, float) else flint.fmpq(d)
+                        for d in (d_min, d_max))
+    except (TypeError, ValueError, OverflowError):
+        return False, f"the stored bounds {d_min!r}, {d_max!r} are not exact numbers"
     if not all(abs(d) <= 10 ** 300 for d in (d_min, d_max)):
         return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"
     if not isinstance(partition, str) or partition.count("|") != 1:

@@ -44,8 +44,8 @@ Jacobians follow the recursion for U_b column by column; E_b, u_b, W_b, o_b, t_b
 D is not the kinetic energy of its chain (edited by hand) gets neither.
 
 Measured (certified against the extremes seen at 4,000 configurations refined by local search): UR5 d_min
-0.015731 (seen 0.0158243), d_max 4.73538 (4.73535); Panda (7 DOF) d_min 0.00349502 (0.00439332), d_max 4.65879
-(4.6587); PUMA 560 d_max 5.55542 (5.5553).
+0.0158242 (seen 0.0158243), d_max 4.73538 (4.73535); Panda (7 DOF) d_min 0.00437865 (0.00439332), d_max
+4.65881 (4.6587); PUMA 560 d_max 5.55542 (5.5553).
 """
 
 from __future__ import annotations
@@ -227,10 +227,12 @@ def _spatial(R, frames, bodies, cols, lins, chain, num):
                             for k in range(3)])
         if set(want) != set(lins[i]):
             return f"body {i + 1}'s joints are not its parent's and its own"
-        for j, (lin, ang) in want.items():
+        def differ(x, y):
+            return R.reduce((x if hasattr(x, "is_zero") else R.const(x)) - y) != R.zero
+
+        for j, (lin, ang) in want.items():  # both parts: V_b = T(c_b - o_b) U_b, column by column
             got = _shifted(R, lin, ang, back)
-            if any(R.reduce(R.const(x) - y if not hasattr(x, "is_zero") else x - y) != R.zero
-                   for x, y in zip(got, lins[i][j])):
+            if any(differ(x, y) for x, y in zip(got, lins[i][j])) or any(differ(x, y) for x, y in zip(ang, cols[i][j])):
                 return f"body {i + 1}'s velocity is not its parent's moved to its joint (joint {j + 1})"
     return None
 
@@ -500,15 +502,27 @@ def _floor(robot):
     return None, "the rounded floor does not decide exactly"
 
 
+def _exact(d):
+    """A bound as an exact rational (a float exactly, by its binary value)."""
+    if isinstance(d, float):
+        return flint.fmpq(*d.as_integer_ratio()) if np.isfinite(d) else None
+    try:
+        return flint.fmpq(d)
+    except (TypeError, ValueError):
+        return None
+
+
 def check_kinetic_floor(robot, d, text):
     """(ok, detail): re-verify a stored kinetic floor d I <= D(q) (no solver; see the module docstring)."""
+    if _exact(d) is None:
+        return False, f"the kinetic floor's bound {d!r} is not a number"
+    d = _exact(d)
     bodies, why = _applies(robot, "floor")
     if bodies is None:
         return False, why
     nums, why = _decode(str(text), FLOOR_TAG, [28] * len(bodies) + [1])
     if nums is None:
         return False, why
-    d = flint.fmpq(d)
     if d <= 0:
         return False, f"the kinetic floor claims d = {float(d):.9g}, which is not positive"
     return _floor_decide(bodies, _rotors(robot), d, nums[-1][0], nums[:-1])
@@ -606,6 +620,9 @@ def _ceiling(robot):
 
 def check_kinetic_ceiling(robot, d, text):
     """(ok, detail): re-verify a stored kinetic ceiling D(q) <= d I (no solver; see the module docstring)."""
+    if _exact(d) is None:
+        return False, f"the kinetic ceiling's bound {d!r} is not a number"
+    d = _exact(d)
     bodies, why = _applies(robot, "ceiling")
     if bodies is None:
         return False, why
@@ -616,8 +633,8 @@ def check_kinetic_ceiling(robot, d, text):
     if any(k is None for k in kap):
         return False, f"joint {kap.index(None) + 1}: G - N is not positive definite, so its inequality is not proved"
     top = max(k + j for k, j in zip(kap, _rotors(robot)))
-    if flint.fmpq(d) < top:
-        return False, f"the kinetic ceiling proves D(q) <= {float(top):.9g} I, not {float(flint.fmpq(d)):.9g} I"
+    if d < top:
+        return False, f"the kinetic ceiling proves D(q) <= {float(top):.9g} I, not {float(d):.9g} I"
     return True, f"the kinetic ceiling: {len(bodies)} joint inequalities decided exactly"
 
 

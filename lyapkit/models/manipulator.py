@@ -31,6 +31,12 @@ def _frozen(x):
     return tuple(_frozen(v) for v in x) if isinstance(x, (list, tuple)) else x
 
 
+#: what a model is made of: set once, when it is built (its bounds, compiled functions and structure checks are
+#: decided from these once per model object, so reassigning one would leave them vouching for another model)
+_FIXED = frozenset({"chain", "ring", "params", "symbolic", "substituted", "D_poly", "C_poly", "g_poly",
+                    "P_poly", "J_poly", "B_poly", "dD_poly"})
+
+
 class Manipulator:
     """A robot manipulator model with exact dynamics.
 
@@ -75,6 +81,12 @@ class Manipulator:
         self.P_poly, self.J_poly, self.B_poly = P_poly, _frozen(J_poly), _frozen(B_poly)
         self.dD_poly = _frozen(dD_poly)
         self.q, self.qd, self.qdd = ring.q, ring.qd, ring.qdd
+
+    def __setattr__(self, name, value):
+        if name in _FIXED and name in self.__dict__:
+            raise AttributeError(f"Manipulator.{name} is read-only: a model with other forms or values is a new "
+                                 "Manipulator (load_robot(..., params=...))")
+        object.__setattr__(self, name, value)
 
     def __repr__(self):
         return f"Manipulator({self.name!r}, n={self.n}, symbolic={self.symbolic})"
