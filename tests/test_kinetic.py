@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+import json
+
 import flint
 import numpy as np
 import pytest
@@ -146,3 +148,27 @@ def test_builtin_models_are_their_chains_kinetic_energy_and_get_a_ceiling(name):
     c, why = F.kinetic_ceiling(robot)
     high = _extremes(robot, 500, 4)[1]
     assert c is not None and high <= float(c) <= 1.02 * high, (why, high)
+
+
+def test_an_edited_cached_kinetic_certificate_is_refused_and_recomputed(tmp_path, monkeypatch, capsys):
+    """verify on the UR5 stores its floor and ceiling in the disk cache; a raised d_min (or a lowered d_max) in
+    the entry does not re-verify, so the entry is refused with a warning and the honest bounds are recomputed;
+    the reported proof names both kinetic certificates."""
+    from lyapkit.certify.verify import cached_inertia_bounds
+
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
+    robot = lk.load_robot(str(real_urdf_path("ur5")))
+    honest = cached_inertia_bounds(robot)
+    assert not honest["cached"] and honest["leaves"] == 0
+    (entry,) = tmp_path.glob("inertia-*.json")
+    data = json.loads(entry.read_text())
+    assert cached_inertia_bounds(robot)["cached"]
+    for key, factor in (("d_min", flint.fmpq(1001, 1000)), ("d_max", flint.fmpq(999, 1000))):
+        lied = dict(data, **{key: str(flint.fmpq(data[key]) * factor if "/" not in data[key] else
+                                      flint.fmpq(*map(int, data[key].split("/"))) * factor)})
+        entry.write_text(json.dumps(lied))
+        again = cached_inertia_bounds(robot)
+        assert not again["cached"] and again[key] == honest[key]
+        assert "refused" in capsys.readouterr().err
+    from lyapkit.certify.bounds import proof_text
+    assert proof_text(honest["partition"]) == "the kinetic floor and the kinetic ceiling"
