@@ -34,7 +34,7 @@ from .models.transforms import exact_cos_sin
 from .progress import progress
 
 __all__ = ["derive_dynamics", "load_robot", "planar2", "puma560", "resolve_params", "world_kinematics", "MAX_SYMBOLIC_JOINTS", "MAX_INERTIA_TERMS",
-           "Frames", "jacobian_columns"]
+           "Frames", "jacobian_columns", "add_kinetic_energy"]
 
 #: Chains with more joints than this are refused before any derivation. D, C
 #: and g are built as expanded trigonometric polynomials, whose size grows
@@ -187,14 +187,9 @@ def jacobian_columns(ring, frames, i, com):
     return cols_v, cols_w
 
 
-def _add_body(ring, frames, D, P, gvec, i, b, conv, convm):
-    """Add body i's kinetic energy to D (in place); return P with its potential energy."""
-    m = conv(b.mass)
-    com = [conv(b.com[k]) for k in range(3)]
-    Ic = convm(b.inertia)
-    if m.is_zero() and all(e.is_zero() for row in Ic for e in row):
-        return P
-    cols_v, cols_w = jacobian_columns(ring, frames, i, com)
+def add_kinetic_energy(ring, D, m, Ic, cols_v, cols_w):
+    """Add m Jv^T Jv + Jw^T Ic Jw to the upper triangle of D (in place, unreduced), from one body's Jacobian
+    columns (:func:`jacobian_columns`; an angular column None for a prismatic joint)."""
     js = sorted(cols_v)
     Iw = {}
     for j in js:
@@ -210,6 +205,16 @@ def _add_body(ring, frames, D, P, gvec, i, b, conv, convm):
                 wa = cols_w[ja]
                 term += wa[0] * Iw[jb][0] + wa[1] * Iw[jb][1] + wa[2] * Iw[jb][2]
             D[ja][jb] = D[ja][jb] + term
+
+
+def _add_body(ring, frames, D, P, gvec, i, b, conv, convm):
+    """Add body i's kinetic energy to D (in place); return P with its potential energy."""
+    m = conv(b.mass)
+    com = [conv(b.com[k]) for k in range(3)]
+    Ic = convm(b.inertia)
+    if m.is_zero() and all(e.is_zero() for row in Ic for e in row):
+        return P
+    add_kinetic_energy(ring, D, m, Ic, *jacobian_columns(ring, frames, i, com))
     Rw, pw = frames.world[i]
     pc = [ring.reduce(Rw[k][0] * com[0] + Rw[k][1] * com[1] + Rw[k][2] * com[2] + pw[k]) for k in range(3)]
     return P - m * (gvec[0] * pc[0] + gvec[1] * pc[1] + gvec[2] * pc[2])

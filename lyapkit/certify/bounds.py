@@ -42,6 +42,7 @@ import flint
 import numpy as np
 
 from ..errors import ModelError
+from ..exact import to_fmpq
 from .enclosure import (TAGS, InertiaEnclosure, box_text, configuration_box, enclosure, round_outward)
 from .kinetic import (CEILING_TAG, FLOOR_TAG, check_kinetic_ceiling, check_kinetic_floor, kinetic_ceiling,
                       kinetic_floor)
@@ -51,9 +52,9 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
            "leaf_count", "proof_text", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure with rigorous error bounds, ball-arithmetic trig values, Fourier "
-          "second-derivative bounds; scaled, interval and preconditioned vertex Cholesky tests; for revolute joints "
-          "the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
+METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure "
+          "with rigorous error bounds, ball-arithmetic trig values, Fourier second-derivative bounds; scaled, "
+          "interval and preconditioned vertex Cholesky tests; for revolute joints the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
           "that proved it (the recheck runs that test alone)")
 #: work budget of one search: boxes x polynomial terms evaluated per box
 BOX_WORK = 500_000_000
@@ -435,9 +436,8 @@ def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, st
 def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, stats=None):
     """:func:`check_inertia_partition` for the symmetric matrix (and box) of any :class:`InertiaEnclosure`."""
     try:
-        d_min, d_max = (flint.fmpq(*d.as_integer_ratio()) if isinstance(d, float) else flint.fmpq(d)
-                        for d in (d_min, d_max))
-    except (TypeError, ValueError, OverflowError):
+        d_min, d_max = to_fmpq(d_min, error=ValueError), to_fmpq(d_max, error=ValueError)
+    except ValueError:
         return False, f"the stored bounds {d_min!r}, {d_max!r} are not exact numbers"
     if not all(abs(d) <= 10 ** 300 for d in (d_min, d_max)):
         return False, "a stored bound is beyond 1e300 (outside the range the tests are run in)"

@@ -50,13 +50,14 @@ Measured (certified against the extremes seen at 4,000 configurations refined by
 
 from __future__ import annotations
 
+import re
 import weakref
 
 import flint
 import numpy as np
 
-from ..dynamics import Frames, jacobian_columns
-from ..exact import is_pd_exact, is_psd_exact
+from ..dynamics import Frames, add_kinetic_energy, jacobian_columns
+from ..exact import is_pd_exact, is_psd_exact, to_fmpq
 
 __all__ = ["kinetic_identity", "kinetic_structure", "kinetic_floor", "check_kinetic_floor", "kinetic_ceiling",
            "check_kinetic_ceiling", "FLOOR_TAG", "CEILING_TAG"]
@@ -73,6 +74,7 @@ BITS = 40
 MARGIN = 1e-7
 
 _Q0, _Q1 = flint.fmpq(0), flint.fmpq(1)
+_RATIONAL = re.compile(r"-?[0-9]+(/[0-9]+)?")
 _STRUCTURE = weakref.WeakKeyDictionary()
 _FLOOR = weakref.WeakKeyDictionary()
 _CEILING = weakref.WeakKeyDictionary()
@@ -104,11 +106,16 @@ def kinetic_structure(robot):
     return got["bodies"], got["why"]
 
 
-def _analyse(robot):
-    got = _STRUCTURE.get(robot)
+def _once(cache, robot, compute):
+    """compute(robot), once per model object (a model's defining attributes are set once)."""
+    got = cache.get(robot)
     if got is None:
-        got = _STRUCTURE[robot] = _structure(robot)
+        got = cache[robot] = compute(robot)
     return got
+
+
+def _analyse(robot):
+    return _once(_STRUCTURE, robot, _structure)
 
 
 def _structure(robot):
@@ -143,17 +150,11 @@ def _structure(robot):
         com = [cv(b.com[k]) for k in range(3)]
         cv_, cw_ = jacobian_columns(R, frames, i, com)
         cv_ = {j: [num(x) for x in v] for j, v in cv_.items()}
-        cw_ = {j: (zero3 if w is None else [num(x) for x in w]) for j, w in cw_.items()}
+        cw_ = {j: (None if w is None else [num(x) for x in w]) for j, w in cw_.items()}
+        add_kinetic_energy(R, Dc, m, Ic, cv_, cw_)
+        cw_ = {j: (zero3 if w is None else w) for j, w in cw_.items()}
         cols.append(cw_)
         lins.append(cv_)
-        js = sorted(cv_)
-        Iw = {j: [R.reduce(Ic[r][0] * cw_[j][0] + Ic[r][1] * cw_[j][1] + Ic[r][2] * cw_[j][2]) for r in range(3)]
-              for j in js}
-        for x, ja in enumerate(js):
-            for jb in js[x:]:
-                va, vb, wa = cv_[ja], cv_[jb], cw_[ja]
-                Dc[ja][jb] = Dc[ja][jb] + m * (va[0] * vb[0] + va[1] * vb[1] + va[2] * vb[2]) + (
-                    wa[0] * Iw[jb][0] + wa[1] * Iw[jb][1] + wa[2] * Iw[jb][2])
         bodies.append({"parent": b.parent, "a": [_const(x) for x in cw_.get(i, zero3)], "I": Ic, "m": m,
                        "c": [_const(x) for x in com]})
     J = numeric_polys(robot, robot.J_poly)
@@ -465,10 +466,7 @@ def kinetic_floor(robot):
     ``d`` is an exact rational with six significant digits; the text (``K``, then per body the numbers of A_b and
     G_b, then r, all dyadic rationals) is what :func:`check_kinetic_floor` re-verifies. Computed once per model.
     """
-    got = _FLOOR.get(robot)
-    if got is None:
-        got = _FLOOR[robot] = _floor(robot)
-    return got
+    return _once(_FLOOR, robot, _floor)
 
 
 def _floor(robot):
@@ -503,12 +501,10 @@ def _floor(robot):
 
 
 def _exact(d):
-    """A bound as an exact rational (a float exactly, by its binary value)."""
-    if isinstance(d, float):
-        return flint.fmpq(*d.as_integer_ratio()) if np.isfinite(d) else None
+    """A bound as an exact rational (a float at its binary value), or None."""
     try:
-        return flint.fmpq(d)
-    except (TypeError, ValueError):
+        return to_fmpq(d, error=ValueError)
+    except ValueError:
         return None
 
 
@@ -594,10 +590,7 @@ def kinetic_ceiling(robot):
 
     The text (``C``, then per body the seven numbers of G_b, dyadic rationals) is what
     :func:`check_kinetic_ceiling` re-verifies. Computed once per model."""
-    got = _CEILING.get(robot)
-    if got is None:
-        got = _CEILING[robot] = _ceiling(robot)
-    return got
+    return _once(_CEILING, robot, _ceiling)
 
 
 def _ceiling(robot):
@@ -654,11 +647,11 @@ def _decode(text, tag, widths):
         parts = row.split(",")
         if len(parts) != width:
             return None, f"row {k + 1} of the kinetic {what} does not have {width} numbers"
+        if not all(_RATIONAL.fullmatch(p) and len(p) <= 2600 for p in parts):  # what is written: p or p/q
+            return None, f"row {k + 1} of the kinetic {what} is not a list of rationals"
         try:
-            vals = [flint.fmpq(*[int(t) for t in p.split("/")]) if p.count("/") <= 1 else None for p in parts]
-            if None in vals:
-                raise ValueError(row)
-        except (ValueError, ZeroDivisionError, TypeError):
+            vals = [to_fmpq(p, error=ValueError) for p in parts]
+        except ValueError:  # a zero denominator
             return None, f"row {k + 1} of the kinetic {what} is not a list of rationals"
         if any(abs(v.p).bit_length() > 4096 or v.q.bit_length() > 4096 for v in vals):
             return None, f"row {k + 1} of the kinetic {what} has numbers beyond 4096 bits"

@@ -41,11 +41,12 @@ def verify_document(result) -> Document:
     elif r["bounds"]:
         b = r["bounds"]
         rows = tuple((k, f"{b[k]:.9g}", f"{b[k + '_seen']:.6g}" if k + "_seen" in b else "") for k in ("d_min", "d_max"))
+        proof = b.get("proof") or "?"
         how = ("from the cache, re-verified" if b.get("cached") else
                "computed now (cached for the next run, re-verified when used)")
         nodes.append(Section(f"Inertia bounds (certified for {b.get('domain') or 'all q'})", (
             Table(("bound", "certified", "seen on samples"), rows),
-            Paragraph(f"{(b.get('proof') or '?')[0].upper()}{(b.get('proof') or '?')[1:]}, {how}."),
+            Paragraph(f"{proof[:1].upper()}{proof[1:]}, {how}."),
         )))
     if r.get("hypotheses"):
         nodes.append(Section("Hypotheses", (List(tuple(r["hypotheses"])),)))
