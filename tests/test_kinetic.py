@@ -100,7 +100,8 @@ def test_a_higher_floor_or_a_lower_ceiling_or_edited_numbers_fail():
     ok, why = F.check_kinetic_ceiling(robot, c, F.CEILING_TAG + ";".join(crow[:1] + [",".join(["0"] * 7)] + crow[2:]))
     assert not ok and "joint 2" in why, why
     for bad in (F.FLOOR_TAG + ";".join(rows[:-1]), text.replace(",", ",x", 1), text[1:], text + ";1",
-                text.replace("/", "//", 1), text.replace("/", "/0*", 1)):
+                text.replace("/", "//", 1), text.replace("/", "/0*", 1), F.FLOOR_TAG + "1e100000000" + text[2:],
+                text.replace("/", "/0", 1).replace("/0", "/0000", 1) + "0" * 3000):
         assert not F.check_kinetic_floor(robot, d, bad)[0], bad
     for bad in (ctext[1:], ctext + ";1", F.FLOOR_TAG + ctext[1:], ctext.replace(",", ",,", 1)):
         assert not F.check_kinetic_ceiling(robot, c, bad)[0], bad
