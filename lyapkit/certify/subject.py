@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+import weakref
 from pathlib import Path
 
 from ..errors import InputError
@@ -24,8 +25,22 @@ __all__ = ["model_hash", "loop_subject", "rebuild_loop", "rebuild_robot", "robot
 SUBJECT_KIND = "closed-loop"
 
 
+_CANONICAL = weakref.WeakKeyDictionary()
+
+
 def canonical_model(robot) -> str:
-    """Text of everything the analysis and the bounds see of a model (not its name or layout)."""
+    """Text of everything the analysis and the bounds see of a model (not its name or layout).
+
+    Computed once per model: what it reads is set once (a model's forms, chain and parameters cannot be
+    reassigned, and the chain's bodies are frozen).
+    """
+    got = _CANONICAL.get(robot)
+    if got is None:
+        got = _CANONICAL[robot] = _canonical_text(robot)
+    return got
+
+
+def _canonical_text(robot):
     def rows(polys):
         return repr([[str(p) for p in row] for row in polys])
 

@@ -46,6 +46,7 @@ class ClosedLoop:
 
             self.C_poly = _as_polys(robot, C, "C")
         self._backends = {}
+        self._backend_shared = {}  # the ring and the robot's embedded forms, the same for every backend
 
     @property
     def n(self):
@@ -168,7 +169,7 @@ class ClosedLoop:
 
         key = tuple(sorted(u for u in uses if u.startswith("commute:") or u == "setpoint"))
         if key not in self._backends:
-            self._backends[key] = RobotBackend(self, key)
+            self._backends[key] = RobotBackend(self, key, shared=self._backend_shared)
         return self._backends[key]
 
     def structures(self):

@@ -37,8 +37,9 @@ from .backends import ProbeBackend, SymbolicBackend, evaluate
 from .backends.base import dt_evaluate
 from .backends.base import matmul
 from .symbols import B, C, D, J, g, qddot, qdot, uses_task
+from .grouped import structured_claim
 
-__all__ = ["Step", "Derivation", "check_derivation", "generic_backend", "ASSUMPTIONS", "describe_assumption"]
+__all__ = ["Step", "Derivation", "check_derivation", "claim_value", "generic_backend", "ASSUMPTIONS", "describe_assumption"]
 
 ASSUMPTIONS = {
     "D_sym": "D(q) = D(q)^T",
@@ -146,7 +147,22 @@ def _scalar_list(m):
 
 
 def _claim(step, prev, be, law, external=None):
-    """The list of scalars that must vanish for ``step`` to follow from ``prev``."""
+    """The list of scalars that must vanish for ``step`` to follow from ``prev``.
+
+    On a robot the claim is first decided group by group (:func:`structured_claim`: the products between
+    the same two vectors add up to zero matrices), which avoids expanding its quadratic forms into 10^5
+    polynomial terms; when that does not decide it, its value is expanded.
+    """
+    if getattr(be, "grouped_cache", None) is not None:
+        left = structured_claim(step, prev, be, law, external)
+        if left is not None:
+            return left, ""
+    return claim_value(step, prev, be, law, external)
+
+
+def claim_value(step, prev, be, law, external=None):
+    """The list of scalars that must vanish for ``step`` to follow from ``prev``, from the expanded values of
+    both sides (in any backend), and why the claim is malformed when the list is None."""
     if step.kind in ("implies", "cancel"):
         src, dst = (evaluate(prev.expr, be), evaluate(step.expr, be)) if step.kind == "implies" else \
             (evaluate(step.expr, be), evaluate(prev.expr, be))

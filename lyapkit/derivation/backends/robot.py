@@ -14,11 +14,14 @@ __all__ = ["RobotBackend"]
 class RobotBackend:
     """The concrete robot in the exact trigonometric polynomial ring."""
 
-    def __init__(self, loop, uses=()):
+    def __init__(self, loop, uses=(), shared=None):
+        """``shared``: a dict the backends of one loop share (its ring and the robot's embedded forms, which
+        do not depend on the cited assumptions); None builds them for this backend alone."""
         from ...algebra import TrigRing
 
         robot = loop.robot
         self.eval_cache = {}  # matrix expression -> its value here (evaluate reuses them across steps)
+        self.grouped_cache = {}  # values of products of base symbols (lyapkit.derivation.grouped)
         self.n = n = robot.n
         self.robot = robot
         self.loop, self.uses = loop, tuple(uses)
@@ -46,23 +49,34 @@ class RobotBackend:
                 task_syms += [sp.Symbol(f"{nm}{i + 1}", real=True) for nm in ("x_d", "xdot_d", "xddot_d", "xdddot_d")
                               for i in range(m)]
             task_syms = list(dict.fromkeys(task_syms))
-        self.ring = R = TrigRing(robot.kinds, robot.ring.params, extra=qraw + traj + gain_syms + task_syms)
+        shared = {} if shared is None else shared
+        extra = qraw + traj + gain_syms + task_syms
+        if shared.get("extra") != extra:
+            shared.clear()
+            shared["extra"] = extra
+            shared["ring"] = TrigRing(robot.kinds, robot.ring.params, extra=extra)
+        self.ring = R = shared["ring"]
         embed = list(R.ctx.gens())[:len(robot.ring.ctx.gens())]
+        names = {nm: nm for nm in robot.ring.ctx.names()}  # the robot's generators come first, by name
+        if R.ctx.names()[:len(names)] != robot.ring.ctx.names():
+            raise RuntimeError("the robot backend's ring does not extend the robot's ring")
 
         def up(p):
-            return p.compose(*embed, ctx=R.ctx)
+            return p.project_to_context(R.ctx, mapping=names)
 
         def upm(m):
             return [[up(x) for x in row] for row in m]
 
         # every claim is decided at the robot's parameter values (kept as symbols for display only)
         self.values = {p: v for p, v in robot.params.items() if p in set(robot.ring.params)}
-        C_poly = loop.C_poly if loop.C_poly is not None else robot.C_poly
-        self._base = {
-            "D": upm(robot.D_poly), "Ddot": upm(robot.Ddot_poly), "C": upm(C_poly),
-            "B": [[up(robot.B_poly[i]) if i == j else R.zero for j in range(n)] for i in range(n)],
-            "g": [[up(x)] for x in robot.g_poly], "P": [[up(robot.P_poly)]],
-        }
+        if "forms" not in shared:
+            C_poly = loop.C_poly if loop.C_poly is not None else robot.C_poly
+            shared["forms"] = {
+                "D": upm(robot.D_poly), "Ddot": upm(robot.Ddot_poly), "C": upm(C_poly),
+                "B": [[up(robot.B_poly[i]) if i == j else R.zero for j in range(n)] for i in range(n)],
+                "g": [[up(x)] for x in robot.g_poly], "P": [[up(robot.P_poly)]],
+            }
+        self._base = dict(shared["forms"])
         qvec = []
         for i in range(n):
             qvec.append([R.gen(robot.q[i])] if robot.kinds[i] == "revolute" else [R.var(i)])
@@ -150,10 +164,10 @@ class RobotBackend:
     def dt(self, x):
         R = self.ring
         out = R.zero
+        used = {nm for nm, d in zip(R.ctx.names(), x.degrees()) if d}
         for nm, rate in self.rates.items():
-            d = x.derivative(nm)
-            if not d.is_zero():
-                out += d * rate
+            if nm in used:
+                out += x.derivative(nm) * rate
         return R.reduce(out)
 
     def qddot_coeffs(self, x):
