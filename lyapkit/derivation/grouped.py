@@ -28,7 +28,7 @@ from flint import fmpq
 from .backends.base import evaluate
 from .symbols import DEFINITIONS, B, C, D, g, qdot
 
-__all__ = ["structured_claim", "expand_terms"]
+__all__ = ["structured_claim", "expand_terms", "expand_blocks"]
 
 #: a claim whose expansion has more products than this is decided by expanding its value instead
 MAX_TERMS = 4000
@@ -44,8 +44,8 @@ def expand_terms(expr):
     An atom is ``(name, transposed, derived)``: a matrix symbol of
     :mod:`lyapkit.derivation.symbols` that has no definition, possibly transposed, possibly its time
     derivative (entry by entry). Identities are dropped from products; a zero matrix drops its product.
-    Returns None for anything else (block matrices, powers, symbolic scalars) or beyond
-    :data:`MAX_TERMS` products.
+    Returns None for anything else (powers, symbolic scalars, a block matrix that stays one: see
+    :func:`expand_blocks`) or beyond :data:`MAX_TERMS` products.
 
     Examples
     --------
@@ -54,41 +54,87 @@ def expand_terms(expr):
     [(Fraction(-1, 1), (('qdot', True, False), ('D', False, False), ('q_d', False, False))), \
 (Fraction(1, 1), (('qdot', True, False), ('D', False, False), ('q', False, False)))]
     """
+    grid = expand_blocks(expr)
+    if grid is None or len(grid[2]) != 1 or len(grid[2][0]) != 1:
+        return None
+    return grid[2][0][0]
+
+
+def expand_blocks(expr):
+    """``expr`` as a grid of blocks, each a list of (coefficient, atoms) (see :func:`expand_terms`).
+
+    Returns (row sizes, column sizes, cells) with symbolic sizes (n, m, 1), or None. Block matrices multiply
+    and add block by block when their partitions match (z^T M z with z = [e; edot] and M in 2 x 2 blocks);
+    anything else is one block.
+
+    Examples
+    --------
+    >>> from lyapkit.derivation.symbols import z
+    >>> rows, cols, cells = expand_blocks(z)  # z = [e; edot]
+    >>> rows, cols, [len(c[0]) for c in cells]
+    ((n, n), (1,), [2, 2])
+    """
     try:
         return _expand(expr)
     except _Unsupported:
         return None
 
 
+def _one(expr, terms):
+    return (expr.rows,), (expr.cols,), [[terms]]
+
+
+def _same(a, b):
+    return len(a) == len(b) and all(sp.sympify(x) == sp.sympify(y) for x, y in zip(a, b))  # safe: sizes
+
+
 def _expand(expr):
     if isinstance(expr, sp.MatrixSymbol):
         if expr.name in DEFINITIONS:
             return _expand(DEFINITIONS[expr.name])
-        return [(Fraction(1), ((expr.name, False, False),))]
+        return _one(expr, [(Fraction(1), ((expr.name, False, False),))])
     if isinstance(expr, sp.MatAdd):
-        out = []
-        for a in expr.args:
-            out += _expand(a)
-        return _bounded(out)
+        rows, cols, cells = _expand(expr.args[0])
+        cells = [[list(c) for c in row] for row in cells]
+        for a in expr.args[1:]:
+            r2, c2, more = _expand(a)
+            if not (_same(rows, r2) and _same(cols, c2)):
+                raise _Unsupported
+            for i, row in enumerate(more):
+                for j, c in enumerate(row):
+                    cells[i][j] = _bounded(cells[i][j] + c)
+        return rows, cols, cells
     if isinstance(expr, sp.MatMul):
-        coeff, parts = Fraction(1), [[(Fraction(1), ())]]
+        coeff, grids = Fraction(1), []
         for a in expr.args:
             if isinstance(a, sp.MatrixExpr):
-                parts.append(_expand(a))
+                grids.append(_expand(a))
             elif a.is_Rational:
                 coeff *= Fraction(int(a.p), int(a.q))
             else:
                 raise _Unsupported
-        out = [(coeff, ())]
-        for p in parts:
-            out = _bounded([(c1 * c2, t1 + t2) for c1, t1 in out for c2, t2 in p])
-        return out
+        rows, cols, cells = grids[0]
+        for r2, c2, right in grids[1:]:
+            if not _same(cols, r2):
+                raise _Unsupported
+            cells = [[_bounded([(x * y, s + t) for k in range(len(cols)) for x, s in cells[i][k]
+                                for y, t in right[k][j]]) for j in range(len(c2))] for i in range(len(rows))]
+            cols = c2
+        return rows, cols, [[[(coeff * c, t) for c, t in cell] for cell in row] for row in cells]
     if isinstance(expr, sp.Transpose):
-        return [(c, tuple((nm, not tr, dv) for nm, tr, dv in reversed(t))) for c, t in _expand(expr.arg)]
+        rows, cols, cells = _expand(expr.arg)
+        return cols, rows, [[[(c, _transpose(t)) for c, t in cells[i][j]] for i in range(len(rows))]
+                            for j in range(len(cols))]
     if isinstance(expr, sp.Identity):
-        return [(Fraction(1), ())]
+        return _one(expr, [(Fraction(1), ())])
     if isinstance(expr, sp.ZeroMatrix):
-        return []
+        return _one(expr, [])
+    if isinstance(expr, sp.BlockMatrix):
+        grid = [[_expand(b) for b in row] for row in expr.blocks.tolist()]
+        if any(len(g[2]) != 1 or len(g[2][0]) != 1 for row in grid for g in row):
+            raise _Unsupported  # nested blocks
+        return (tuple(expr.rowblocksizes), tuple(expr.colblocksizes),
+                [[g[2][0][0] for g in row] for row in grid])
     raise _Unsupported
 
 
@@ -269,24 +315,30 @@ def structured_claim(step, prev, be, law, external=None):
     """
     if step.kind not in ("equal", "dt", "closed_loop") or step.relations:
         return None
-    cur, old = expand_terms(step.expr), expand_terms(prev.expr)
-    if cur is None or old is None:
+    cur, old = expand_blocks(step.expr), expand_blocks(prev.expr)
+    if cur is None or old is None or not (_same(cur[0], old[0]) and _same(cur[1], old[1])):
         return None
     try:
-        return _decide(step, cur, old, _Values(be), law, external)
+        return _decide(step, cur[2], old[2], _Values(be), law, external)
     except TypeError:  # a symbol without a value here: the expanded claim says why
         return None
 
 
 def _decide(step, cur, old, vals, law, external):
-    if step.kind == "equal":
-        return [] if _groups_vanish(cur + _neg(old), vals) else None
-    if step.kind == "dt":
-        d_old = _derivative(old)
-        if d_old is None:
+    """cur, old: the two sides' grids of blocks (one block unless both are block matrices)."""
+    if step.kind == "closed_loop":
+        if len(cur) != 1 or len(cur[0]) != 1:
             return None
-        return [] if _groups_vanish(cur + _neg(d_old), vals) else None
-    return _closed_loop(step, cur, old, vals, law, external)
+        return _closed_loop(step, cur[0][0], old[0][0], vals, law, external)
+    for row_c, row_o in zip(cur, old):
+        for c, o in zip(row_c, row_o):
+            if step.kind == "dt":
+                o = _derivative(o)
+                if o is None:
+                    return None
+            if not _groups_vanish(c + _neg(o), vals):
+                return None
+    return []
 
 
 def _closed_loop(step, cur, old, vals, law, external):
