@@ -21,6 +21,7 @@ too: C(q, qdot) depends on qdot).
 from __future__ import annotations
 
 from fractions import Fraction
+from functools import lru_cache
 
 import sympy as sp
 from flint import fmpq
@@ -74,6 +75,13 @@ def expand_blocks(expr):
     >>> rows, cols, [len(c[0]) for c in cells]
     ((n, n), (1,), [2, 2])
     """
+    return _expand_cached(expr)
+
+
+@lru_cache(maxsize=1024)
+def _expand_cached(expr):
+    """The grid of an expression (cached: the steps of a derivation share their expressions; callers never
+    mutate a grid or its term lists)."""
     try:
         return _expand(expr)
     except _Unsupported:
@@ -371,14 +379,21 @@ def _closed_loop(step, cur, old, vals, law, external):
             lin.append((c, u, mid, v, size, at_u))
         else:
             b0.append((c, atoms))
-    rhs = law - C * qdot - B * qdot - g
-    if external is not None:
-        rhs = rhs - external
+    # F = law - C qdot - B qdot - g (- external), as products (not built in sympy: its canonicalisation is slow)
+    F_terms = expand_terms(law)
+    ext = [] if external is None else expand_terms(external)
+    if F_terms is None or ext is None:
+        return None
+    one = Fraction(1)
+    F_terms = F_terms + [(-one, (("C", False, False), ("qdot", False, False))),
+                         (-one, (("B", False, False), ("qdot", False, False))), (-one, (("g", False, False),))] \
+        + _neg(ext)
     Dm = evaluate(D, be)
     if step.multiplier is not None:
-        sub = expand_terms(sp.MatMul(step.multiplier.T, rhs))
-        if sub is None:
+        y_terms = expand_terms(step.multiplier)
+        if y_terms is None:
             return None
+        sub = [(c1 * c2, _transpose(t1) + t2) for c1, t1 in y_terms for c2, t2 in F_terms]
         a = _qddot_coefficient(lin, vals, n)
         if a is None:
             return None
@@ -396,7 +411,8 @@ def _closed_loop(step, cur, old, vals, law, external):
                     sub.append((c * c2, _transpose(t) + mid + ((v,) if v is not None else ())))
                 else:  # u^T M qddot -> u^T M v_sol
                     sub.append((c * c2, ((u,) if u is not None else ()) + mid + t))
-        F = evaluate(rhs, be)
+        rhs = law - C * qdot - B * qdot - g
+        F = evaluate(rhs if external is None else rhs - external, be)
         v_sol = evaluate(step.solution, be)
         Dv = [sum((Dm[i][k] * v_sol[k][0] for k in range(n)), be.const(0)) for i in range(n)]
         extra = [Dv[i] - F[i][0] for i in range(n)]
