@@ -27,7 +27,7 @@ import sympy as sp
 from flint import fmpq
 
 from .backends.base import evaluate
-from .symbols import DEFINITIONS, B, C, D, g, qdot
+from .symbols import DEFINITIONS, B, C, D, g, qddot, qdot
 
 __all__ = ["structured_claim", "expand_terms", "expand_blocks"]
 
@@ -323,6 +323,8 @@ def structured_claim(step, prev, be, law, external=None):
     """
     if step.kind not in ("equal", "dt", "closed_loop") or step.relations:
         return None
+    if step.kind == "closed_loop" and not _scalar_substitution(step, prev):
+        return None
     cur, old = expand_blocks(step.expr), expand_blocks(prev.expr)
     if cur is None or old is None or not (_same(cur[0], old[0]) and _same(cur[1], old[1])):
         return None
@@ -347,6 +349,19 @@ def _decide(step, cur, old, vals, law, external):
             if not _groups_vanish(c + _neg(o), vals):
                 return None
     return []
+
+
+def _scalar_substitution(step, prev):
+    """A scalar claim (1 x 1 on both sides) substituted through an n x 1 multiplier y or solution v.
+
+    Only this is decided by groups: the expanded path reads any other closed-loop step entry by entry
+    with the same y (a^T qddot = y^T F for every entry), a statement of its own.
+    """
+    vec = step.multiplier if step.multiplier is not None else step.solution
+    shapes = [getattr(x, "shape", None) for x in (step.expr, prev.expr, vec)]
+    if any(sh is None for sh in shapes):
+        return False
+    return (_same(shapes[0], (1, 1)) and _same(shapes[1], (1, 1)) and _same(shapes[2], qddot.shape))
 
 
 def _closed_loop(step, cur, old, vals, law, external):

@@ -29,6 +29,8 @@ class RobotBackend:
         qraw = [robot.q[i] for i in range(n) if robot.kinds[i] == "revolute"]
         traj = [sp.Symbol(f"{nm}{i + 1}", real=True) for nm in ("q_d", "qdot_d", "qddot_d", "qdddot_d")
                 for i in range(n)]
+        # the joint jerk: d/dt qddot (without it, d/dt of anything with qddot in it would be taken as 0)
+        traj += [sp.Symbol(f"qdddot{i + 1}", real=True) for i in range(n)]
         gain_syms = sorted(loop.gain_symbols(), key=str)
         task = loop.task_values() if loop.task is not None else None  # x_d, K_e, B_e, x_e (numbers or symbols)
         task_syms = []
@@ -83,6 +85,7 @@ class RobotBackend:
         self._base["q"] = qvec
         self._base["qdot"] = [[R.qd_(i)] for i in range(n)]
         self._base["qddot"] = [[R.qdd_(i)] for i in range(n)]
+        self._base["qdddot"] = [[R.gen(sp.Symbol(f"qdddot{i + 1}", real=True))] for i in range(n)]
         tr = {nm: [[R.gen(sp.Symbol(f"{nm}{i + 1}", real=True))] for i in range(n)]
               for nm in ("q_d", "qdot_d", "qddot_d", "qdddot_d")}
         if self.setpoint:
@@ -126,6 +129,7 @@ class RobotBackend:
             else:
                 self.rates[f"p{i + 1}"] = R.qd_(i)
             self.rates[f"qd{i + 1}"] = R.qdd_(i)
+            self.rates[f"qdd{i + 1}"] = self._base["qdddot"][i][0]
             if not self.setpoint:
                 for a, b in (("q_d", "qdot_d"), ("qdot_d", "qddot_d"), ("qddot_d", "qdddot_d")):
                     self.rates[str(R.gen(sp.Symbol(f"{a}{i + 1}", real=True)))] = tr[b][i][0]
