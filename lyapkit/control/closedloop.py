@@ -100,12 +100,15 @@ class ClosedLoop:
         return [pair for cand in self.controller.candidates.values() for st in cand.steps
                 for pair in _commuting_pairs(st.uses)]
 
-    def gain_symbols(self):
-        """Every symbol the gains (and commuting instantiations) may use."""
+    def gain_symbols(self, uses=()):
+        """Every symbol the gains (and commuting instantiations) may use: those of the commutations the
+        controller's steps cite, and of those cited in ``uses`` (a step written by hand may cite another)."""
+        from ..derivation.backends import commuting_pairs as _commuting_pairs
+
         syms = set()
         for G in self.gains.values():
             syms |= G.symbols
-        for a, b in self._commute_pairs():
+        for a, b in self._commute_pairs() + _commuting_pairs(uses):
             Ga, Gb = self.gains.get(a), self.gains.get(b)
             if Ga is not None and Gb is not None and commute(Ga, Gb) is None:  # as in gain_matrices
                 syms |= set(self.commute_symbols(a, b))

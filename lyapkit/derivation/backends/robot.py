@@ -31,7 +31,7 @@ class RobotBackend:
                 for i in range(n)]
         # the joint jerk: d/dt qddot (without it, d/dt of anything with qddot in it would be taken as 0)
         traj += [sp.Symbol(f"qdddot{i + 1}", real=True) for i in range(n)]
-        gain_syms = sorted(loop.gain_symbols(), key=str)
+        gain_syms = sorted(loop.gain_symbols(uses), key=str)
         task = loop.task_values() if loop.task is not None else None  # x_d, K_e, B_e, x_e (numbers or symbols)
         task_syms = []
         if task is not None:
@@ -222,7 +222,7 @@ class RobotBackend:
                 for i in range(n):
                     if f"qdd{i + 1}" in used:
                         point[f"qdd{i + 1}"] = str(qdd[i])
-                gain_syms = self.loop.gain_symbols()
+                gain_syms = self.loop.gain_symbols(self.uses)
                 for s in extra_used:
                     if s not in gain_syms and s not in self.robot.q and s not in self.values:
                         point[s.name] = str(vals[s])  # q_d1, qdot_d1, ... (a parameter without a value)
