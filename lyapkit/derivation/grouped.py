@@ -175,11 +175,12 @@ class _Values:
         key = ("atom", a)
         if key not in self.cache:
             nm, tr, dv = a
-            val = self.be.base(nm)
-            if dv:
-                val = [[self.be.dt(x) for x in row] for row in val]
-            if tr:
-                val = [list(col) for col in zip(*val)]
+            if tr:  # the transpose of the atom's value (computed once)
+                val = [list(col) for col in zip(*self.atom((nm, False, dv)))]
+            elif dv:
+                val = [[self.be.dt(x) for x in row] for row in self.be.base(nm)]
+            else:
+                val = self.be.base(nm)
             self.cache[key] = val
         return self.cache[key]
 
@@ -370,12 +371,13 @@ def _closed_loop(step, cur, old, vals, law, external):
     be = vals.be
     n = be.n
     qdd_key = vals.key(("qddot", False, False))
-    names = [f"qdd{i + 1}" for i in range(n)]
+    names = vals.R.ctx.names()
+    qdd_index = [names.index(f"qdd{i + 1}") for i in range(n)]
 
     def has_qddot(a):
         key = ("qdd", a)
         if key not in vals.cache:
-            vals.cache[key] = any(not x.derivative(nm).is_zero() for row in vals.atom(a) for x in row for nm in names)
+            vals.cache[key] = any(x.degrees()[k] > 0 for row in vals.atom(a) for x in row for k in qdd_index)
         return vals.cache[key]
 
     b0, lin = [], []

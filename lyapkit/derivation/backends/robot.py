@@ -168,7 +168,7 @@ class RobotBackend:
     def dt(self, x):
         R = self.ring
         out = R.zero
-        used = {nm for nm, d in zip(R.ctx.names(), x.degrees()) if d}
+        used = {nm for nm, d in zip(R.ctx.names(), x.degrees()) if d > 0}
         for nm, rate in self.rates.items():
             if nm in used:
                 out += x.derivative(nm) * rate
@@ -195,7 +195,7 @@ class RobotBackend:
         rng = random.Random(3)
         n = self.n
         names = R.ctx.names()
-        used = {nm for nm, d in zip(names, x.degrees()) if d}
+        used = {nm for nm, d in zip(names, x.degrees()) if d > 0}
         extra_used = [s for k, s in enumerate(R.params + R.extra) if f"_p{k}" in used]
         for _ in range(10):
             pts = []
