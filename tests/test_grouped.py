@@ -32,16 +32,16 @@ def _robot_steps(loop):
                 yield d, st, prev
 
 
-def _expanded_zero(st, prev, be, d):
+def _expanded_zero(st, prev, be, law, external=None):
     try:
-        diffs, _ = claim_value(st, prev, be, d.law, d.external)
+        diffs, _ = claim_value(st, prev, be, law, external)
     except TypeError:
         return False
     return diffs is not None and all(be.is_zero(x) for x in diffs)
 
 
-def _proved(st, prev, be, d):
-    left = structured_claim(st, prev, be, d.law, d.external)
+def _proved(st, prev, be, law, external=None):
+    left = structured_claim(st, prev, be, law, external)
     return left is not None and all(be.is_zero(x) for x in left)
 
 
@@ -55,7 +55,7 @@ def test_groups_agree_with_the_expanded_claim(ctrl, robot, gains):
         if left is None:
             continue
         decided += 1
-        assert all(be.is_zero(x) for x in left) == _expanded_zero(st, prev, be, d), (st.kind, st.expr)
+        assert all(be.is_zero(x) for x in left) == _expanded_zero(st, prev, be, d.law, d.external), (st.kind, st.expr)
     assert decided >= 4
 
 
@@ -69,9 +69,9 @@ def test_a_sabotaged_step_is_never_proved_by_groups(ctrl, robot, gains):
             bad = Step(change(st.expr), st.justification, st.uses, st.kind, st.lhs, st.multiplier, st.solution)
             if bad.expr == st.expr:
                 continue
-            if not _expanded_zero(bad, prev, be, d):
+            if not _expanded_zero(bad, prev, be, d.law, d.external):
                 wrong += 1
-                assert not _proved(bad, prev, be, d), (st.kind, bad.expr)
+                assert not _proved(bad, prev, be, d.law, d.external), (st.kind, bad.expr)
     assert wrong >= 10
 
 
@@ -115,3 +115,37 @@ def test_the_expansion_is_a_sum_of_products_of_base_symbols():
     terms = expand_terms((qdot - qdot_d + Lam * (q - sp.MatrixSymbol("q_d", *q.shape))).T * D * r)
     assert len(terms) == 16 and all(a[0] not in ("r", "e", "edot") for _, t in terms for a in t)
     assert expand_terms(sp.MatPow(D, 2)) is None  # not a product of base symbols: decided by its value
+
+
+def test_random_steps_are_never_proved_unless_they_hold():
+    """Seeded fuzz: random sums of u^T M v and M v over the error coordinates (kept as written and expanded)
+    and the robot's matrices; each claim compares a sum with a random edit of it."""
+    import random
+
+    from lyapkit.derivation.symbols import qddot, rdot
+
+    loop = close_loop(lk.load_robot("planar2"), "li-slotine", {"Kd": "50", "Lambda": "5"})
+    be = loop.backend(())
+    law = loop.controller.law
+    rng = random.Random(7)
+    vecs = [r, e, edot, qdot, rdot, qdot_d, qddot, q]
+    mats = [D, C, Ddot, B, Kd, Lam, C.T, D * Lam, Lam * C, Ddot - 2 * C, C + C.T]
+
+    def form(scalar):
+        u, v, M = rng.choice(vecs), rng.choice(vecs), rng.choice(mats)
+        k = sp.Rational(rng.choice([1, -1, 2, sp.Rational(1, 2)]))
+        return k * (u.T * M * v if scalar else M * v)
+
+    held = 0
+    for trial in range(240):
+        scalar = trial % 3 != 0
+        terms = [form(scalar) for _ in range(rng.randint(1, 4))]
+        a = sp.MatAdd(*terms) if len(terms) > 1 else terms[0]
+        edits = [terms[1:] + [form(scalar)], terms + [form(scalar)], [2 * t for t in terms], terms[::-1]]
+        b_terms = rng.choice(edits) or [form(scalar)]
+        b = sp.MatAdd(*b_terms) if len(b_terms) > 1 else b_terms[0]
+        st, prev = Step(b, "fuzz"), Step(a, "given", kind="given")
+        proved = _proved(st, prev, be, law)
+        assert not (proved and not _expanded_zero(st, prev, be, law)), (a, b)
+        held += proved
+    assert held >= 20  # the reordered sums (terms[::-1]) are proved by groups

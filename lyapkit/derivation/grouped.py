@@ -39,13 +39,13 @@ class _Unsupported(Exception):
     """The expression is not a signed sum of products of base symbols."""
 
 
-def expand_terms(expr):
+def expand_terms(expr, definitions=True):
     """``expr`` as a list of (coefficient, atoms): a sum of signed products of base symbols.
 
     An atom is ``(name, transposed, derived)``: a matrix symbol of
     :mod:`lyapkit.derivation.symbols` that has no definition, possibly transposed, possibly its time
     derivative (entry by entry). Identities are dropped from products; a zero matrix drops its product.
-    Returns None for anything else (powers, symbolic scalars, a block matrix that stays one: see
+    With ``definitions=False`` the defined symbols (r, e, z, ...) stay atoms. Returns None for anything else (powers, symbolic scalars, a block matrix that stays one: see
     :func:`expand_blocks`) or beyond :data:`MAX_TERMS` products.
 
     Examples
@@ -55,13 +55,13 @@ def expand_terms(expr):
     [(Fraction(-1, 1), (('qdot', True, False), ('D', False, False), ('q_d', False, False))), \
 (Fraction(1, 1), (('qdot', True, False), ('D', False, False), ('q', False, False)))]
     """
-    grid = expand_blocks(expr)
+    grid = expand_blocks(expr, definitions)
     if grid is None or len(grid[2]) != 1 or len(grid[2][0]) != 1:
         return None
     return grid[2][0][0]
 
 
-def expand_blocks(expr):
+def expand_blocks(expr, definitions=True):
     """``expr`` as a grid of blocks, each a list of (coefficient, atoms) (see :func:`expand_terms`).
 
     Returns (row sizes, column sizes, cells) with symbolic sizes (n, m, 1), or None. Block matrices multiply
@@ -75,15 +75,15 @@ def expand_blocks(expr):
     >>> rows, cols, [len(c[0]) for c in cells]
     ((n, n), (1,), [2, 2])
     """
-    return _expand_cached(expr)
+    return _expand_cached(expr, definitions)
 
 
 @lru_cache(maxsize=1024)
-def _expand_cached(expr):
+def _expand_cached(expr, definitions):
     """The grid of an expression (cached: the steps of a derivation share their expressions; callers never
     mutate a grid or its term lists)."""
     try:
-        return _expand(expr)
+        return _expand(expr, definitions)
     except _Unsupported:
         return None
 
@@ -96,16 +96,16 @@ def _same(a, b):
     return len(a) == len(b) and all(sp.sympify(x) == sp.sympify(y) for x, y in zip(a, b))  # safe: sizes
 
 
-def _expand(expr):
+def _expand(expr, defs):
     if isinstance(expr, sp.MatrixSymbol):
-        if expr.name in DEFINITIONS:
-            return _expand(DEFINITIONS[expr.name])
+        if defs and expr.name in DEFINITIONS:
+            return _expand(DEFINITIONS[expr.name], defs)
         return _one(expr, [(Fraction(1), ((expr.name, False, False),))])
     if isinstance(expr, sp.MatAdd):
-        rows, cols, cells = _expand(expr.args[0])
+        rows, cols, cells = _expand(expr.args[0], defs)
         cells = [[list(c) for c in row] for row in cells]
         for a in expr.args[1:]:
-            r2, c2, more = _expand(a)
+            r2, c2, more = _expand(a, defs)
             if not (_same(rows, r2) and _same(cols, c2)):
                 raise _Unsupported
             for i, row in enumerate(more):
@@ -116,7 +116,7 @@ def _expand(expr):
         coeff, grids = Fraction(1), []
         for a in expr.args:
             if isinstance(a, sp.MatrixExpr):
-                grids.append(_expand(a))
+                grids.append(_expand(a, defs))
             elif a.is_Rational:
                 coeff *= Fraction(int(a.p), int(a.q))
             else:
@@ -130,7 +130,7 @@ def _expand(expr):
             cols = c2
         return rows, cols, [[[(coeff * c, t) for c, t in cell] for cell in row] for row in cells]
     if isinstance(expr, sp.Transpose):
-        rows, cols, cells = _expand(expr.arg)
+        rows, cols, cells = _expand(expr.arg, defs)
         return cols, rows, [[[(c, _transpose(t)) for c, t in cells[i][j]] for i in range(len(rows))]
                             for j in range(len(cols))]
     if isinstance(expr, sp.Identity):
@@ -138,7 +138,7 @@ def _expand(expr):
     if isinstance(expr, sp.ZeroMatrix):
         return _one(expr, [])
     if isinstance(expr, sp.BlockMatrix):
-        grid = [[_expand(b) for b in row] for row in expr.blocks.tolist()]
+        grid = [[_expand(b, defs) for b in row] for row in expr.blocks.tolist()]
         if any(len(g[2]) != 1 or len(g[2][0]) != 1 for row in grid for g in row):
             raise _Unsupported  # nested blocks
         return (tuple(expr.rowblocksizes), tuple(expr.colblocksizes),
@@ -178,7 +178,9 @@ class _Values:
             if tr:  # the transpose of the atom's value (computed once)
                 val = [list(col) for col in zip(*self.atom((nm, False, dv)))]
             elif dv:
-                val = [[self.be.dt(x) for x in row] for row in self.be.base(nm)]
+                val = [[self.be.dt(x) for x in row] for row in self.atom((nm, False, False))]
+            elif nm in DEFINITIONS:  # r, e, z, ... kept as written
+                val = evaluate(DEFINITIONS[nm], self.be)
             else:
                 val = self.be.base(nm)
             self.cache[key] = val
@@ -326,13 +328,19 @@ def structured_claim(step, prev, be, law, external=None):
         return None
     if step.kind == "closed_loop" and not _scalar_substitution(step, prev):
         return None
-    cur, old = expand_blocks(step.expr), expand_blocks(prev.expr)
-    if cur is None or old is None or not (_same(cur[0], old[0]) and _same(cur[1], old[1])):
-        return None
-    try:
-        return _decide(step, cur[2], old[2], _Values(be), law, external)
-    except TypeError:  # a symbol without a value here: the expanded claim says why
-        return None
+    vals = _Values(be)
+    # first with r, e, z, ... as written (few groups: r^T (Ddot - 2C) r is one), then down to base symbols
+    for definitions in ((True,) if step.kind == "closed_loop" else (False, True)):
+        cur, old = expand_blocks(step.expr, definitions), expand_blocks(prev.expr, definitions)
+        if cur is None or old is None or not (_same(cur[0], old[0]) and _same(cur[1], old[1])):
+            continue
+        try:
+            got = _decide(step, cur[2], old[2], vals, law, external)
+        except TypeError:  # a symbol without a value here: the expanded claim says why
+            return None
+        if got is not None:
+            return got
+    return None
 
 
 def _decide(step, cur, old, vals, law, external):
