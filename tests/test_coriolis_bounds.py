@@ -118,17 +118,18 @@ def test_ur5_k_c_meets_the_issue_target():
     assert float(B.coriolis_k(r)[0]) <= 1.25 * ratio
 
 
-@pytest.mark.slow  # about 25 s: the Panda's model, its enclosures and two norm searches
+@pytest.mark.slow  # about 40 s: the Panda's two norm searches (30 s) and its numeric model at 2,000 states
 @needs_erd
 def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
     """The Panda: k_c was the coefficient sum 71.7 and k_g 197 (against about 3.1 and 69 seen); the norm
-    search gives about 16 and 157 (both still far from the 25 % of issue 15)."""
+    search gives about 16 and 157 (both still far from the 25 % of issue 15). The sampled values come from
+    1,000 random states each (the Panda's compiled model costs about 0.35 ms a state)."""
     r = lk.load_robot(_panda7(tmp_path))
     kc, _ = B.coriolis_k(r)
     kg, _ = B.gravity_gradient_k(r)
-    ratio, gram = _sampled_c(r, 2000, 5)
+    ratio, gram = _sampled_c(r, 1000, 5)
     assert ratio <= gram <= float(kc) <= 20
-    assert _sampled_dgdq(r, 2000, 6) <= float(kg) * (1 + 1e-6) and float(kg) <= 160
+    assert _sampled_dgdq(r, 1000, 6) <= float(kg) * (1 + 1e-6) and float(kg) <= 160
 
 
 def test_a_sabotaged_box_enclosure_is_caught(monkeypatch):

@@ -84,7 +84,7 @@ class PolyArray:
             lip = 0.0
             dmax = 0
             for monom, c in zip(p.monoms(), p.coeffs()):
-                m = tuple(int(e) for e in monom)
+                m = tuple(map(int, monom))
                 j = index.setdefault(m, len(index))
                 if scales is not None:
                     for v, e in enumerate(m):
@@ -116,16 +116,17 @@ class PolyArray:
         self._nonzero = {v: np.flatnonzero(self.exponents[:, v]) for v in self.used}
 
     def _monomials(self, X):
-        """Values of the distinct monomials at the rows of X (B x M), by tables of powers."""
+        """Values of the distinct monomials at the rows of X, as M x B (one row per monomial: the gathers and
+        products below then move whole contiguous rows), by tables of powers."""
         B = X.shape[0]
-        out = np.ones((B, self.exponents.shape[0]))
+        out = np.ones((self.exponents.shape[0], B))
         for v in self.used:
             pw = np.empty((self.top[v] + 1, B))
             pw[0] = 1.0
             for e in range(1, self.top[v] + 1):
                 pw[e] = pw[e - 1] * X[:, v]
             idx = self._nonzero[v]  # only the monomials that contain x_v
-            out[:, idx] *= pw[self.exponents[idx, v]].T
+            out[idx] *= pw[self.exponents[idx, v]]
         return out
 
     def evaluate(self, X, r=0.0, chunk=2_000_000):
@@ -141,8 +142,8 @@ class PolyArray:
         step = max(1, chunk // max(1, self.exponents.shape[0]))
         for a in range(0, B, step):
             mono = self._monomials(X[a:a + step])
-            vals[a:a + step] = (self.C @ mono.T).T
-            absum = (self.C_abs @ np.abs(mono).T).T
+            vals[a:a + step] = (self.C @ mono).T
+            absum = (self.C_abs @ np.abs(mono)).T
             rr = r[a:a + step, None]
             grow = (1.0 + rr) ** np.maximum(self.maxdeg[None, :], 1.0)
             errs[a:a + step] = (self.gam[None, :] * absum + self.lip[None, :] * rr * grow
@@ -157,6 +158,6 @@ class PolyArray:
         step = max(1, chunk // max(1, self.exponents.shape[0]))
         for a in range(0, B, step):
             mono = self._monomials(Ub[a:a + step])
-            out[a:a + step] = (self.C_abs @ mono.T).T
+            out[a:a + step] = (self.C_abs @ mono).T
         grow = np.maximum(Ub, 1.0).max(axis=1, keepdims=True) ** np.maximum(self.maxdeg[None, :], 1.0)
         return (out * (1.0 + self.gam[None, :]) + self.tiny[None, :] * grow) * BLANKET
