@@ -24,12 +24,13 @@ SABOTAGE = [lambda x: x.xreplace({C: C.T}), lambda x: x.xreplace({Ddot: 2 * Ddot
 
 
 def _robot_steps(loop):
+    """(derivation, step, previous step, the robot backend of its assumptions) for every robot step."""
     an = analyze(loop)
     for d in [an.closed_loop, an.lyapunov, *an.extra]:
         for k in range(1, len(d.steps)):
             st, prev = d.steps[k], d.steps[k - 1]
             if st.kind != "given" and st.robot:
-                yield d, st, prev
+                yield d, st, prev, loop.backend(st.uses)
 
 
 def _expanded_zero(st, prev, be, law, external=None):
@@ -49,8 +50,7 @@ def _proved(st, prev, be, law, external=None):
 def test_groups_agree_with_the_expanded_claim(ctrl, robot, gains):
     loop = close_loop(lk.load_robot(robot), ctrl, gains)
     decided = 0
-    for d, st, prev in _robot_steps(loop):
-        be = loop.backend(st.uses)
+    for d, st, prev, be in _robot_steps(loop):
         left = structured_claim(st, prev, be, d.law, d.external)
         if left is None:
             continue
@@ -63,8 +63,7 @@ def test_groups_agree_with_the_expanded_claim(ctrl, robot, gains):
 def test_a_sabotaged_step_is_never_proved_by_groups(ctrl, robot, gains):
     loop = close_loop(lk.load_robot(robot), ctrl, gains)
     wrong = 0
-    for d, st, prev in _robot_steps(loop):
-        be = loop.backend(st.uses)
+    for d, st, prev, be in _robot_steps(loop):
         for change in SABOTAGE:
             bad = Step(change(st.expr), st.justification, st.uses, st.kind, st.lhs, st.multiplier, st.solution)
             if bad.expr == st.expr:
@@ -78,8 +77,8 @@ def test_a_sabotaged_step_is_never_proved_by_groups(ctrl, robot, gains):
 def test_the_li_slotine_steps_are_decided_by_groups():
     """The dt, closed-loop and Christoffel steps: on the Panda they are 10^5-term polynomials expanded."""
     loop = close_loop(lk.load_robot("puma560"), "li-slotine", {"Kd": "100", "Lambda": "20"})
-    kinds = [st.kind for d, st, prev in _robot_steps(loop)
-             if structured_claim(st, prev, loop.backend(st.uses), d.law, d.external) is not None]
+    kinds = [st.kind for d, st, prev, be in _robot_steps(loop)
+             if structured_claim(st, prev, be, d.law, d.external) is not None]
     assert kinds.count("dt") == 1 and kinds.count("closed_loop") == 1 and kinds.count("equal") >= 4
 
 

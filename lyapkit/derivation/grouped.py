@@ -7,8 +7,8 @@ same two vectors add up to a zero (or, between a vector and itself, a skew-symme
 ``r^T (Ddot - 2C) r = 0``.
 
 :func:`structured_claim` decides the claim that way. It expands the matrix expressions by distributivity
-and (AB)^T = B^T A^T into signed products of base symbols (the error coordinates replaced by their
-definitions), writes each product as ``u^T M v`` with vectors u, v at its ends, groups the products by
+and (AB)^T = B^T A^T into signed products of matrix symbols (first with the error coordinates r, e, z as
+written, then with them replaced by their definitions), writes each product as ``u^T M v`` with vectors u, v at its ends, groups the products by
 the values of (u, v), and adds the middle matrices of each group exactly in the robot's ring. Every group
 whose matrix is zero (skew-symmetric when u = v) contributes exactly zero to the claim (modulo
 c^2 + s^2 = 1, at the robot's parameter values, like :meth:`RobotBackend.is_zero`), so when every group
@@ -45,8 +45,9 @@ def expand_terms(expr, definitions=True):
     An atom is ``(name, transposed, derived)``: a matrix symbol of
     :mod:`lyapkit.derivation.symbols` that has no definition, possibly transposed, possibly its time
     derivative (entry by entry). Identities are dropped from products; a zero matrix drops its product.
-    With ``definitions=False`` the defined symbols (r, e, z, ...) stay atoms. Returns None for anything else (powers, symbolic scalars, a block matrix that stays one: see
-    :func:`expand_blocks`) or beyond :data:`MAX_TERMS` products.
+    With ``definitions=False`` the defined symbols (r, e, z, ...) stay atoms. Returns None for anything
+    else (powers, symbolic scalars, a block matrix that stays one: see :func:`expand_blocks`) or beyond
+    :data:`MAX_TERMS` products.
 
     Examples
     --------
@@ -204,15 +205,22 @@ class _Values:
         """A vector's entries as a hashable key: vectors with equal values (qdot and d/dt q) are one."""
         k = ("key", a)
         if k not in self.cache:
-            val = self.atom(a)
-            entries = [row[0] for row in val] if len(val[0]) == 1 else list(val[0])
-            self.cache[k] = tuple(str(self.R.reduce(x)) for x in entries)
+            self.cache[k] = tuple(str(self.R.reduce(x)) for x in self.column(a))
         return self.cache[k]
 
     def column(self, a):
         """A vector's entries as a list (either orientation)."""
         val = self.atom(a)
         return [row[0] for row in val] if len(val[0]) == 1 else list(val[0])
+
+    def has_qddot(self, a):
+        """Whether an atom's value involves the joint accelerations."""
+        key = ("qdd", a)
+        if key not in self.cache:
+            names = self.R.ctx.names()
+            index = [names.index(f"qdd{i + 1}") for i in range(self.be.n)]
+            self.cache[key] = any(x.degrees()[k] > 0 for row in self.atom(a) for x in row for k in index)
+        return self.cache[key]
 
     def product(self, atoms, size):
         """The product of the atoms' values (the identity of ``size`` for none).
@@ -379,15 +387,6 @@ def _closed_loop(step, cur, old, vals, law, external):
     be = vals.be
     n = be.n
     qdd_key = vals.key(("qddot", False, False))
-    names = vals.R.ctx.names()
-    qdd_index = [names.index(f"qdd{i + 1}") for i in range(n)]
-
-    def has_qddot(a):
-        key = ("qdd", a)
-        if key not in vals.cache:
-            vals.cache[key] = any(x.degrees()[k] > 0 for row in vals.atom(a) for x in row for k in qdd_index)
-        return vals.cache[key]
-
     b0, lin = [], []
     for c, atoms in old:
         if not atoms:
@@ -398,26 +397,24 @@ def _closed_loop(step, cur, old, vals, law, external):
         at_u = u is not None and vals.key(u) == qdd_key
         at_v = v is not None and vals.key(v) == qdd_key
         others = list(mid) + ([u] if u is not None and not at_u else []) + ([v] if v is not None and not at_v else [])
-        if (at_u and at_v) or any(has_qddot(a) for a in others):
+        if (at_u and at_v) or any(vals.has_qddot(a) for a in others):
             return None  # not affine in qddot, or qddot inside a matrix: expand instead
         if at_u or at_v:
             lin.append((c, u, mid, v, size, at_u))
         else:
             b0.append((c, atoms))
-    # F = law - C qdot - B qdot - g (- external), as products (not built in sympy: its canonicalisation is slow)
-    F_terms = expand_terms(law)
-    ext = [] if external is None else expand_terms(external)
-    if F_terms is None or ext is None:
-        return None
-    one = Fraction(1)
-    F_terms = F_terms + [(-one, (("C", False, False), ("qdot", False, False))),
-                         (-one, (("B", False, False), ("qdot", False, False))), (-one, (("g", False, False),))] \
-        + _neg(ext)
     Dm = evaluate(D, be)
     if step.multiplier is not None:
-        y_terms = expand_terms(step.multiplier)
-        if y_terms is None:
+        # F = law - C qdot - B qdot - g (- external) as products (not built in sympy: its canonicalisation
+        # costs more than the check on small arms)
+        law_terms, y_terms = expand_terms(law), expand_terms(step.multiplier)
+        ext = [] if external is None else expand_terms(external)
+        if law_terms is None or y_terms is None or ext is None:
             return None
+        one = Fraction(1)
+        F_terms = law_terms + [(-one, (("C", False, False), ("qdot", False, False))),
+                               (-one, (("B", False, False), ("qdot", False, False))),
+                               (-one, (("g", False, False),))] + _neg(ext)
         sub = [(c1 * c2, _transpose(t1) + t2) for c1, t1 in y_terms for c2, t2 in F_terms]
         a = _qddot_coefficient(lin, vals, n)
         if a is None:
@@ -456,10 +453,10 @@ def _qddot_coefficient(lin, vals, n):
     a = [be.const(0)] * n
     for c, u, mid, v, size, at_u in lin:
         other = v if at_u else u
-        M = vals.product(mid, size) if mid or size else None
+        if other is None and not mid:
+            return None  # qddot alone: not a scalar product
+        M = vals.product(mid, size)
         w = vals.column(other) if other is not None else None
-        if M is None or w is None and not mid:
-            return None
         if at_u:  # qddot^T (M v): a += M v
             col = [row[0] for row in M] if w is None else \
                 [sum((M[i][k] * w[k] for k in range(len(w))), be.const(0)) for i in range(len(M))]
@@ -468,6 +465,6 @@ def _qddot_coefficient(lin, vals, n):
                 [sum((M[k][i] * w[k] for k in range(len(w))), be.const(0)) for i in range(len(M[0]))]
         if len(col) != n:
             return None
-        k = be.const(c)
-        a = [a[i] + k * col[i] for i in range(n)]
+        k = _scalar(c)
+        a = [a[i] + col[i] * k for i in range(n)]
     return a
