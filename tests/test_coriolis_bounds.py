@@ -121,15 +121,18 @@ def test_ur5_k_c_meets_the_issue_target():
 @pytest.mark.slow  # about 40 s: the Panda's two norm searches (30 s) and its numeric model at 2,000 states
 @needs_erd
 def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
-    """The Panda: k_c was the coefficient sum 71.7 and k_g 197 (against about 3.1 and 69 seen); the norm
-    search gives about 16 and 157 (both still far from the 25 % of issue 15). The sampled values come from
-    1,000 random states each (the Panda's compiled model costs about 0.35 ms a state)."""
+    """The Panda: k_c was the coefficient sum 71.7 and k_g 197 (against about 3.1 and 69.3 seen); the norm
+    search gives about 16 (still far from the 25 % of issue 15) and, with the vertex bounds, k_g 73.5: within
+    the 25 % of the largest ||dg/dq|| seen at 1,000 random states (about 66), and 6 % above the 69.28 found by
+    local search. The sampled values come from 1,000 random states each (the Panda's compiled model costs
+    about 0.35 ms a state)."""
     r = lk.load_robot(_panda7(tmp_path))
     kc, _ = B.coriolis_k(r)
     kg, _ = B.gravity_gradient_k(r)
     ratio, gram = _sampled_c(r, 1000, 5)
     assert ratio <= gram <= float(kc) <= 20
-    assert _sampled_dgdq(r, 1000, 6) <= float(kg) * (1 + 1e-6) and float(kg) <= 160
+    seen_g = _sampled_dgdq(r, 1000, 6)
+    assert seen_g <= float(kg) * (1 + 1e-6) and float(kg) <= 1.25 * seen_g and float(kg) <= 74
 
 
 def test_a_sabotaged_box_enclosure_is_caught(monkeypatch):
@@ -228,6 +231,7 @@ def test_a_sabotaged_fourier_cap_is_caught(monkeypatch):
     monkeypatch.setattr(E.InertiaEnclosure, "fourier_series", series)
     monkeypatch.setattr(E.InertiaEnclosure, "fourier_sup", sup)
     monkeypatch.setattr(B, "GRAVITY_BOXES", 1)  # the spectrum search (sound, untouched) proves nothing
+    monkeypatch.setattr(B, "GRAVITY_SPECTRUM_BOXES", 1)
     r = lk.load_robot(str(UR5))
     _, gram = _sampled_c(r, 3000, 3)
     assert _below(lambda: B.coriolis_k(r)[0], gram)

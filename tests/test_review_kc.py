@@ -462,13 +462,14 @@ def test_fourier_caps_bound_every_entry_everywhere(name):
 @pytest.mark.parametrize("budget", [1, 3, 9, 40])
 def test_a_norm_search_cut_short_by_its_budget_is_still_sound(budget, monkeypatch):
     """NORM_BOXES reached at once (1: the root box alone; 3 and 9: one or a few rounds) with the other
-    searches disabled (CORIOLIS_TERMS = 0, GRAVITY_BOXES = 1): the bounds are looser but never below
+    searches disabled (CORIOLIS_TERMS = 0, GRAVITY_BOXES = GRAVITY_SPECTRUM_BOXES = 1): the bounds are looser but never below
     what is attained, and never below the full-budget bounds."""
     robot = ODD["3R-offsets"]()
     full_c, full_g = float(B.coriolis_k(robot)[0]), float(B.gravity_gradient_k(robot)[0])
     monkeypatch.setattr(B, "NORM_BOXES", budget)
     monkeypatch.setattr(B, "CORIOLIS_TERMS", 0)
     monkeypatch.setattr(B, "GRAVITY_BOXES", 1)
+    monkeypatch.setattr(B, "GRAVITY_SPECTRUM_BOXES", 1)  # its budget beside the vertex bounds
     robot = ODD["3R-offsets"]()  # a fresh model object: the caches are per object
     kc, kg = float(B.coriolis_k(robot)[0]), float(B.gravity_gradient_k(robot)[0])
     c_seen, g_seen = _attained(robot, samples=600, refine=2)

@@ -38,6 +38,7 @@ import flint
 import numpy as np
 
 from .polyeval import BLANKET, ETA, U, gamma
+from .psd import cholesky_certifies_t
 
 __all__ = ["ArcVertices"]
 
@@ -45,6 +46,9 @@ __all__ = ["ArcVertices"]
 MAX_HALF_WIDTH = 2.0
 #: vertex matrices (times boxes) beyond which the last dim's work is done in slices of the first dim
 SLICE = 40_000
+#: the widest arc of a joint of degree one bounded by its own control points in :meth:`ArcVertices.triangle`
+#: (wider: the triangle around the whole circle, whose corners are at radius 2 = 1 / cos(pi / 3))
+TANGENT_ARC = 1.0
 
 
 def _up(x: float, k: int = 2) -> float:
@@ -71,6 +75,32 @@ def _mix(A, W):
     for i in range(1, A.shape[1]):
         out += A[:, i, None] * W[i]
     return out
+
+
+#: power iterations for the largest |eigenvalue| of the vertex matrices of a box, from the top eigenvector of
+#: their mean (the estimate only picks the t the Cholesky tests then prove)
+POWER_STEPS = 4
+
+
+def _top_estimate(Mt, G, V):
+    """Per box (G boxes of V vertex matrices, stored entry-major m x m x G V): an estimate, from below, of the
+    largest |eigenvalue| over its vertex matrices: ||F_v x|| for x after :data:`POWER_STEPS` power iterations
+    started at the top eigenvector of the box's mean vertex matrix."""
+    m = Mt.shape[0]
+    mean = Mt.reshape(m, m, G, V).mean(axis=3)  # (m, m, G)
+    w, vec = np.linalg.eigh(np.moveaxis(mean, 2, 0))
+    pick = np.where(np.abs(w[:, -1]) >= np.abs(w[:, 0]), m - 1, 0)
+    x = np.repeat(vec[np.arange(G), :, pick].T, V, axis=1)  # (m, G V)
+    for _ in range(POWER_STEPS):
+        y = Mt[:, 0] * x[0]
+        for j in range(1, m):
+            y = y + Mt[:, j] * x[j]
+        norm = np.sqrt((y * y).sum(axis=0))
+        x = y / np.where(norm > 0, norm, 1.0)
+    y = Mt[:, 0] * x[0]
+    for j in range(1, m):
+        y = y + Mt[:, j] * x[j]
+    return np.sqrt((y * y).sum(axis=0)).reshape(G, V).max(axis=1)
 
 
 def _pmul(p, q):
@@ -143,6 +173,8 @@ class ArcVertices:
         self._pidx = np.empty((n, n), int)  # entry (i, j) -> its index among the upper-triangle values
         for e, (i, j) in enumerate(enc.pairs):
             self._pidx[i, j] = self._pidx[j, i] = e
+        zero = ~np.abs(T.reshape(E, -1)).any(axis=1)  # entries with no coefficient: exactly 0 everywhere
+        self._live = np.array([i for i in range(n) if not all(zero[self._pidx[i, j]] for j in range(n))], int)
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
         self._cache, self._mags, self._fewcache = {}, {}, {}
@@ -192,6 +224,113 @@ class ArcVertices:
                 out = (mid, rad)
         self._cache[key] = out
         return out
+
+    def triangle(self, c, h):
+        """(mid, rad) float arrays (3, 3) of three points whose convex hull holds the points (1, cos q, sin q) of
+        the arc [c - h, c + h], for any h > 0 (a joint of degree one).
+
+        For h <= :data:`TANGENT_ARC` the rational Bezier control points of the arc (:meth:`control`): its ends
+        and the meeting point of their tangents, (cos c, sin c) / cos h (at most 1.86 from the origin); for a
+        wider arc the equilateral triangle around the whole unit circle, its sides tangent at c and
+        c +- 2 pi / 3, so its corners are at radius 2 and angles c + pi and c +- pi / 3. Computed in ball
+        arithmetic; rad >= |point - mid| entrywise (the first coordinate is 1 exactly)."""
+        if h <= TANGENT_ARC:
+            return self.control(1, c, h)
+        key = ("circle", c)
+        got = self._cache.get(key)
+        if got is None:
+            mid, rad = np.ones((3, 3)), np.zeros((3, 3))
+            for j, k in enumerate((-1, 1, 3)):
+                ang = flint.arb(c) + flint.arb.pi() * k / 3
+                for i, v in ((1, 2 * ang.cos()), (2, 2 * ang.sin())):
+                    mid[j, i] = float(v.mid())
+                    rad[j, i] = _up(max(_hi(v) - mid[j, i], mid[j, i] - _lo(v)), 2)
+            got = self._cache[key] = (mid, rad)
+        return got
+
+    def vertex_norms(self, C, H):
+        """Certified bounds of ||M(q)||_2 over boxes from vertex matrices, with no remainder:
+        ||M(q)||_2 <= t[b] + rho(err[b]) on box b.
+
+        Per dim the arc's points l_k lie in the convex hull of a few points: for a joint of degree one three
+        (:meth:`triangle`, for arcs of any width, the root's whole circle too), else the rational Bezier
+        control points (:meth:`control`, for h up to :data:`MAX_HALF_WIDTH` while their weights are positive).
+        M being multi-affine in the l_k, M(q) is a convex combination of the vertex matrices
+        F_v = F(P_1j1, ..., P_djd), and the norm is convex: ||M(q)||_2 <= max_v ||F_v*||_2 (F_v* the exact
+        vertex values). The float F_v are those of :meth:`_values`, within the entrywise bound ``err`` of
+        :meth:`_error` of F_v*. One t per box, just above an estimate of the largest |eigenvalue| of its F_v
+        (:func:`_top_estimate`; rounded up to a grid of 24-bit mantissas), is proved by the certified Cholesky
+        tests of t I - F_v and t I + F_v at every vertex; where one fails, t is taken from the eigenvalues of
+        all the box's F_v and tested again. Weyl's inequality then gives ||F_v*|| <= ||F_v|| + rho(err), rho the
+        Perron root, which the caller bounds.
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d over the dims).
+
+        Returns
+        -------
+        t : ndarray
+            B floats; inf where a dim of degree two or more is too wide for its control points, or a
+            Cholesky test fails.
+        err : ndarray
+            B x n x n non-negative floats (zero where t is inf).
+        """
+        B, d = C.shape
+        n = self.enc.n
+        t = np.full(B, np.inf)
+        err = np.zeros((B, n, n))
+        boxes, ctrls, keys = [], [], []
+        for b in range(B):
+            row = []
+            for a in range(d):
+                c, h = float(C[b, a]), float(H[b, a])
+                got = self.triangle(c, h) if self.K[a] == 1 else self.control(self.K[a], c, h)
+                if got is None:
+                    break
+                row.append(got)
+            else:
+                boxes.append(b)
+                ctrls.append(row)
+                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        if not boxes:
+            return t, err
+        live = self._live  # rows of M that are not identically zero (the others add eigenvalues 0)
+        if not len(live):
+            t[boxes] = 0.0
+            return t, err
+        chunks = []
+        self._values(ctrls, keys, lambda members, vals: chunks.append((members, vals)))
+        order = np.concatenate([np.asarray(m, int) for m, _ in chunks])
+        vals = np.concatenate([v for _, v in chunks], axis=2)  # (E, V, G) for the boxes order
+        E, V, G = vals.shape
+        Mt = np.moveaxis(vals, 1, 2).reshape(E, G * V)[self._pidx[np.ix_(live, live)]]  # (m, m, G V), entry-major
+        # the estimate is within about 1e-7 of the largest |eigenvalue| on most boxes: 1e-5 above it is proved
+        top = _top_estimate(Mt, G, V) * (1 + 1e-5) + 1e-9 * np.abs(Mt).sum(axis=(0, 1)).reshape(G, V).max(axis=1) \
+            + 1e-300
+        proved = None
+        for attempt in range(2):
+            mant, ex = np.frexp(top)
+            top = np.ldexp(np.ceil(mant * 2.0 ** 24), ex - 24)
+            shift = np.repeat(-top, V)
+            proved = (cholesky_certifies_t(Mt, shift) & cholesky_certifies_t(-Mt, shift)).reshape(G, V).all(axis=1)
+            if proved.all() or attempt:
+                break
+            # the estimate was low for some vertex: the largest |eigenvalue| of every vertex of those boxes
+            redo = ~proved
+            m = len(live)
+            sub = Mt.reshape(m, m, G, V)[:, :, redo].reshape(m, m, -1)
+            ev = np.linalg.eigvalsh(np.moveaxis(sub, 2, 0))
+            top = top.copy()
+            top[redo] = np.maximum(top[redo], np.maximum(ev[:, -1], -ev[:, 0]).reshape(-1, V).max(axis=1) * (1 + 1e-9)
+                                   + 1e-300)
+        who = np.asarray(boxes)[order]
+        t[who] = np.where(proved, top, np.inf)
+        for g, b in enumerate(order):
+            if proved[g]:
+                err[who[g]] = self.enc._sym(self._error(ctrls[b]))
+        return t, err
 
     def _controls(self, c, h):
         """The control points of every dim of one box (centre c, half-widths h), or None."""

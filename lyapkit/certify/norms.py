@@ -13,7 +13,10 @@ The **Coriolis and gravity-gradient bounds** ||C(q, qd)||_2 <= k_c ||qd||_2 and
   centre, or by the vertex matrices of a second-order form (lambda_max is
   convex); every entry is capped by its global bound from D's Fourier series
   (the Christoffel combination taken per frequency). For k_g the same on the
-  entries of dg/dq, beside the spectrum search of the inertia bounds. The
+  entries of dg/dq, and, for revolute joints, the vertex matrices of dg/dq at
+  three points per arc (:meth:`~lyapkit.certify.bezier.ArcVertices.vertex_norms`:
+  dg/dq is multi-affine in (cos q_k, sin q_k), so there is no remainder), beside
+  the spectrum search of the inertia bounds. The
   coefficient sums (sum_i ||dC/dqd_i||_F^2 bounded entrywise, and likewise for
   dg/dq) remain as caps. The search's budget is a count of boxes
   (:data:`NORM_BOXES`), so the result is the same on every machine.
@@ -422,13 +425,26 @@ def gravity_boxes(enc):
     Returns
     -------
     callable
-        (centres, half-widths) -> (per box a certified float upper bound of ||dg/dq||_2 over the box: the
-        smaller of rho(|dg/dq|) <= rho(U), U the entry bounds over the box capped by the Fourier bounds of
-        the entries, and the vertex bound of :func:`_norm_vertex`; the centre's largest |eigenvalue|; split
-        scores per dim).
-    """
+        (centres, half-widths) -> (per box a certified float upper bound of ||dg/dq||_2 over the box; the
+        centre's largest |eigenvalue|; split scores per dim).
 
+    Notes
+    -----
+    The bound is the smallest of: rho(|dg/dq|) <= rho(U), U the entry bounds over the box capped by the
+    Fourier bounds of the entries; for every joint revolute, the vertex bound of
+    :meth:`~lyapkit.certify.bezier.ArcVertices.vertex_norms` (dg/dq is multi-affine in (cos q_k, sin q_k) on a
+    serial chain, so three points per joint hold each arc, the whole circle too, and there is no remainder:
+    on the Panda it is 91 on boxes of half-width pi/4 in six joints, where the Taylor forms give 550); and,
+    where that does not apply, the Taylor vertex bound of :func:`_norm_vertex`. Where the vertex bound is the
+    smallest, a dim's split score is h times the Perron root of the Fourier bounds of d(dg/dq)/dq_k (how
+    much the joint can move the matrix over the box; on the Panda, with 4,000 boxes, 73.5 against 76.0 for
+    h^2 times it and 103 for h alone); else the entry bounds' scores.
+    """
     glob = enc.fourier_sup()
+    arcs = enc.arcs() if enc.dims else None
+    moves = None
+    if arcs is not None and glob is not None:
+        moves = np.array([perron_upper(enc.fourier_sup(a)[None])[0] for a in range(len(enc.dims))])
 
     def bound(C, H):
         U, A0, score = enc.entry_bounds(C, H)
@@ -437,7 +453,16 @@ def gravity_boxes(enc):
         ev = np.linalg.eigvalsh(A0)
         ub = perron_upper(U)
         if H.shape[1]:
-            ub = np.minimum(ub, _norm_vertex(enc, C, H)[0])  # the entry bounds' split scores (measured better)
+            vert = np.full(len(C), np.inf)
+            if arcs is not None:
+                t, err = arcs.vertex_norms(C, H)
+                vert = np.nextafter((t + perron_upper(err)) * (1 + 2 * U_), np.inf)
+            rest = ~np.isfinite(vert)
+            if rest.any():
+                vert[rest] = _norm_vertex(enc, C[rest], H[rest])[0]
+            if moves is not None:
+                score = np.where((vert < ub)[:, None], H * moves, score)
+            ub = np.minimum(ub, vert)
         return ub, np.maximum(np.abs(ev[:, 0]), np.abs(ev[:, -1])), score
 
     return bound
@@ -493,9 +518,9 @@ def gravity_gradient_k(robot):
 
     dg/dq is the Hessian of the potential energy, a symmetric matrix, so ||dg/dq||_2 is its largest
     |eigenvalue|. The smallest of three sound bounds (see :func:`gravity_gradient_bounds`): the spectrum
-    search of the inertia bounds (-k I <= dg/dq <= k I), the box search for max ||dg/dq||_2 by entrywise
-    bounds and Perron roots (capped by the Fourier series of the entries), and the coefficient sum
-    sqrt(sum_ak sup |d g_a / dq_k|^2).
+    search of the inertia bounds (-k I <= dg/dq <= k I), the box search for max ||dg/dq||_2 (by the vertex
+    matrices of :func:`gravity_boxes` where every joint is revolute, else by entrywise bounds and Perron roots
+    capped by the Fourier series of the entries), and the coefficient sum sqrt(sum_ak sup |d g_a / dq_k|^2).
     """
     where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
     coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
@@ -505,6 +530,8 @@ def gravity_gradient_k(robot):
 
 #: box budget of the k_g spectrum search (its matrix depends on fewer joints than D)
 GRAVITY_BOXES = 6000
+#: its budget where the norm search has the vertex bounds of :func:`gravity_boxes` (every joint revolute)
+GRAVITY_SPECTRUM_BOXES = 200
 #: box budget of the k_g (and k_c) norm search by Perron roots (:func:`norm_search`)
 NORM_BOXES = 4000
 #: its tolerance: the search stops when the largest bound is within it of the largest value at a box centre
@@ -529,7 +556,10 @@ def gravity_gradient_bounds(robot):
     except ModelError:
         out = None
     else:
-        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(GRAVITY_BOXES, default_max_boxes(enc)), samples=1000)
+        # with the vertex bounds of gravity_boxes the norm search decides k_g (the Panda: 76.0 against the
+        # spectrum search's 263 with 2,046 boxes): the spectrum search then keeps a small budget, for its samples
+        budget = GRAVITY_BOXES if enc.arcs() is None or enc.fourier_sup() is None else GRAVITY_SPECTRUM_BOXES
+        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(budget, default_max_boxes(enc)), samples=1000)
         kg = max(abs(b["d_min"]), abs(b["d_max"]))
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
