@@ -84,7 +84,14 @@ def round_outward(x: flint.fmpq, up: bool, digits=DIGITS) -> flint.fmpq:
     """x rounded outwards (down or up) to ``digits`` significant decimal digits, exactly."""
     if x == 0:
         return x
-    e = math.floor(math.log10(abs(float(x)))) if float(x) != 0 else -300
+    try:
+        f = float(x)
+    except OverflowError:  # python-flint raises beyond the float range
+        f = math.inf
+    if f == 0.0 or math.isinf(f):  # the exponent from the digits (one off at most: a digit more or less)
+        e = len(str(abs(int(x.p)))) - len(str(int(x.q)))
+    else:
+        e = math.floor(math.log10(abs(f)))
     scale = flint.fmpz(10) ** (digits - 1 - e) if digits - 1 - e >= 0 else None
     if scale is None:
         den = flint.fmpz(10) ** (e - digits + 1)
@@ -178,13 +185,15 @@ def sqrt_up(x) -> flint.fmpq:
     x = _q(x) if not isinstance(x, flint.fmpq) else x
     if x <= 0:
         return _Q0
-    f = float(x)
-    if f == 0.0:  # below the float range: sqrt(x) < 1e-150
-        return flint.fmpq(1, 10**150)
-    if math.isinf(f):
-        r = flint.fmpq(flint.fmpz(10) ** ((len(str(x.p)) - len(str(x.q))) // 2 + 2))
-    else:
-        r = _q(math.sqrt(f)) * (1 + flint.fmpq(1, 10**9))
+    try:
+        f = float(x)
+    except OverflowError:  # python-flint raises beyond the float range (a mass of 1e155 squared)
+        f = math.inf
+    if f == 0.0 or math.isinf(f) or f < 1e-300:
+        # outside the float range: sqrt(p / q) <= (isqrt(p q 10^40) + 1) / (q 10^20), within 1e-20 relative
+        p, q = int(x.p), int(x.q)
+        return flint.fmpq(math.isqrt(p * q * 10**40) + 1, q * 10**20)
+    r = _q(math.sqrt(f)) * (1 + flint.fmpq(1, 10**9))
     while r * r < x:
         r *= 1 + flint.fmpq(1, 10**6)
     return r

@@ -38,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse
 
+from ..errors import ModelError
+
 __all__ = ["PolyArray", "U", "gamma", "BLANKET", "ETA"]
 
 #: unit roundoff of float64
@@ -90,7 +92,12 @@ class PolyArray:
                     for v, e in enumerate(m):
                         if e and scales[v] is not None:
                             c = c * scales[v] ** e
-                cf = int(c.p) / int(c.q)  # int / int is correctly rounded: relative error <= u
+                try:
+                    cf = int(c.p) / int(c.q)  # int / int is correctly rounded: relative error <= u
+                except OverflowError:
+                    raise ModelError(f"a coefficient of polynomial {k + 1} is beyond the float range "
+                                     f"(about {len(str(abs(int(c.p)))) - len(str(int(c.q)))} decimal digits): "
+                                     "no float enclosure of it") from None
                 rows.append(k)
                 cols.append(j)
                 coeffs.append(cf)
