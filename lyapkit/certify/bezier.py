@@ -79,7 +79,7 @@ def _mix(A, W):
 
 #: power iterations for the largest |eigenvalue| of the vertex matrices of a box, from the top eigenvector of
 #: their mean (the estimate only picks the t the Cholesky tests then prove)
-POWER_STEPS = 4
+POWER_STEPS = 8
 
 
 def _top_estimate(Mt, G, V):
@@ -174,6 +174,7 @@ class ArcVertices:
         for e, (i, j) in enumerate(enc.pairs):
             self._pidx[i, j] = self._pidx[j, i] = e
         zero = ~np.abs(T.reshape(E, -1)).any(axis=1)  # entries with no coefficient: exactly 0 everywhere
+        self._nonzero = ~zero
         self._live = np.array([i for i in range(n) if not all(zero[self._pidx[i, j]] for j in range(n))], int)
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
@@ -403,11 +404,13 @@ class ArcVertices:
                 S3 = S.reshape(L, E, -1)
                 mids = np.stack([ctrls[b][a][0] for b in members])  # (G, J, L)
                 W = np.transpose(mids, (2, 1, 0)).reshape(L, -1)  # (L, J G)
-                out = np.empty((E, S3.shape[2], W.shape[1]))
-                dep = self._dep[a]
-                out[dep] = _mix(S3[:, dep].reshape(L, -1).T, W).reshape(int(dep.sum()), S3.shape[2], -1)
-                out[~dep] = S3[0, ~dep][..., None]  # entries free of this joint: P_j0 = 1, exactly
-                emit(members, out.reshape(E, -1, len(members)))  # (E, V, G)
+                out = np.zeros((len(nz), S3.shape[2], W.shape[1]))
+                dep = np.zeros(len(nz), bool)
+                dep[nz] = self._dep[a][nz]
+                out[dep] = _mix(S3[:, dep[nz]].reshape(L, -1).T, W).reshape(int(dep.sum()), S3.shape[2], -1)
+                free = nz & ~dep
+                out[free] = S3[0, ~dep[nz]][..., None]  # entries free of this joint: P_j0 = 1, exactly
+                emit(members, out.reshape(len(nz), -1, len(members)))  # (E, V, G); entries with no term: 0
                 return
             flat = S.reshape(L, -1).T  # (rest, L)
             start = 0
@@ -419,8 +422,9 @@ class ArcVertices:
                 rec(k + 1, _mix(flat, mid.T).reshape(S.shape[1:] + (mid.shape[0],)), members[start:stop])
                 start = stop
 
+        nz = self._nonzero  # the entries with a term (the others are 0 at every vertex, exactly)
         if order:
-            rec(0, self._Tt, order)
+            rec(0, self._Tt[..., nz], order)
 
     def matrices(self, c, h):
         """The vertex matrices (V x n x n) of one box (centre c, half-widths h over the dims) and an
