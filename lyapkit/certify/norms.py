@@ -39,7 +39,7 @@ from .polyeval import U as U_
 from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
-           "gravity_gradient_k", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
+           "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
            "perron_upper", "NORM_BOXES", "NORM_TOL"]
 
 _Q0 = flint.fmpq(0)
@@ -522,10 +522,25 @@ def gravity_gradient_k(robot):
     matrices of :func:`gravity_boxes` where every joint is revolute, else by entrywise bounds and Perron roots
     capped by the Fourier series of the entries), and the coefficient sum sqrt(sum_ak sup |d g_a / dq_k|^2).
     """
+    k, where, _ = gravity_gradient_proof(robot)
+    return k, where
+
+
+def gravity_gradient_proof(robot):
+    """(k_g, the domain, how it was proved): :func:`gravity_gradient_k` with a sentence naming the bound that
+    decided it (for reports)."""
     where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
     coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
     b = gravity_gradient_bounds(robot)
-    return (coeff if b is None else min(b["k_g"], coeff)), where
+    if b is None or coeff <= b["k_g"]:
+        return coeff, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
+    if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
+        how = ("the vertex matrices of dg/dq at three points per arc" if b.get("k_g_vertices") else
+               "entrywise bounds and Perron roots")
+        end = ("within 2 % of the largest value at a box centre" if b["k_g_norm_complete"] else
+               "at its budget of boxes")
+        return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {end}"
+    return b["k_g"], where, f"from the spectrum search of dg/dq over {b['boxes']} boxes (-k_g I <= dg/dq <= k_g I)"
 
 
 #: box budget of the k_g spectrum search (its matrix depends on fewer joints than D)
@@ -566,7 +581,7 @@ def gravity_gradient_bounds(robot):
         if enc.dims:
             nb = norm_search(enc, gravity_boxes(enc), NORM_BOXES, NORM_TOL)
             out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
-                       k_g_norm=nb["bound"],
+                       k_g_norm=nb["bound"], k_g_vertices=enc.arcs() is not None,
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
     _GRAVITY[robot] = out
     return out

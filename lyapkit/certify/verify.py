@@ -390,11 +390,12 @@ class CertifyTools:
 
     def gravity_gradient(self):
         """k_g with ||dg/dq|| <= k_g, exact, and the domain it holds on."""
-        from .norms import gravity_gradient_k
+        from .norms import gravity_gradient_proof
 
-        kg, where = gravity_gradient_k(self.robot)
+        kg, where, how = gravity_gradient_proof(self.robot)
         self.out["domain"] = None if where == "all q" else where
         self.out["k_g"] = kg
+        self.out["k_g_method"] = how
         return kg, where
 
     def equilibrium_counterexample(self):
@@ -580,7 +581,8 @@ def _result(loop, a, cert, out):
     b = out["bounds"]
     bounds = None
     if out.get("k_g") is not None:
-        bounds = {"k_g": float(out["k_g"]), "k_g_exact": str(out["k_g"]), "domain": out["domain"] or "all q"}
+        bounds = {"k_g": float(out["k_g"]), "k_g_exact": str(out["k_g"]), "domain": out["domain"] or "all q",
+                  "k_g_method": out.get("k_g_method")}
     if b is not None:
         bounds = {"d_min": float(b["d_min"]), "d_max": float(b["d_max"]), "d_min_exact": str(b["d_min"]),
                   "d_max_exact": str(b["d_max"]), "cached": b.get("cached"), "domain": b.get("domain")}

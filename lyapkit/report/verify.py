@@ -36,8 +36,8 @@ def verify_document(result) -> Document:
     if r["bounds"] and "k_g" in r["bounds"]:
         b = r["bounds"]
         nodes.append(Section(f"Gravity-gradient bound (certified for {b.get('domain') or 'all q'})", (
-            Paragraph(f"||dg/dq|| <= k_g = {b['k_g']:.9g} (exact {b['k_g_exact']}), from the absolute "
-                      "coefficients of dg/dq."),)))
+            Paragraph(f"||dg/dq|| <= k_g = {b['k_g']:.9g} (exact {b['k_g_exact']}), "
+                      f"{b.get('k_g_method') or 'certified'}."),)))
     elif r["bounds"]:
         b = r["bounds"]
         rows = tuple((k, f"{b[k]:.9g}", f"{b[k + '_seen']:.6g}" if k + "_seen" in b else "") for k in ("d_min", "d_max"))
