@@ -206,3 +206,15 @@ def test_pd_gravity_is_unchanged_by_the_values(arm, planar2):
     """Gravity compensation cancels g whatever its value: holds on both robots."""
     for robot in (arm, planar2):
         assert analyze(close_loop(robot, "pd-gravity")).theorem["invariant_verdict"] == "holds"
+
+
+def test_pd_on_an_arm_whose_gravity_has_zero_rows_is_refuted_not_inconclusive():
+    """The PUMA's g has zero first and last rows (joints 1 and 6 do not lift anything). Their polynomials are
+    zero, whose degrees are -1, and the invariant-set check read that as "G depends on the raw joint angles":
+    inconclusive. G does not vanish at every q_d, so the claim e -> 0 is refuted at a q_d where it does not."""
+    a = analyze(close_loop(lk.load_robot("puma560"), "pd", {"Kp": "100", "Kd": "20"}))
+    assert a.theorem["invariant_verdict"] == "fails", a.theorem["invariant_set"]
+    cx = a.theorem["invariant_counterexample"]
+    assert any(v != "0" for v in cx["value"]) and set(cx["point"]) >= {f"q_d{i}" for i in range(1, 7)}
+    v = verify(close_loop(lk.load_robot("puma560"), "pd", {"Kp": "100", "Kd": "20"}))
+    assert v.verdict == "fails" and v.counterexample is not None

@@ -592,12 +592,12 @@ def _invariant_set(loop):
         return CheckResult("invariant set", INCONCLUSIVE,
                            f"{reduced}; G vanishes at e = 0, whether it forces e = 0 is not "
                            "decided here", "not decided")
-    if any(d.degrees()[k] for d in at_target for k in raw):
+    if any(d.degrees()[k] > 0 for d in at_target for k in raw):  # a zero entry's degrees are -1
         return CheckResult("invariant set", INCONCLUSIVE,
                            f"{reduced}; G depends on the joint angles themselves, not only on their "
                            "sines and cosines: not decided here", "not decided")
     rng = random.Random(5)
-    used = {s_ for k, s_ in enumerate(syms) if any(d.degrees()[offset + k] for d in at_target)}
+    used = {s_ for k, s_ in enumerate(syms) if any(d.degrees()[offset + k] > 0 for d in at_target)}
     for _ in range(20):
         ts = [Fraction(rng.randint(-6, 6), 4) for _ in range(n)]
         pts = [((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)) if k == "revolute" else t
