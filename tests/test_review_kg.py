@@ -157,9 +157,6 @@ MEMORY_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.xfail(strict=True, reason="vertex_norms builds all 3^d vertex matrices of every box at once (no "
-                                       "slicing, no size cap): a 10-joint revolute arm needs > 1.5 GB for 16 "
-                                       "boxes, > 8 GB for the search's 32-box round; MemoryError")
 def test_a_ten_joint_arm_gets_its_box_bounds_in_bounded_memory(tmp_path):
     """Hole: a planar 10R arm (lyapkit accepts up to 12 joints; dg/dq depends on all 10, every one revolute,
     so the vertex path applies). ``vertex_norms`` evaluates every box's 3^10 = 59,049 vertex matrices at once
@@ -171,7 +168,9 @@ def test_a_ten_joint_arm_gets_its_box_bounds_in_bounded_memory(tmp_path):
     bounds the control-point test of D, is not used here. Before the change (commit c8240c2) gravity_boxes
     of these 16 boxes takes 17-28 s at 0.46-0.53 GB peak RSS, and passes this test. Here, under a 1.5 GB address-space
     limit in a subprocess: the call is expected to finish with finite bounds (the vertex bound skipped, or done
-    in slices, where it is too large); it raises MemoryError."""
+    in slices, where it is too large); it raised MemoryError. Fixed: a box of more than MAX_VERTICES = 3^8 vertex
+    matrices gets no vertex bound (the Taylor vertex bound, as before), and the boxes are evaluated
+    VERTEX_BATCH = 100,000 vertex matrices at a time."""
     script = tmp_path / "mem.py"
     script.write_text(MEMORY_SCRIPT)
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "LYAPKIT_CACHE_DIR": str(tmp_path),

@@ -166,3 +166,24 @@ def test_k_g_meets_the_issue_target_on_every_revolute_arm(tmp_path):
         b = B.gravity_gradient_bounds(r)
         assert b["k_g_norm_complete"] and float(b["k_g"]) == float(b["k_g_norm"])
         assert b["k_g_seen"] <= float(b["k_g"]) <= 1.002 * b["k_g_seen"], name
+
+
+def test_boxes_in_batches_give_the_same_bounds_and_too_many_vertices_fall_back(monkeypatch):
+    """Taken one box at a time (VERTEX_BATCH below one box's 81 vertex matrices) the bounds are the same floats;
+    with MAX_VERTICES below 81 no box gets a vertex bound (inf), and gravity_boxes falls back to the Taylor vertex
+    bound (finite; on these boxes of half-width 0.3 it is looser)."""
+    r = lk.load_robot("puma560")
+    enc = _gravity_enclosure(r)
+    rng = np.random.default_rng(9)
+    d = len(enc.dims)
+    C = np.round(rng.uniform(-3, 3, (20, d)) * 64) / 64
+    H = np.full((20, d), 0.3)
+    t0, e0 = enc.arcs().vertex_norms(C, H)
+    monkeypatch.setattr(Z, "VERTEX_BATCH", 50)
+    t1, e1 = enc.arcs().vertex_norms(C, H)
+    assert np.array_equal(t0, t1) and np.array_equal(e0, e1)
+    monkeypatch.setattr(Z, "MAX_VERTICES", 80)
+    t2, _ = enc.arcs().vertex_norms(C, H)
+    assert np.all(np.isinf(t2))
+    ub = B.gravity_boxes(enc)(C, H)[0]
+    assert np.all(np.isfinite(ub)) and np.all(ub > t0)

@@ -46,6 +46,11 @@ __all__ = ["ArcVertices"]
 MAX_HALF_WIDTH = 2.0
 #: vertex matrices (times boxes) beyond which the last dim's work is done in slices of the first dim
 SLICE = 40_000
+#: vertex matrices of one box beyond which :meth:`ArcVertices.vertex_norms` is not tried (3^8; the Panda's
+#: dg/dq has 3^6 = 729, a 10-joint arm's 59,049)
+MAX_VERTICES = 6561
+#: vertex matrices (of all its boxes) :meth:`ArcVertices.vertex_norms` evaluates at once
+VERTEX_BATCH = 100_000
 #: the widest arc of a joint of degree one bounded by its own control points in :meth:`ArcVertices.triangle`
 #: (wider: the triangle around the whole circle, whose corners are at radius 2 = 1 / cos(pi / 3))
 TANGENT_ARC = 1.0
@@ -273,8 +278,9 @@ class ArcVertices:
         Returns
         -------
         t : ndarray
-            B floats; inf where a dim of degree two or more is too wide for its control points, or a
-            Cholesky test fails.
+            B floats; inf where a dim of degree two or more is too wide for its control points, where a box
+            has more than :data:`MAX_VERTICES` vertex matrices, or where a Cholesky test fails. The boxes are
+            taken about :data:`VERTEX_BATCH` vertex matrices at a time.
         err : ndarray
             B x n x n non-negative floats (zero where t is inf).
         """
@@ -282,6 +288,9 @@ class ArcVertices:
         n = self.enc.n
         t = np.full(B, np.inf)
         err = np.zeros((B, n, n))
+        V = math.prod(3 if k == 1 else 2 * k + 1 for k in self.K)
+        if V > MAX_VERTICES:  # 3^d grows past what a box can afford (a 10-joint arm: 59,049 matrices a box)
+            return t, err
         boxes, ctrls, keys = [], [], []
         for b in range(B):
             row = []
@@ -295,12 +304,25 @@ class ArcVertices:
                 boxes.append(b)
                 ctrls.append(row)
                 keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
-        if not boxes:
-            return t, err
         live = self._live  # rows of M that are not identically zero (the others add eigenvalues 0)
-        if not len(live):
+        if boxes and not len(live):
             t[boxes] = 0.0
             return t, err
+        step = max(1, VERTEX_BATCH // V)  # boxes at a time: about VERTEX_BATCH vertex matrices in memory
+        for lo in range(0, len(boxes), step):
+            sl = slice(lo, lo + step)
+            who, top, proved = self._vertex_tops(ctrls[sl], keys[sl], V)
+            idx = np.asarray(boxes[sl])[who]
+            t[idx] = np.where(proved, top, np.inf)
+            for g, b in enumerate(who):
+                if proved[g]:
+                    err[idx[g]] = self.enc._sym(self._error(ctrls[sl][b]))
+        return t, err
+
+    def _vertex_tops(self, ctrls, keys, V):
+        """For boxes given by their points: (their order, per box a t just above the largest |eigenvalue| of its
+        vertex matrices, whether the Cholesky tests proved it at every vertex); see :meth:`vertex_norms`."""
+        live = self._live
         chunks = []
         self._values(ctrls, keys, lambda members, vals: chunks.append((members, vals)))
         order = np.concatenate([np.asarray(m, int) for m, _ in chunks])
@@ -326,12 +348,7 @@ class ArcVertices:
             top = top.copy()
             top[redo] = np.maximum(top[redo], np.maximum(ev[:, -1], -ev[:, 0]).reshape(-1, V).max(axis=1) * (1 + 1e-9)
                                    + 1e-300)
-        who = np.asarray(boxes)[order]
-        t[who] = np.where(proved, top, np.inf)
-        for g, b in enumerate(order):
-            if proved[g]:
-                err[who[g]] = self.enc._sym(self._error(ctrls[b]))
-        return t, err
+        return order, top, proved
 
     def _controls(self, c, h):
         """The control points of every dim of one box (centre c, half-widths h), or None."""
