@@ -7,7 +7,7 @@ in one process each (fresh enclosures):
   (`check_inertia_partition`) with the ratio recheck / search (on the baseline tree too);
 * the certified d_min, d_max against the extremes seen (percent beyond them), the boxes and leaves;
 * the certified k_g and k_c against their sampled maxima, and the time each takes (the norm searches of
-  issue 15, the spectrum search of dg/dq, the coefficient sums);
+  issue 15, the spectrum search of dg/dq, the coefficient sums); k_g and its time on the baseline tree too;
 * `Manipulator.evaluate` at a float state (compiled CasADi) against the exact path at the same state, and
   the batched evaluation per state.
 
@@ -57,8 +57,13 @@ t = time.perf_counter() - t
 t2 = time.perf_counter()
 ok, _ = B.check_inertia_partition(r, b["d_min"], b["d_max"], b["partition"])
 t2 = time.perf_counter() - t2
+from lyapkit.certify import norms as N
+t3 = time.perf_counter()
+kg, _ = N.gravity_gradient_k(r)
+t3 = time.perf_counter() - t3
 print(json.dumps({"search": t, "recheck": t2, "holds": ok, "d_min": float(b["d_min"]), "d_max": float(b["d_max"]),
-                  "d_min_seen": b["d_min_seen"], "d_max_seen": b["d_max_seen"], "boxes": b["boxes"]}))
+                  "d_min_seen": b["d_min_seen"], "d_max_seen": b["d_max_seen"], "boxes": b["boxes"],
+                  "k_g": float(kg), "t_kg": t3}))
 """
 
 
@@ -149,6 +154,10 @@ def main():
                           f"d_min {_pct(o['d_min'], o['d_min_seen'], False):.2f} % below, d_max "
                           f"{_pct(o['d_max'], o['d_max_seen'], True):.2f} % above; ratio this / baseline: search "
                           f"{t_search / o['search']:.2f}, recheck {t_re / max(o['recheck'], 1e-9):.2f}")
+                    if "k_g" in o:
+                        print(f"   baseline tree: k_g {o['k_g']:.6g} ({_pct(o['k_g'], kgs, True):.1f} % above seen) in "
+                              f"{o['t_kg']:.3g} s; ratio this / baseline: k_g {float(kg) / o['k_g']:.3f}, time "
+                              f"{t_kg / o['t_kg']:.2f}")
 
 
 if __name__ == "__main__":

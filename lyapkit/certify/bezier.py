@@ -328,10 +328,10 @@ class ArcVertices:
         order = np.concatenate([np.asarray(m, int) for m, _ in chunks])
         vals = np.concatenate([v for _, v in chunks], axis=2)  # (E, V, G) for the boxes order
         E, V, G = vals.shape
-        Mt = np.moveaxis(vals, 1, 2).reshape(E, G * V)[self._pidx[np.ix_(live, live)]]  # (m, m, G V), entry-major
+        m = len(live)
+        Mt = np.moveaxis(vals[self._pidx[np.ix_(live, live)]], 3, 2).reshape(m, m, G * V)  # (m, m, G V), entry-major
         # the estimate is within about 1e-7 of the largest |eigenvalue| on most boxes: 1e-5 above it is proved
-        top = _top_estimate(Mt, G, V) * (1 + 1e-5) + 1e-9 * np.abs(Mt).sum(axis=(0, 1)).reshape(G, V).max(axis=1) \
-            + 1e-300
+        top = _top_estimate(Mt, G, V) * (1 + 1e-5) + 1e-300
         proved = None
         for attempt in range(2):
             mant, ex = np.frexp(top)
@@ -342,7 +342,6 @@ class ArcVertices:
                 break
             # the estimate was low for some vertex: the largest |eigenvalue| of every vertex of those boxes
             redo = ~proved
-            m = len(live)
             sub = Mt.reshape(m, m, G, V)[:, :, redo].reshape(m, m, -1)
             ev = np.linalg.eigvalsh(np.moveaxis(sub, 2, 0))
             top = top.copy()
