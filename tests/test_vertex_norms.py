@@ -187,3 +187,22 @@ def test_boxes_in_batches_give_the_same_bounds_and_too_many_vertices_fall_back(m
     assert np.all(np.isinf(t2))
     ub = B.gravity_boxes(enc)(C, H)[0]
     assert np.all(np.isfinite(ub)) and np.all(ub > t0)
+
+
+def test_k_g_is_the_same_with_one_or_two_blas_threads():
+    """The vertex bound picks t with LAPACK (the box's mean eigenvector, the redo's eigenvalues) and proves it with
+    written-out Cholesky tests; t lies on a grid of 24-bit mantissas and k_g is rounded up to six digits, so the
+    PUMA's k_g and the norm search's box count are the same exact numbers with 1 and 2 BLAS threads (new processes)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, lyapkit as lk; from lyapkit.certify import norms; r = lk.load_robot('puma560'); "
+            "b = norms.gravity_gradient_bounds(r); "
+            "print(json.dumps([str(norms.gravity_gradient_k(r)[0]), str(b['k_g_norm']), b['k_g_norm_boxes']]))")
+    outs = set()
+    for threads in ("1", "2"):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+        outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                env=env).stdout)
+    assert len(outs) == 1, outs
