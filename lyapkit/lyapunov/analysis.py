@@ -192,8 +192,16 @@ def pd_equilibrium(loop, q_d=None) -> dict:
     Kp = np.array(loop.gains["K_p"].matrix.tolist(), dtype=float)
     target = np.array(qd0)
     q = target.copy()
+    zero = [0] * n
+    g_rows = [[p] for p in robot.g_poly]
+
+    def gravity(q):  # g alone, exactly at the floats' cos and sin, rounded once (robot.evaluate would also
+        # evaluate D and C: 97 ms a call on the Panda, where g alone takes a few)
+        pts, qd_, _ = robot.state_point(q, zero, None)
+        return robot.eval_polys(g_rows, pts, qd_, None)[:, 0]
+
     for _ in range(200):
-        g = np.asarray(robot.evaluate(q)["g"], dtype=float).ravel()
+        g = gravity(q)
         q_new = target - np.linalg.solve(Kp, g)
         if np.max(np.abs(q_new - q)) < 1e-12:
             q = q_new
