@@ -23,7 +23,6 @@ import json
 import math
 import random
 import subprocess
-import sys
 from fractions import Fraction
 
 import flint
@@ -119,15 +118,14 @@ def test_invariant_set_zero_rows_with_g_vanishing_at_every_target_is_not_refuted
     assert abs(9.81 * 0.5 * math.cos(q[0] + q[1])) > 1e-3  # g2 of planar2 (m2 lc2 g cos(q1 + q2)), not zero
 
 
-@pytest.mark.xfail(strict=True, reason="e97da80: the refuting q_d of the Panda and the Stewart platform lies "
-                   "outside the declared domain (Panda finger q_d8 = 1 m, limits [0, 1/25]; Stewart x = 3/4, box "
-                   "[-1/20, 1/20], z = 5/4, box [9/20, 11/20], theta = 1.97 rad past gimbal lock, box +-pi/18)")
 @pytest.mark.parametrize("name", ["panda", "stewart"])
 def test_invariant_set_counterexample_lies_in_the_domain(name):
     """The claims hold 'only while q(t) stays in the joint-limit box' (the Panda's fingers) / the workspace box
     (the Stewart platform, all six pose coordinates; its model is singular at |theta| = pi/2). Both were
     inconclusive before e97da80 (their G has zero rows) and are now refuted at a q_d outside that box, where
-    the model is not claimed to hold. G does not vanish inside the box either, so a point there exists."""
+    the model is not claimed to hold. G does not vanish inside the box either, so a point there exists.
+    Was a hole (e97da80: Panda finger q_d8 = 1 m, limits [0, 1/25]; Stewart x = 3/4, box [-1/20, 1/20], z = 5/4,
+    box [9/20, 11/20], theta = 1.97 rad past gimbal lock, box +-pi/18); fixed: the points are drawn in the box."""
     robot = _robot(name)[0] if name == "panda" else lk.load_robot("stewart")
     th = analyze(close_loop(robot, "pd", GAINS)).theorem
     assert th["invariant_verdict"] == "fails"
@@ -193,10 +191,9 @@ def test_sqrt_up_and_round_outward_hold_at_extremes():
     assert E.sqrt_up(flint.fmpq(-5)) == 0 and E.sqrt_up(flint.fmpq(0)) == 0
 
 
-@pytest.mark.xfail(strict=True, reason="1b4b4ed: round_outward takes the exponent from str(int) of the digits, "
-                   "which raises ValueError (Python's 4300-digit limit) for rationals beyond 1e4300 or below "
-                   "1e-4300 (API only: the CLI refuses parameters beyond 1e15)")
 def test_round_outward_beyond_4300_digits():
+    """Was a hole (1b4b4ed): the exponent came from str(int) of the digits, which raises ValueError (Python's
+    4300-digit limit) beyond 1e4300 or below 1e-4300. Fixed: it comes from the bit lengths."""
     for x in (flint.fmpq(10) ** 5000, flint.fmpq(1, 10 ** 5000), flint.fmpq(3, 7) * flint.fmpq(10) ** -4400):
         for up in (False, True):
             y = E.round_outward(x, up)
@@ -241,7 +238,7 @@ def test_k_g_method_consistent_and_recheck(tmp_path):
     c = json.loads(cert.read_text())
     claim = next(cl for cl in c["claims"] if cl["name"].startswith("K_p - k_g I"))
     assert out["bounds"]["k_g_exact"] == claim["data"]["k_g"]
-    assert "vertex matrices" in out["bounds"]["k_g_method"]
+    assert "norm search over" in out["bounds"]["k_g_method"]  # on planar2 the entry bounds decide its 3 boxes
     enc = E.InertiaEnclosure(lk.load_robot("planar2"), [[lk.load_robot("planar2").ring.diff(g, k) for k in range(2)]
                                                         for g in E.numeric_polys(lk.load_robot("planar2"),
                                                                                  lk.load_robot("planar2").g_poly)])
@@ -256,14 +253,12 @@ def test_k_g_method_consistent_and_recheck(tmp_path):
     assert p.returncode == 1 and "disagrees" in p.stdout
 
 
-@pytest.mark.xfail(strict=True, reason="9a77405: k_g_method says 'the vertex matrices of dg/dq at three points "
-                   "per arc' whenever enc.arcs() exists, also when vertex_norms gave no finite bound on any box "
-                   "(a 9R arm: 3^9 > MAX_VERTICES vertex matrices a box; the Taylor vertex bound decided)")
 def test_k_g_method_does_not_claim_vertex_matrices_that_were_not_used(monkeypatch):
     """A 9-joint revolute arm (every joint moves g): each box has 3^9 = 19,683 > MAX_VERTICES vertex matrices,
     so since 2d8eba7 vertex_norms returns t = inf on every box and gravity_boxes takes the Taylor vertex bound
     (_norm_vertex) or the entry bounds. The budgets are cut to keep the test short (unchanged, the same
-    sentence after 3,967 boxes and 28 s)."""
+    sentence after 3,967 boxes and 28 s). Was a hole (9a77405: the sentence named the vertex matrices whenever
+    enc.arcs() existed); fixed: gravity_boxes counts the boxes the vertex bound decided."""
     rows = [DHRow(a=sp.Integer(1), alpha=(sp.pi / 2 if i % 3 == 1 else 0), mass=sp.Integer(1),
                   com=sp.Matrix([Rat(-1, 2), Rat(1, 7), 0]), inertia=sp.diag(Rat(1, 12), Rat(1, 12), Rat(1, 12)))
             for i in range(9)]

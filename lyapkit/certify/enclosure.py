@@ -88,8 +88,9 @@ def round_outward(x: flint.fmpq, up: bool, digits=DIGITS) -> flint.fmpq:
         f = float(x)
     except OverflowError:  # python-flint raises beyond the float range
         f = math.inf
-    if f == 0.0 or math.isinf(f):  # the exponent from the digits (one off at most: a digit more or less)
-        e = len(str(abs(int(x.p)))) - len(str(int(x.q)))
+    if f == 0.0 or math.isinf(f):  # the exponent from the bit lengths (one off at most: a digit more or less;
+        # no decimal string, which Python refuses beyond 4,300 digits)
+        e = math.floor((abs(int(x.p)).bit_length() - int(x.q).bit_length()) * math.log10(2))
     else:
         e = math.floor(math.log10(abs(f)))
     scale = flint.fmpz(10) ** (digits - 1 - e) if digits - 1 - e >= 0 else None

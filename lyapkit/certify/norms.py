@@ -442,6 +442,7 @@ def gravity_boxes(enc):
     """
     glob = enc.fourier_sup()
     arcs = enc.arcs() if enc.dims else None
+    decided = {"vertex": 0, "boxes": 0}  # how many boxes the vertex bound decided (for gravity_gradient_proof)
     moves = None
     if arcs is not None and glob is not None:
         moves = np.array([perron_upper(enc.fourier_sup(a)[None])[0] for a in range(len(enc.dims))])
@@ -462,9 +463,12 @@ def gravity_boxes(enc):
                 vert[rest] = _norm_vertex(enc, C[rest], H[rest])[0]
             if moves is not None:
                 score = np.where((vert < ub)[:, None], H * moves, score)
+            decided["vertex"] += int((np.isfinite(vert) & ~rest & (vert <= ub)).sum())
             ub = np.minimum(ub, vert)
+        decided["boxes"] += len(C)
         return ub, np.maximum(np.abs(ev[:, 0]), np.abs(ev[:, -1])), score
 
+    bound.decided = decided
     return bound
 
 
@@ -535,8 +539,11 @@ def gravity_gradient_proof(robot):
     if b is None or coeff <= b["k_g"]:
         return coeff, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
     if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
-        how = ("the vertex matrices of dg/dq at three points per arc" if b.get("k_g_vertices") else
-               "entrywise bounds and Perron roots")
+        v, total = b.get("k_g_vertex_boxes", 0), b["k_g_norm_boxes"]
+        how = ("the vertex matrices of dg/dq at three points per arc" if v == total else
+               "entrywise bounds, Perron roots and Taylor forms" if v == 0 else
+               f"the vertex matrices of dg/dq at three points per arc on {v} of them, entrywise bounds, Perron "
+               "roots and Taylor forms on the others")
         end = ("within 2 % of the largest value at a box centre" if b["k_g_norm_complete"] else
                "at its budget of boxes")
         return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {end}"
@@ -579,9 +586,10 @@ def gravity_gradient_bounds(robot):
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
         if enc.dims:
-            nb = norm_search(enc, gravity_boxes(enc), NORM_BOXES, NORM_TOL)
+            fn = gravity_boxes(enc)
+            nb = norm_search(enc, fn, NORM_BOXES, NORM_TOL)
             out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
-                       k_g_norm=nb["bound"], k_g_vertices=enc.arcs() is not None,
+                       k_g_norm=nb["bound"], k_g_vertex_boxes=fn.decided["vertex"],
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
     _GRAVITY[robot] = out
     return out

@@ -95,9 +95,9 @@ class PolyArray:
                 try:
                     cf = int(c.p) / int(c.q)  # int / int is correctly rounded: relative error <= u
                 except OverflowError:
+                    digits = int((abs(int(c.p)).bit_length() - int(c.q).bit_length()) * 0.30103)
                     raise ModelError(f"a coefficient of polynomial {k + 1} is beyond the float range "
-                                     f"(about {len(str(abs(int(c.p)))) - len(str(int(c.q)))} decimal digits): "
-                                     "no float enclosure of it") from None
+                                     f"(about 10^{digits}): no float enclosure of it") from None
                 rows.append(k)
                 cols.append(j)
                 coeffs.append(cf)

@@ -606,8 +606,21 @@ def _invariant_set(loop):
                            "sines and cosines: not decided here", "not decided")
     rng = random.Random(5)
     used = {s_ for k, s_ in enumerate(syms) if any(d.degrees()[offset + k] > 0 for d in at_target)}
+    # the points q_d are drawn where the model is claimed to hold: a prismatic joint within its limits, a
+    # platform's pose coordinates within its workspace box (its angles as tan(q / 2) of an angle inside), a
+    # serial arm's revolute joints anywhere (t = tan(q_d / 2) in [-3/2, 3/2])
+    boxed = {i: tuple(float(sp.sympify(v)) for v in b.limits) for i, b in enumerate(robot.chain.bodies)
+             if (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None}
+
+    def draw(i, k):
+        if i not in boxed:
+            return Fraction(rng.randint(-6, 6), 4)
+        lo, hi = boxed[i]
+        x = lo + (hi - lo) * rng.randint(1, 7) / 8  # well inside: an eighth of the range from either end
+        return Fraction(math.tan(x / 2) if k == "revolute" else x).limit_denominator(10**6)
+
     for _ in range(20):
-        ts = [Fraction(rng.randint(-6, 6), 4) for _ in range(n)]
+        ts = [draw(i, k) for i, k in enumerate(robot.kinds)]
         pts = [((1 - t * t) / (1 + t * t), 2 * t / (1 + t * t)) if k == "revolute" else t
                for t, k in zip(ts, robot.kinds)]
         vals = {s_: Fraction(0) for s_ in syms} | parameter_values(robot)
