@@ -218,3 +218,15 @@ def test_pd_on_an_arm_whose_gravity_has_zero_rows_is_refuted_not_inconclusive():
     assert any(v != "0" for v in cx["value"]) and set(cx["point"]) >= {f"q_d{i}" for i in range(1, 7)}
     v = verify(close_loop(lk.load_robot("puma560"), "pd", {"Kp": "100", "Kd": "20"}))
     assert v.verdict == "fails" and v.counterexample is not None
+
+
+def test_the_default_set_point_and_its_equilibrium_respect_the_joint_limits():
+    """rp's prismatic joint has limits [1/5, 1]: the default q_d is their middle (0.6), not 0, and q* (0.6981) is
+    inside them. The Stewart platform's z has [9/20, 11/20]: q_d = 1/2, and its equilibrium under K_p = 100 is
+    below the box, which the counterexample says instead of 'the loop settles here'."""
+    cx = equilibrium_counterexample(close_loop(lk.load_robot("rp"), "pd", {"Kp": "100", "Kd": "20"}))
+    assert cx["equilibrium"]["q_d"] == [0.0, 0.6] and 0.2 <= cx["equilibrium"]["q_star"][1] <= 1
+    assert "settles here" in cx["meaning"]
+    cx = equilibrium_counterexample(close_loop(lk.load_robot("stewart"), "pd", {"Kp": "100", "Kd": "20"}))
+    assert cx["equilibrium"]["q_d"][2] == 0.5 and cx["equilibrium"]["q_star"][2] < 0.45
+    assert "outside the limits of joint(s) 3" in cx["meaning"] and "settles" not in cx["meaning"]

@@ -163,7 +163,8 @@ def pd_equilibrium(loop, q_d=None) -> dict:
     loop : ClosedLoop
         A PD loop with numeric K_p.
     q_d : sequence of float, optional
-        The set point (default 0).
+        The set point (default 0; for a prismatic joint, and a platform's pose coordinates, the middle of
+        their limits, where the model is claimed to hold).
 
     Returns
     -------
@@ -183,10 +184,24 @@ def pd_equilibrium(loop, q_d=None) -> dict:
 
     robot = loop.robot
     n = robot.n
-    qd0 = [0.0] * n if q_d is None else [float(x) for x in q_d]
-    if q_d is None or all(x == 0 for x in qd0):  # decide g(q_d) = 0 exactly at q_d = 0
-        pts = [(Fraction(1), Fraction(0)) if k == "revolute" else Fraction(0) for k in robot.kinds]
-        g0 = [robot.ring.evaluate(p, pts, None, None, robot.params) for p in robot.g_poly]
+    if q_d is None:  # 0, or the middle of the joint limits (a prismatic joint; a platform's workspace box)
+        exact_qd = []
+        for b in robot.chain.bodies:
+            boxed = (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None
+            mid = (sp.sympify(b.limits[0]) + sp.sympify(b.limits[1])) / 2 if boxed else sp.Integer(0)
+            exact_qd.append(mid)
+        qd0 = [float(x) for x in exact_qd]
+    else:
+        exact_qd = None
+        qd0 = [float(x) for x in q_d]
+    point = None  # g(q_d) = 0 decided exactly where q_d is exact: revolute angles 0, rational prismatic values
+    if exact_qd is not None or all(x == 0 for x in qd0):
+        vals = exact_qd or [sp.Integer(0)] * n
+        if all(v.is_Rational and (k != "revolute" or v == 0) for v, k in zip(vals, robot.kinds)):
+            point = [(Fraction(1), Fraction(0)) if k == "revolute" else Fraction(int(v.p), int(v.q))
+                     for v, k in zip(vals, robot.kinds)]
+    if point is not None:
+        g0 = [robot.ring.evaluate(p, point, None, None, robot.params) for p in robot.g_poly]
         if all(v == 0 for v in g0):
             return {"q_d": qd0, "q_star": list(qd0), "at_target": True}
     Kp = np.array(loop.gains["K_p"].matrix.tolist(), dtype=float)
@@ -232,6 +247,15 @@ def equilibrium_counterexample(loop, q_d=None):
     eq = pd_equilibrium(loop, q_d)
     if eq["at_target"]:
         return None
+    robot = loop.robot
+    outside = [i + 1 for i, (b, x) in enumerate(zip(robot.chain.bodies, eq["q_star"]))
+               if (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None
+               and not float(sp.sympify(b.limits[0])) <= x <= float(sp.sympify(b.limits[1]))]
+    if outside:
+        return {"equilibrium": {"q_d": eq["q_d"], "q_star": eq["q_star"]},
+                "meaning": "q_d is not an equilibrium (gravity is not compensated); the model's equilibrium q* "
+                           f"is outside the limits of joint(s) {', '.join(map(str, outside))}, where the model is "
+                           "not claimed to hold"}
     return {"equilibrium": {"q_d": eq["q_d"], "q_star": eq["q_star"]},
             "meaning": "the loop settles here, not at q_d (gravity is not compensated)"}
 
