@@ -38,6 +38,14 @@ def _dgdq_norms(robot, Q, h=1e-5):
     return np.linalg.norm(np.stack(cols, axis=2), ord=2, axis=(1, 2))
 
 
+def _puma_boxes(seed, count, h):
+    """The PUMA's dg/dq enclosure and ``count`` random boxes of half-width h (centres on a grid of 1/64)."""
+    enc = _gravity_enclosure(lk.load_robot("puma560"))
+    rng = np.random.default_rng(seed)
+    d = len(enc.dims)
+    return enc, np.round(rng.uniform(-3, 3, (count, d)) * 64) / 64, np.full((count, d), h)
+
+
 def _in_hull(points, x, margin=1e-12):
     """Whether the 2-D point x is in the triangle of the three points (barycentric coordinates >= -margin)."""
     a, b, c = points
@@ -99,12 +107,7 @@ def test_a_low_eigenvalue_estimate_is_caught_and_redone(monkeypatch):
     """The estimate only picks the t the Cholesky tests prove: with it halved, every box first fails them, its
     eigenvalues are computed, and the bound is the same to within the grid of t; on narrow boxes it is at least
     the largest |eigenvalue| of the Bezier vertex matrices (ArcVertices.matrices, the same points)."""
-    r = lk.load_robot("puma560")
-    enc = _gravity_enclosure(r)
-    rng = np.random.default_rng(5)
-    d = len(enc.dims)
-    C = np.round(rng.uniform(-3, 3, (12, d)) * 64) / 64
-    H = np.full((12, d), 0.25)
+    enc, C, H = _puma_boxes(5, 12, 0.25)
     t0, _ = enc.arcs().vertex_norms(C, H)
     real = Z._top_estimate
     monkeypatch.setattr(Z, "_top_estimate", lambda Mt, G, V: 0.5 * real(Mt, G, V))
@@ -172,12 +175,7 @@ def test_boxes_in_batches_give_the_same_bounds_and_too_many_vertices_fall_back(m
     """Taken one box at a time (VERTEX_BATCH below one box's 81 vertex matrices) the bounds are the same floats;
     with MAX_VERTICES below 81 no box gets a vertex bound (inf), and gravity_boxes falls back to the Taylor vertex
     bound (finite; on these boxes of half-width 0.3 it is looser)."""
-    r = lk.load_robot("puma560")
-    enc = _gravity_enclosure(r)
-    rng = np.random.default_rng(9)
-    d = len(enc.dims)
-    C = np.round(rng.uniform(-3, 3, (20, d)) * 64) / 64
-    H = np.full((20, d), 0.3)
+    enc, C, H = _puma_boxes(9, 20, 0.3)
     t0, e0 = enc.arcs().vertex_norms(C, H)
     monkeypatch.setattr(Z, "VERTEX_BATCH", 50)
     t1, e1 = enc.arcs().vertex_norms(C, H)

@@ -96,15 +96,18 @@ def _top_estimate(Mt, G, V):
     w, vec = np.linalg.eigh(np.moveaxis(mean, 2, 0))
     pick = np.where(np.abs(w[:, -1]) >= np.abs(w[:, 0]), m - 1, 0)
     x = np.repeat(vec[np.arange(G), :, pick].T, V, axis=1)  # (m, G V)
-    for _ in range(POWER_STEPS):
+
+    def times(x):  # F_v x for every vertex at once
         y = Mt[:, 0] * x[0]
         for j in range(1, m):
             y = y + Mt[:, j] * x[j]
+        return y
+
+    for _ in range(POWER_STEPS):
+        y = times(x)
         norm = np.sqrt((y * y).sum(axis=0))
         x = y / np.where(norm > 0, norm, 1.0)
-    y = Mt[:, 0] * x[0]
-    for j in range(1, m):
-        y = y + Mt[:, j] * x[j]
+    y = times(x)
     return np.sqrt((y * y).sum(axis=0)).reshape(G, V).max(axis=1)
 
 

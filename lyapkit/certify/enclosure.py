@@ -190,7 +190,7 @@ def sqrt_up(x) -> flint.fmpq:
         f = float(x)
     except OverflowError:  # python-flint raises beyond the float range (a mass of 1e155 squared)
         f = math.inf
-    if f == 0.0 or math.isinf(f) or f < 1e-300:
+    if math.isinf(f) or f < 1e-300:
         # outside the float range: sqrt(p / q) <= (isqrt(p q 10^40) + 1) / (q 10^20), within 1e-20 relative
         p, q = int(x.p), int(x.q)
         return flint.fmpq(math.isqrt(p * q * 10**40) + 1, q * 10**20)

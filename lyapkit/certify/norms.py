@@ -442,7 +442,7 @@ def gravity_boxes(enc):
     """
     glob = enc.fourier_sup()
     arcs = enc.arcs() if enc.dims else None
-    decided = {"vertex": 0, "boxes": 0}  # how many boxes the vertex bound decided (for gravity_gradient_proof)
+    decided = {"vertex": 0}  # how many boxes the vertex bound decided (for gravity_gradient_proof)
     moves = None
     if arcs is not None and glob is not None:
         moves = np.array([perron_upper(enc.fourier_sup(a)[None])[0] for a in range(len(enc.dims))])
@@ -463,9 +463,8 @@ def gravity_boxes(enc):
                 vert[rest] = _norm_vertex(enc, C[rest], H[rest])[0]
             if moves is not None:
                 score = np.where((vert < ub)[:, None], H * moves, score)
-            decided["vertex"] += int((np.isfinite(vert) & ~rest & (vert <= ub)).sum())
+            decided["vertex"] += int((~rest & (vert <= ub)).sum())
             ub = np.minimum(ub, vert)
-        decided["boxes"] += len(C)
         return ub, np.maximum(np.abs(ev[:, 0]), np.abs(ev[:, -1])), score
 
     bound.decided = decided

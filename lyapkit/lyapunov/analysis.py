@@ -151,6 +151,15 @@ def gravity_vanishes(robot) -> bool:
     return all(R.reduce(R.subs_params(p, vals)).is_zero() for p in robot.g_poly)
 
 
+def _limit_box(robot):
+    """The joints whose values the model is claimed for only within limits: joint index -> (lower, upper), exact.
+    A prismatic joint's limits, and a platform's pose coordinates (its angles are a chart of the workspace box);
+    a serial arm's revolute joints are free."""
+    return {i: tuple(sp.sympify(v) for v in b.limits)  # safe: the model's limits, already parsed when loaded
+            for i, b in enumerate(robot.chain.bodies)
+            if (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None}
+
+
 def pd_equilibrium(loop, q_d=None) -> dict:
     """The equilibrium q* of PD control without gravity compensation.
 
@@ -185,11 +194,8 @@ def pd_equilibrium(loop, q_d=None) -> dict:
     robot = loop.robot
     n = robot.n
     if q_d is None:  # 0, or the middle of the joint limits (a prismatic joint; a platform's workspace box)
-        exact_qd = []
-        for b in robot.chain.bodies:
-            boxed = (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None
-            mid = (sp.sympify(b.limits[0]) + sp.sympify(b.limits[1])) / 2 if boxed else sp.Integer(0)
-            exact_qd.append(mid)
+        box = _limit_box(robot)
+        exact_qd = [(box[i][0] + box[i][1]) / 2 if i in box else sp.Integer(0) for i in range(n)]
         qd0 = [float(x) for x in exact_qd]
     else:
         exact_qd = None
@@ -247,10 +253,8 @@ def equilibrium_counterexample(loop, q_d=None):
     eq = pd_equilibrium(loop, q_d)
     if eq["at_target"]:
         return None
-    robot = loop.robot
-    outside = [i + 1 for i, (b, x) in enumerate(zip(robot.chain.bodies, eq["q_star"]))
-               if (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None
-               and not float(sp.sympify(b.limits[0])) <= x <= float(sp.sympify(b.limits[1]))]
+    outside = [i + 1 for i, (lo, hi) in sorted(_limit_box(loop.robot).items())
+               if not float(lo) <= eq["q_star"][i] <= float(hi)]
     if outside:
         return {"equilibrium": {"q_d": eq["q_d"], "q_star": eq["q_star"]},
                 "meaning": "q_d is not an equilibrium (gravity is not compensated); the model's equilibrium q* "
@@ -633,8 +637,7 @@ def _invariant_set(loop):
     # the points q_d are drawn where the model is claimed to hold: a prismatic joint within its limits, a
     # platform's pose coordinates within its workspace box (its angles as tan(q / 2) of an angle inside), a
     # serial arm's revolute joints anywhere (t = tan(q_d / 2) in [-3/2, 3/2])
-    boxed = {i: tuple(float(sp.sympify(v)) for v in b.limits) for i, b in enumerate(robot.chain.bodies)
-             if (b.kind == "prismatic" or robot.chain.platform is not None) and b.limits is not None}
+    boxed = {i: (float(lo), float(hi)) for i, (lo, hi) in _limit_box(robot).items()}
 
     def draw(i, k):
         if i not in boxed:
