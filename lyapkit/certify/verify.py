@@ -219,17 +219,19 @@ class _Solve:
         from .bounds import proof_text
 
         b = cached_inertia_bounds(robot, max_boxes=max_boxes)
-        ok = b["d_min"] > 0
+        verdict, why, cx = _inertia_verdict(robot, b)
         detail = (f"d_min = {float(b['d_min']):.9g} (seen {b['d_min_seen']:.6g}), d_max = {float(b['d_max']):.9g} "
                   f"(seen {b['d_max_seen']:.6g}) on {b['domain']}, {proof_text(b['partition'])}")
-        if not ok:
-            detail += ": the certified d_min is not positive within the budget of boxes"
-            if str(b["partition"]).endswith("|"):
+        if verdict != HOLDS:
+            detail = why if verdict == FAILS else detail + why
+            if verdict == INCONCLUSIVE and str(b["partition"]).endswith("|"):
                 detail += " (so d_max is the structural bound, not searched)"
         data = {k: b[k] for k in ("partition", "leaves", "max_boxes", "method", "domain", "dims")}
         data.update(d_min=str(b["d_min"]), d_max=str(b["d_max"]))
-        claim = Claim(name, "inertia_bounds", HOLDS if ok else INCONCLUSIVE, "branch and bound, certified Cholesky tests",
-                      None, data, None, detail)
+        if cx is not None:
+            data["counterexample"] = cx
+        claim = Claim(name, "inertia_bounds", verdict, "branch and bound, certified Cholesky tests", None, data, None,
+                      detail)
         return claim, b
 
     def analysis(self, name, verdict, detail, method):
@@ -332,10 +334,28 @@ class _Stored(_Solve):
         if wrong:
             return self._mismatch(name, "inertia_bounds", f"stored {', '.join(wrong)} differ from the recomputed "
                                   f"{', '.join(f'{k} = {b[k]!r}' for k in wrong)}"), None
-        claim = Claim(name, "inertia_bounds", HOLDS if b["d_min"] > 0 else INCONCLUSIVE, "recheck: every box re-verified",
-                      None, dict(c.data), None, f"recheck: {detail}: d_min = {float(b['d_min']):.9g}, "
-                      f"d_max = {float(b['d_max']):.9g}")
+        verdict, why, _ = _inertia_verdict(robot, b)
+        claim = Claim(name, "inertia_bounds", verdict, "recheck: every box re-verified", None, dict(c.data), None,
+                      f"recheck: {detail}: d_min = {float(b['d_min']):.9g}, d_max = {float(b['d_max']):.9g}"
+                      + (why if verdict == INCONCLUSIVE else f"; {why}" if why else ""))
         return claim, {**b, "cached": None}
+
+
+def _inertia_verdict(robot, b):
+    """(verdict, why, counterexample) of the claim d_min I <= D(q) <= d_max I from certified bounds ``b``: holds
+    when d_min > 0; else fails when exact LDL^T finds a rational configuration where D(q) is not positive
+    definite (a massless distal link, say: then no bound can hold, and the Lyapunov argument has no D > 0), else
+    inconclusive."""
+    if b["d_min"] > 0:
+        return HOLDS, "", None
+    from ..properties import check_positive_definite
+
+    pd = check_positive_definite(robot)
+    if pd.verdict == FAILS:
+        cx = pd.counterexample
+        return FAILS, f"D(q) is not positive definite: {pd.detail}", {
+            "q": cx["q"], "z": cx["z"], "meaning": "z^T D(q) z <= 0 there: D(q) > 0 fails (exact LDL^T)"}
+    return INCONCLUSIVE, ": the certified d_min is not positive within the budget of boxes", None
 
 
 def _upper_eig(P):
@@ -386,6 +406,8 @@ class CertifyTools:
         claim, b = self.make.inertia(f"d_min I <= D(q) <= d_max I for {domain}", self.robot, self.max_boxes)
         self.add(claim)
         self.out["bounds"] = b
+        if claim.verdict == FAILS:
+            self.counterexample(claim.data.get("counterexample"))
         return claim, b
 
     def gravity_gradient(self):
@@ -504,6 +526,8 @@ def _box_hypothesis(domain):
 
 def _assemble(loop, a, make, max_boxes=None):
     """Every claim about the loop, made by ``make`` (fresh: _Solve; recheck: _Stored)."""
+    from ..lyapunov.analysis import D_POSITIVE
+
     t = CertifyTools(loop, a, make, max_boxes)
     given = [s for s in a.steps if s.kind != "given"]
     bad = [s for s in a.steps[1:] if s.verdict != HOLDS and s.kind != "given"]
@@ -516,6 +540,10 @@ def _assemble(loop, a, make, max_boxes=None):
         hook(t)
     if loop.robot.chain.platform is not None:
         _workspace_claims(t)
+    elif D_POSITIVE in a.assumptions and not any(c.kind == "inertia_bounds" for c in t.claims):
+        # every Lyapunov argument here rests on D(q) > 0 for all q (V's kinetic energy, the plant an ODE): verify
+        # proves it (d_min > 0) or refutes it at a configuration, never leaves it to an assumption
+        t.inertia_bounds()
     if loop.options.get("rate") is not None:
         from .sampled_claims import sampled_claims
 
@@ -583,8 +611,10 @@ def _result(loop, a, cert, out):
     if out.get("k_g") is not None:
         bounds = {"k_g": float(out["k_g"]), "k_g_exact": str(out["k_g"]), "domain": out["domain"] or "all q",
                   "k_g_method": out.get("k_g_method")}
-    if b is not None:
-        bounds = {"d_min": float(b["d_min"]), "d_max": float(b["d_max"]), "d_min_exact": str(b["d_min"]),
+    if b is not None:  # beside k_g where both were used (pd: K_p > k_g, and D > 0); "domain" is then D's
+        if bounds is not None:
+            bounds["k_g_domain"] = bounds["domain"]
+        bounds = {**(bounds or {}), "d_min": float(b["d_min"]), "d_max": float(b["d_max"]), "d_min_exact": str(b["d_min"]),
                   "d_max_exact": str(b["d_max"]), "cached": b.get("cached"), "domain": b.get("domain")}
         from .bounds import proof_text
 
@@ -595,10 +625,13 @@ def _result(loop, a, cert, out):
     assumptions = list(a.assumptions)
     if b is not None and any(c.kind == "inertia_bounds" and c.verdict == HOLDS for c in cert.claims):
         # derive could only cite these; verify certified them (the claims above)
-        from ..lyapunov.analysis import D_BOUNDED, D_POSITIVE
+        from ..lyapunov.analysis import D_BOUNDED, D_POSITIVE, V_UNBOUNDED
 
         done = f"d_min I <= D(q) <= d_max I for {out['domain']} (certified above)"
         assumptions = [done if x in (D_POSITIVE, D_BOUNDED) else x for x in assumptions]
+        if verdict == HOLDS:  # every claim holds, K_p > 0 among them
+            unbounded = f"V radially unbounded: K_p > 0 and D(q) >= d_min I > 0 for {out['domain']} (certified above)"
+            assumptions = [unbounded if x == V_UNBOUNDED else x for x in assumptions]
         assumptions = list(dict.fromkeys(assumptions))
     claims = []
     for c in cert.claims:

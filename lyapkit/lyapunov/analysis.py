@@ -109,6 +109,8 @@ class LyapunovAnalysis:
 #: the two inertia assumptions derive can only cite; verify replaces them by the bounds it certifies
 D_POSITIVE = "D(q) > 0 for all q (checked at samples by lyapkit dynamics; bounds in lyapkit.certify.bounds)"
 D_BOUNDED = "d_min I <= D(q) <= d_max I for all q (V decrescent; bounded inertia, not certified by derive)"
+#: what LaSalle's global conclusion needs of a V that is not positive definite in z alone
+V_UNBOUNDED = "V radially unbounded (K_p > 0, D(q) >= d_min I) for the global LaSalle conclusion"
 
 
 def _explicit(expr, loop):
@@ -532,7 +534,7 @@ def analyze(loop, candidate=None) -> LyapunovAnalysis:
     assumptions += ["B = diag(b_i) >= 0 (viscous friction)", "J = Jm G^2 constant (rotor inertia folded into D)",
                     D_POSITIVE]
     if loop.setpoint and not cand.definite:
-        assumptions.append("V radially unbounded (K_p > 0, D(q) >= d_min I) for the global LaSalle conclusion")
+        assumptions.append(V_UNBOUNDED)
     if not loop.setpoint:
         assumptions.append("x_d(t) twice differentiable, with x_d, xdot_d, xddot_d bounded" if loop.task is not None
                            else "q_d(t) twice differentiable, with q_d, qdot_d, qddot_d bounded")

@@ -33,13 +33,12 @@ def verify_document(result) -> Document:
         head.append(Paragraph(f"Counterexample: {_counterexample(r['counterexample'])}"))
     claims = ChecksTable(tuple(Check(c["name"], c["verdict"], c["detail"] or "") for c in r["claims"]))
     nodes = [Section("Verdict", tuple(head)), Section("Claims", (claims,))]
-    if r["bounds"] and "k_g" in r["bounds"]:
-        b = r["bounds"]
-        nodes.append(Section(f"Gravity-gradient bound (certified for {b.get('domain') or 'all q'})", (
+    b = r["bounds"] or {}
+    if "k_g" in b:
+        nodes.append(Section(f"Gravity-gradient bound (certified for {b.get('k_g_domain', b.get('domain')) or 'all q'})", (
             Paragraph(f"||dg/dq|| <= k_g = {b['k_g']:.9g} (exact {b['k_g_exact']}), "
                       f"{b.get('k_g_method') or 'certified'}."),)))
-    elif r["bounds"]:
-        b = r["bounds"]
+    if "d_min" in b:
         rows = tuple((k, f"{b[k]:.9g}", f"{b[k + '_seen']:.6g}" if k + "_seen" in b else "") for k in ("d_min", "d_max"))
         proof = b.get("proof") or "?"
         how = ("from the cache, re-verified" if b.get("cached") else

@@ -1,0 +1,81 @@
+"""verify proves D(q) > 0 for every joint-space loop, or refutes it: never an assumption behind a certificate.
+
+Before this, pd, pd-gravity, computed-torque (and every controller but li-slotine) listed "D(q) > 0 for all q
+(checked at samples by lyapkit dynamics)" as an assumption and printed "certified" on a robot whose D is
+singular everywhere (planar2 with a massless, inertia-less second link: D = diag(1/3, 0)).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import lyapkit as lk
+from lyapkit.certify import recheck
+from lyapkit.certify.verify import verify
+from lyapkit.control import close_loop
+from lyapkit.lyapunov.analysis import D_POSITIVE, V_UNBOUNDED
+
+from conftest import run_inprocess
+
+GAINS = {"pd": {"Kp": "100", "Kd": "20"}, "pd-gravity": {"Kp": "100", "Kd": "20"},
+         "computed-torque": {"Kp": "100", "Kv": "20"}, "pd-plus": {"Kp": "100", "Kd": "20"},
+         "li-slotine": {"Kd": "50", "Lambda": "5"}}
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _massless():
+    return lk.load_robot("planar2", {"m2": 0, "I2": 0}, symbolic=False)
+
+
+def _claim(v):
+    got = [c for c in v["certificate"]["claims"] if c["kind"] == "inertia_bounds"]
+    assert len(got) == 1, [c["name"] for c in v["certificate"]["claims"]]
+    return got[0]
+
+
+@pytest.mark.parametrize("controller", sorted(GAINS))
+def test_a_singular_inertia_refutes_every_controller(controller):
+    v = verify(close_loop(_massless(), controller, GAINS[controller]))
+    c = _claim(v)
+    assert c["verdict"] == "fails" and "not positive definite" in c["detail"], c
+    assert v["verdict"] == "fails" and not v["certified"] and v["rate"] is None
+    assert c["data"]["counterexample"]["z"] == ["0", "1"] and len(c["data"]["counterexample"]["q"]) == 2
+    if controller != "pd":  # pd's own refutation (its equilibrium q* is not q_d) is recorded first
+        assert v["counterexample"] == c["data"]["counterexample"]
+    assert recheck(v["certificate"]).verdict == "fails"
+
+
+@pytest.mark.parametrize("controller", ["pd-gravity", "computed-torque", "li-slotine"])
+def test_a_regular_inertia_is_certified_not_assumed(controller):
+    v = verify(close_loop(lk.load_robot("planar2"), controller, GAINS[controller]))
+    c = _claim(v)
+    assert c["verdict"] == "holds" and float(json.loads(json.dumps(c["data"]["d_min"])).split("/")[0]) > 0
+    assert v["verdict"] == "holds"
+    assert D_POSITIVE not in v["assumptions"] and V_UNBOUNDED not in v["assumptions"]
+    assert any("(certified above)" in a for a in v["assumptions"])
+    assert recheck(v["certificate"]).verdict == "holds"
+
+
+def test_an_edited_inertia_claim_is_refused():
+    v = verify(close_loop(lk.load_robot("planar2"), "pd-gravity", GAINS["pd-gravity"]))
+    cert = json.loads(json.dumps(v["certificate"]))
+    c = next(c for c in cert["claims"] if c["kind"] == "inertia_bounds")
+    c["data"]["d_min"] = "1/10"  # above the true minimum eigenvalue (about 0.0662)
+    assert recheck(cert).verdict != "holds"
+
+
+def test_the_cli_exits_1_with_the_configuration():
+    r = run_inprocess(["verify", "pd-gravity", "--robot", "planar2", "--param", "m2=0", "--param", "I2=0",
+                       "--gain", "Kp=100", "--gain", "Kd=20", "--format", "json"])
+    assert r.code == 1, r.stderr
+    out = json.loads(r.stdout)
+    assert out["verdict"] == "fails" and out["counterexample"]["z"] == ["0", "1"]
+    text = run_inprocess(["verify", "pd-gravity", "--robot", "planar2", "--param", "m2=0", "--param", "I2=0",
+                          "--gain", "Kp=100", "--gain", "Kd=20"])
+    assert text.code == 1 and "refuted" in text.stdout and "D(q) > 0 fails" in text.stdout
