@@ -142,12 +142,18 @@ def robots(fmt):
 @click.option("--coriolis", "coriolis", metavar="MATRIX",
               help="Audit a hand-derived C instead of the Christoffel one, e.g. "
                    "\"[[2*h*qd2, h*qd2], [-h*qd1, 0]]\" in q1.., qd1.., the parameters, sin, cos.")
+@click.option("--bounds", "bounds", is_flag=True,
+              help="Also certify d_min <= eig D(q) <= d_max, ||C(q, qd)|| <= k_c ||qd|| and ||dg/dq|| <= k_g over all "
+                   "q (or the joint-limit box), at the parameter values, beside the extremes seen on samples "
+                   "(seconds for a 6-joint arm).")
 @_format_option
-def dynamics(robot, params, at, symbolic, rotor_inertia, checks, digits, coriolis, fmt):
+def dynamics(robot, params, at, symbolic, rotor_inertia, checks, digits, coriolis, bounds, fmt):
     """Derive D(q), C(q, qd), g(q) of ROBOT and check their structure.
 
     ROBOT is a built-in name (see `lyapkit robots`), a .toml robot file or a
-    .urdf file.
+    .urdf file. With --bounds, the certified bounds of D(q), C and dg/dq
+    over q follow (they are not a verdict: the exit code is that of the
+    structural checks).
     """
     from .dynamics import load_robot
 
@@ -163,15 +169,22 @@ def dynamics(robot, params, at, symbolic, rotor_inertia, checks, digits, corioli
 
         with progress(None, f"structural checks of {model.name}"):
             results = run_checks(model, C=C_user)
+    found = None
+    if bounds:  # at the parameters' values, symbolic or not (the model carries them)
+        from .certify.norms import robot_bounds
+        from .progress import progress
+
+        with progress(None, f"certifying the bounds of {model.name} (D(q), k_c, k_g)") as advance:
+            found = robot_bounds(model, progress=advance)
     from .report.dynamics import dynamics_dict, dynamics_document
     from .verdict import EXIT_CODES, worst
 
     if fmt == "json":
-        _emit(json.dumps(dynamics_dict(model, results, values, state), indent=2))
+        _emit(json.dumps(dynamics_dict(model, results, values, state, bounds=found), indent=2))
     else:
         from .report import render
 
-        _emit(render(dynamics_document(model, results, values, state, digits=digits), fmt))
+        _emit(render(dynamics_document(model, results, values, state, digits=digits, bounds=found), fmt))
     sys.exit(EXIT_CODES[worst(c.verdict for c in results)] if results else 0)
 
 

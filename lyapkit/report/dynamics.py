@@ -7,7 +7,7 @@ import sympy as sp
 from ..verdict import worst
 from .document import Check, ChecksTable, Document, Equation, List, Paragraph, Section, Table
 
-__all__ = ["dynamics_document", "dynamics_dict"]
+__all__ = ["dynamics_document", "dynamics_dict", "bounds_section", "bounds_dict", "bound_text"]
 
 # Robots with more joints than this get D and C printed entry by entry.
 _WHOLE_MATRIX_MAX_N = 3
@@ -36,6 +36,19 @@ DEFAULT_DIGITS = 4
 
 #: ``digits`` of the most precise float view (a double holds ~16 digits).
 MAX_DIGITS = 17
+
+#: The rows of the bounds section (``--bounds``): the key of :func:`lyapkit.certify.norms.robot_bounds`, the
+#: claim its value certifies, and whether it is an upper bound (then it is rounded up for display, else down).
+BOUND_ROWS = (("d_min", "lambda_min(D(q)) >= d_min", False),
+              ("d_max", "lambda_max(D(q)) <= d_max", True),
+              ("k_c", "||C(q, qd)|| <= k_c ||qd||", True),
+              ("k_g", "||dg/dq|| <= k_g", True))
+
+#: Significant digits of the certified values in text, Markdown and LaTeX (JSON has them exact).
+BOUND_DIGITS = 6
+
+#: The proof method of the D(q) bounds is cut to about this many characters in text (JSON has it in full).
+METHOD_WIDTH = 100
 
 
 def _coefficients(robot):
@@ -159,7 +172,110 @@ def _bounded_nodes(entries, digits=None):
     return out
 
 
-def dynamics_document(robot, checks=(), values=None, state=None, digits="auto") -> Document:
+def bound_text(x, up, digits=BOUND_DIGITS) -> str:
+    """An exact bound as a decimal of ``digits`` significant digits, rounded outward (``up``: upwards).
+
+    The decimal printed is itself a bound as strong as it says: a lower bound is never shown above its
+    exact value, an upper bound never below. A value outside the float range is shown exact.
+
+    Examples
+    --------
+    >>> from flint import fmpq
+    >>> bound_text(fmpq(197909829, 100000000), up=True), bound_text(fmpq(197909829, 100000000), up=False)
+    ('1.9791', '1.97909')
+    >>> bound_text(fmpq(41383, 625000), up=False)
+    '0.0662128'
+    """
+    from fractions import Fraction
+
+    from ..certify.enclosure import round_outward
+
+    exact = Fraction(str(x))
+    try:
+        text = f"{float(round_outward(x, up, digits)):.{digits + 1}g}"
+        shown = Fraction(text)
+    except (OverflowError, ValueError):  # beyond the float range: inf or nan
+        return str(x)
+    return text if (shown >= exact if up else shown <= exact) else str(x)
+
+
+def _gap_percent(exact, seen, up):
+    """How far the certified value lies beyond the one seen, in percent of the seen (None when seen is 0)."""
+    if seen == 0:
+        return 0.0 if exact == 0 else None
+    gap = 100 * ((float(exact) - seen) if up else (seen - float(exact))) / abs(seen)
+    return round(gap, 3) or 0.0  # no -0.0
+
+
+def _short_method(text, width=METHOD_WIDTH):
+    """The method's text without its parentheses, cut at a clause boundary near ``width`` characters."""
+    import re
+
+    while True:  # innermost parentheses first
+        shorter = re.sub(r"\s*\([^()]*\)", "", text)
+        if shorter == text:
+            break
+        text = shorter
+    text = " ".join(text.split())
+    if len(text) <= width:
+        return text
+    cut = text[:width]
+    at = max(cut.rfind("; "), cut.rfind(", "))
+    return (cut[:at] if at > 0 else cut.rstrip()) + " ..."
+
+
+def bounds_section(bounds, robot=None) -> Section:
+    """The section "Certified bounds over q" of :func:`lyapkit.certify.norms.robot_bounds`'s dict.
+
+    Parameters
+    ----------
+    bounds : dict
+        The result of :func:`~lyapkit.certify.norms.robot_bounds`.
+    robot : Manipulator, optional
+        The model they are of (to say which parameter values they hold at).
+    """
+    from ..certify.bounds import proof_text
+
+    domain = bounds.get("domain") or "all q"
+    rows = []
+    for key, claim, up in BOUND_ROWS:
+        gap = _gap_percent(bounds[key], bounds[f"{key}_seen"], up)
+        rows.append((key, claim, bound_text(bounds[key], up), f"{bounds[key + '_seen']:.6g}",
+                     "-" if gap is None else f"{gap:.1f} %"))
+    where = ", at the parameter values of the Model section" if robot is not None and robot.params else ""
+    intro = Paragraph(f"Certified for {domain}{where}. Seen: the extremes at random configurations (not evidence); "
+                      "gap: how far the certified value lies beyond the one seen. Certified values are rounded "
+                      f"outward to {BOUND_DIGITS} significant digits (--format json has them exact).")
+    used, budget = bounds.get("boxes", 0), bounds.get("max_boxes")
+    of = f" of a budget of {budget:,}" if budget else ""
+    end = (f"the search completed within its budget ({used:,} boxes evaluated{of})." if bounds.get("complete") else
+           f"the search ran out of its budget ({used:,} boxes evaluated{of}) before its tightest targets were "
+           "proved: the bounds are sound, only looser.")
+    how = Paragraph(f"Proof of the D(q) bounds: {proof_text(bounds.get('partition', ''))} "
+                    f"(method {_short_method(bounds.get('method') or '?')}); {end} Proof of k_c and k_g: certified "
+                    "norm searches over the same domain (lyapkit.certify.norms).")
+    return Section("Certified bounds over q", (
+        intro,
+        Table(("bound", "claim", "certified", "seen", "gap"), tuple(rows)),
+        how,
+    ))
+
+
+def bounds_dict(bounds) -> dict:
+    """The ``"bounds"`` object of the dynamics JSON (stable keys, see README): exact values as strings."""
+    from ..certify.bounds import proof_text
+
+    out = {"domain": bounds.get("domain") or "all q", "method": bounds.get("method"),
+           "proof": proof_text(bounds.get("partition", "")), "complete": bool(bounds.get("complete")),
+           "boxes": bounds.get("boxes"), "max_boxes": bounds.get("max_boxes")}
+    for key, claim, up in BOUND_ROWS:
+        seen = float(bounds[f"{key}_seen"])
+        out[key] = {"claim": claim, "exact": str(bounds[key]), "seen": seen,
+                    "gap_percent": _gap_percent(bounds[key], seen, up)}
+    return out
+
+
+def dynamics_document(robot, checks=(), values=None, state=None, digits="auto", bounds=None) -> Document:
     """Build the dynamics report of a robot.
 
     Parameters
@@ -174,6 +290,8 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto") 
         ``{"q": [...], "qd": [...]}`` the values were computed at.
     digits : int, "exact" or "auto"
         Significant digits of the numbers shown (see :func:`resolve_digits`).
+    bounds : dict, optional
+        Certified bounds (:func:`lyapkit.certify.norms.robot_bounds`), shown last (:func:`bounds_section`).
     """
     n = robot.n
     shown = resolve_digits(robot, digits, numeric=values is not None)
@@ -231,11 +349,13 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto") 
             ChecksTable(tuple(Check(c.name, c.verdict, c.detail) for c in checks)),
             Paragraph(f"Overall: {worst(c.verdict for c in checks)}."),
         )))
+    if bounds is not None:
+        sections.append(bounds_section(bounds, robot))
     return Document(f"Dynamics of {robot.name}", tuple(sections))
 
 
-def dynamics_dict(robot, checks=(), values=None, state=None) -> dict:
-    """The JSON form of the dynamics report (stable keys, see README)."""
+def dynamics_dict(robot, checks=(), values=None, state=None, bounds=None) -> dict:
+    """The JSON form of the dynamics report (stable keys, see README); ``"bounds"`` only with ``bounds``."""
     def smat(M):
         return [[str(M[i, j]) for j in range(M.shape[1])] for i in range(M.shape[0])]
 
@@ -260,4 +380,6 @@ def dynamics_dict(robot, checks=(), values=None, state=None) -> dict:
         out["platform"] = platform_dict(robot)
     out["checks"] = [c.to_dict() for c in checks]
     out["verdict"] = worst(c.verdict for c in checks) if checks else None
+    if bounds is not None:
+        out["bounds"] = bounds_dict(bounds)
     return out
