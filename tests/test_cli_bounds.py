@@ -80,7 +80,22 @@ def test_text_shows_the_four_bounds_beside_what_is_seen(runs):
     assert rows["d_min"][0] <= rows["d_min"][1]
     for key in ("d_max", "k_c", "k_g"):
         assert rows[key][0] >= rows[key][1], key
-    assert "the search completed within its budget" in out and "method bb" in out
+    flat = " ".join(out.split())  # the terminal wraps paragraphs
+    assert "the search proved its tightest targets within its budget" in flat and "method bb" in flat
+    assert re.search(r"d_min by \d+ box(es)?, d_max by \d+ box", flat)
+
+
+def test_an_incomplete_search_and_structural_bounds_are_said(planar2_bounds):
+    """The section words what the dict says: a search stopped at its budget, a half proved by structure."""
+    from lyapkit.report import render
+    from lyapkit.report.dynamics import bounds_section
+    from lyapkit.report.document import Document
+
+    b = {**planar2_bounds, "complete": False, "partition": "|" + planar2_bounds["partition"].split("|")[1]}
+    text = " ".join(render(Document("t", (bounds_section(b),)), "text").split())
+    assert "stopped at its budget" in text and "the bounds are sound, only looser" in text
+    assert "d_min by the structural bound, d_max by " in text
+    assert "at the parameter values" not in text  # no robot given: nothing said about its parameters
 
 
 def test_printed_values_are_robot_bounds_rounded_outward(runs, planar2_bounds):

@@ -224,6 +224,29 @@ def _short_method(text, width=METHOD_WIDTH):
     return (cut[:at] if at > 0 else cut.rstrip()) + " ..."
 
 
+def _proof_words(partition) -> str:
+    """What proves each of d_min and d_max, from the stored partition ``lower|upper`` (as
+    :func:`lyapkit.certify.bounds.proof_text`, bound by bound): boxes, the kinetic floor or ceiling, or (an
+    empty half) the structural bound (min J and the trace bound, or a row-sum bound)."""
+    from ..certify.bounds import leaf_count
+    from ..certify.kinetic import CEILING_TAG, FLOOR_TAG
+
+    halves = (str(partition).split("|") + [""])[:2]
+    words = []
+    for name, half in zip(("d_min", "d_max"), halves):
+        if half.startswith(FLOOR_TAG):
+            how = "the kinetic floor"
+        elif half.startswith(CEILING_TAG):
+            how = "the kinetic ceiling"
+        elif not half:
+            how = "the structural bound"
+        else:
+            leaves = leaf_count(half)
+            how = f"{leaves} box{'' if leaves == 1 else 'es'}"
+        words.append(f"{name} by {how}")
+    return ", ".join(words)
+
+
 def bounds_section(bounds, robot=None) -> Section:
     """The section "Certified bounds over q" of :func:`lyapkit.certify.norms.robot_bounds`'s dict.
 
@@ -234,8 +257,6 @@ def bounds_section(bounds, robot=None) -> Section:
     robot : Manipulator, optional
         The model they are of (to say which parameter values they hold at).
     """
-    from ..certify.bounds import proof_text
-
     domain = bounds.get("domain") or "all q"
     rows = []
     for key, claim, up in BOUND_ROWS:
@@ -248,10 +269,11 @@ def bounds_section(bounds, robot=None) -> Section:
                       f"outward to {BOUND_DIGITS} significant digits (--format json has them exact).")
     used, budget = bounds.get("boxes", 0), bounds.get("max_boxes")
     of = f" of a budget of {budget:,}" if budget else ""
-    end = (f"the search completed within its budget ({used:,} boxes evaluated{of})." if bounds.get("complete") else
-           f"the search ran out of its budget ({used:,} boxes evaluated{of}) before its tightest targets were "
-           "proved: the bounds are sound, only looser.")
-    how = Paragraph(f"Proof of the D(q) bounds: {proof_text(bounds.get('partition', ''))} "
+    end = (f"the search proved its tightest targets within its budget ({used:,} boxes evaluated{of})."
+           if bounds.get("complete") else
+           f"the search stopped at its budget ({used:,} boxes evaluated{of}) before proving its tightest targets: "
+           "the bounds are sound, only looser.")
+    how = Paragraph(f"Proof of the D(q) bounds: {_proof_words(bounds.get('partition', ''))} "
                     f"(method {_short_method(bounds.get('method') or '?')}); {end} Proof of k_c and k_g: certified "
                     "norm searches over the same domain (lyapkit.certify.norms).")
     return Section("Certified bounds over q", (
