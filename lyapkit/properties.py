@@ -163,8 +163,8 @@ def check_positive_definite(robot, samples=64, seed=0, D=None) -> CheckResult:
         where += " of the workspace box (the pose angles are singular at theta = +-pi/2)"
     return CheckResult("D positive definite (sampled q)", HOLDS,
                        f"exact LDL^T has positive pivots at {samples} rational configurations{where}; "
-                       f"eigenvalues seen in [{lo:.4g}, {hi:.4g}] (samples: for all q see "
-                       "lyapkit.certify.bounds)",
+                       f"eigenvalues seen in [{lo:.4g}, {hi:.4g}] (samples: --bounds certifies d_min and d_max "
+                       "for all q)",
                        "exact LDL^T at samples", data={"eig_min": lo, "eig_max": hi, "samples": samples})
 
 

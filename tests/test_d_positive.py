@@ -79,3 +79,28 @@ def test_the_cli_exits_1_with_the_configuration():
     text = run_inprocess(["verify", "pd-gravity", "--robot", "planar2", "--param", "m2=0", "--param", "I2=0",
                           "--gain", "Kp=100", "--gain", "Kd=20"])
     assert text.code == 1 and "refuted" in text.stdout and "D(q) > 0 fails" in text.stdout
+
+
+def test_the_domain_is_a_box_only_where_d_depends_on_a_prismatic_joint():
+    """rp's D depends on its prismatic q2: the bounds, and so the conclusion, hold on the joint-limit box (a
+    hypothesis); one-dof's D is constant: for all q, no hypothesis. pd's k_g box is never widened by D's domain."""
+    rp = verify(close_loop(lk.load_robot("rp"), "pd-gravity", GAINS["pd-gravity"]))
+    assert rp["verdict"] == "holds" and rp["domain"].startswith("q in the joint-limit box")
+    assert any("stays in the joint-limit box" in h for h in rp["hypotheses"])
+    one = verify(close_loop(lk.load_robot("one-dof"), "pd-gravity", GAINS["pd-gravity"]))
+    assert one["verdict"] == "holds" and one["domain"] == "all q" and not one["hypotheses"]
+    assert _claim(one)["data"]["domain"] == "all q" and recheck(one["certificate"]).verdict == "holds"
+    pd = verify(close_loop(lk.load_robot("rp"), "pd", GAINS["pd"]))
+    assert pd["bounds"]["k_g_domain"].startswith("q in the joint-limit box") and pd["domain"] == rp["domain"]
+
+
+def test_a_cached_run_shows_the_extremes_the_first_run_showed():
+    """The cached bounds' 'seen' values were the leaf centres' alone (planar2: d_min seen 0.124 against 0.0663
+    on the first run); they are display only, but must not depend on the cache."""
+    from lyapkit.certify.verify import cached_inertia_bounds
+
+    r = lk.load_robot("planar2")
+    first, again = cached_inertia_bounds(r), cached_inertia_bounds(r)
+    assert not first["cached"] and again["cached"]
+    assert abs(again["d_min_seen"] - first["d_min_seen"]) <= 0.01 * first["d_min_seen"]
+    assert abs(again["d_max_seen"] - first["d_max_seen"]) <= 0.01 * first["d_max_seen"]

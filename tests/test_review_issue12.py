@@ -60,7 +60,7 @@ def test_bilateral_spring_keeps_the_contact_only_conditions():
     """A bilateral spring never lets go: no free-motion condition, and K_d = -100 < k_e stays certified."""
     run, d = _verify("--gain", "M_d=1", "--gain", "B_d=40", "--gain", "K_d=-100", "--environment",
                      "spring:K=1e4,x=0", "--target", "0.01")
-    assert not [c for c in d["claims"] if "free" in c["name"]]
+    assert not [c for c in d["claims"] if "free" in c["name"] and not c["name"].startswith("d_min I <= D(q)")]
     assert run.code == 0 and d["verdict"] == "holds"
 
 

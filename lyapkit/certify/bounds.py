@@ -516,9 +516,12 @@ def reverify_bounds(robot, data, *, label="re-verifying the D(q) bounds"):
         return False, f"malformed bounds data ({exc.__class__.__name__}: {exc})", None
     if not ok:
         return False, detail, None
-    if "d_min_seen" not in stats:  # structural bounds on both sides: what the record shows as seen (display only:
-        # no local search, which took 0.55 s of the Panda's 3.8 s cached verify)
-        stats["d_min_seen"], stats["d_max_seen"] = enclosure(robot).seen(500, refine=False)
+    # what the record shows as seen (display only): 500 random configurations beside the leaves' centres, so a
+    # cached run shows about what the first showed (planar2's 8 leaf centres alone gave d_min 0.124 against 0.0663
+    # seen by the search; no local search, which took 0.55 s of the Panda's 3.8 s cached verify)
+    lo, hi = enclosure(robot).seen(500, refine=False)
+    stats["d_min_seen"] = min(stats.get("d_min_seen", lo), lo)
+    stats["d_max_seen"] = max(stats.get("d_max_seen", hi), hi)
     return True, detail, {"d_min": d_min, "d_max": d_max, "partition": partition, "leaves": stats["leaves"],
                           "d_min_seen": stats["d_min_seen"], "d_max_seen": stats["d_max_seen"], "method": METHOD,
-                          "domain": box_text(robot), "dims": [d + 1 for d in enclosure(robot).dims]}
+                          "domain": enclosure(robot).domain(), "dims": [d + 1 for d in enclosure(robot).dims]}

@@ -368,9 +368,12 @@ class InertiaEnclosure:
         return self._fourier[0]
 
     def domain(self) -> str:
-        """How the bounds word their domain (:func:`box_text`, or the box they were asked on)."""
+        """How the bounds word their domain: :func:`box_text` (all q where the matrix depends on no prismatic joint
+        of a serial chain: the bounds then hold for every value of those joints), or the box they were asked on."""
         ws = workspace_box(self.robot) or {}
         if self.box == {k: (exact_bound(lo), exact_bound(hi, above=True)) for k, (lo, hi) in ws.items()}:
+            if self.robot.chain.platform is None and all(self.robot.kinds[k] != "prismatic" for k in self.dims):
+                return "all q"
             return box_text(self.robot)
         parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
         return "the box " + ", ".join(parts) + " (other joints over their whole range)"

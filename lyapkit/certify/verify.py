@@ -399,10 +399,11 @@ class CertifyTools:
 
     def inertia_bounds(self):
         """The claim d_min I <= D(q) <= d_max I on the configuration box (added), and the bounds (or None)."""
-        from .bounds import box_text
+        from .bounds import enclosure
 
-        domain = box_text(self.robot)
-        self.out["domain"] = domain
+        domain = enclosure(self.robot).domain()  # all q where D depends on no prismatic joint
+        if self.out["domain"] in (None, "all q"):  # a box another claim holds on (pd's k_g) stays the domain
+            self.out["domain"] = domain
         claim, b = self.make.inertia(f"d_min I <= D(q) <= d_max I for {domain}", self.robot, self.max_boxes)
         self.add(claim)
         self.out["bounds"] = b
@@ -540,9 +541,10 @@ def _assemble(loop, a, make, max_boxes=None):
         hook(t)
     if loop.robot.chain.platform is not None:
         _workspace_claims(t)
-    elif D_POSITIVE in a.assumptions and not any(c.kind == "inertia_bounds" for c in t.claims):
-        # every Lyapunov argument here rests on D(q) > 0 for all q (V's kinetic energy, the plant an ODE): verify
-        # proves it (d_min > 0) or refutes it at a configuration, never leaves it to an assumption
+    if D_POSITIVE in a.assumptions and not any(c.kind == "inertia_bounds" for c in t.claims):
+        # every Lyapunov argument here rests on D(q) > 0 (V's kinetic energy, the plant an ODE; a platform's M(x)
+        # on its workspace box): verify proves it (d_min > 0) or refutes it at a configuration, never leaves it
+        # to an assumption
         t.inertia_bounds()
     if loop.options.get("rate") is not None:
         from .sampled_claims import sampled_claims
@@ -630,7 +632,10 @@ def _result(loop, a, cert, out):
         done = f"d_min I <= D(q) <= d_max I for {out['domain']} (certified above)"
         assumptions = [done if x in (D_POSITIVE, D_BOUNDED) else x for x in assumptions]
         if verdict == HOLDS:  # every claim holds, K_p > 0 among them
-            unbounded = f"V radially unbounded: K_p > 0 and D(q) >= d_min I > 0 for {out['domain']} (certified above)"
+            unbounded = ("V radially unbounded: K_p > 0 and D(q) >= d_min I > 0 for all q (certified above)"
+                         if out["domain"] in (None, "all q") else
+                         f"V positive definite: K_p > 0 and D(q) >= d_min I > 0 for {out['domain']} (certified "
+                         "above; on a box, not radially unbounded: see the hypothesis)")
             assumptions = [unbounded if x == V_UNBOUNDED else x for x in assumptions]
         assumptions = list(dict.fromkeys(assumptions))
     claims = []

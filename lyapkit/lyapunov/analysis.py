@@ -107,7 +107,8 @@ class LyapunovAnalysis:
 
 
 #: the two inertia assumptions derive can only cite; verify replaces them by the bounds it certifies
-D_POSITIVE = "D(q) > 0 for all q (checked at samples by lyapkit dynamics; bounds in lyapkit.certify.bounds)"
+D_POSITIVE = ("D(q) > 0 for all q (checked at samples by lyapkit dynamics; certified by lyapkit verify and by lyapkit "
+              "dynamics --bounds)")
 D_BOUNDED = "d_min I <= D(q) <= d_max I for all q (V decrescent; bounded inertia, not certified by derive)"
 #: what LaSalle's global conclusion needs of a V that is not positive definite in z alone
 V_UNBOUNDED = "V radially unbounded (K_p > 0, D(q) >= d_min I) for the global LaSalle conclusion"
