@@ -140,13 +140,49 @@ def check_symmetric(robot, D=None) -> CheckResult:
     return _identity(robot, "D symmetric", diffs, "D - D^T reduces to the zero polynomial", "D - D^T")
 
 
-def check_positive_definite(robot, samples=64, seed=0, D=None) -> CheckResult:
-    """D(q) > 0 by exact LDL^T at sampled rational configurations."""
+def axis_configurations(robot):
+    """Exact configurations where a serial chain's D(q) is most often singular, if anywhere: every revolute joint
+    at 0 and every prismatic one at the middle of its limits, then each joint moved alone to pi/2, pi and -pi/2
+    (revolute) or to its limits (prismatic). (point, angles) pairs as :func:`rational_configuration` gives; none
+    for a platform (its pose angles live in a box)."""
+    if robot.chain.platform is not None:
+        return []
+    def ends(b):  # the exact rational limits of a prismatic joint (an irrational one is left out)
+        out = []
+        for v in b.limits or ():
+            v = sp.sympify(v)  # safe: a parsed model number (a joint limit), not user text
+            if v.is_Rational:
+                out.append(Fraction(int(v.p), int(v.q)))
+        return out
+
+    base = []
+    for b in robot.chain.bodies:
+        if b.kind == "revolute":
+            base.append(((Fraction(1), Fraction(0)), 0.0))
+        else:
+            e = ends(b)
+            mid = (e[0] + e[1]) / 2 if len(e) == 2 else Fraction(float(b.limits[0]) + float(b.limits[1])) / 2 \
+                if b.limits else Fraction(0)
+            base.append((mid, float(mid)))
+    out = [base]
+    for i, b in enumerate(robot.chain.bodies):
+        if b.kind == "revolute":
+            moves = [((Fraction(0), Fraction(1)), math.pi / 2), ((Fraction(-1), Fraction(0)), math.pi),
+                     ((Fraction(0), Fraction(-1)), -math.pi / 2)]
+        else:
+            moves = [(x, float(x)) for x in ends(b)]
+        out += [base[:i] + [m] + base[i + 1:] for m in moves]
+    return [([p for p, _ in conf], [a for _, a in conf]) for conf in out]
+
+
+def check_positive_definite(robot, samples=64, seed=0, D=None, extra=()) -> CheckResult:
+    """D(q) > 0 by exact LDL^T at sampled rational configurations (``extra`` ones first: (point, angles) pairs)."""
     Dp = as_polys(robot, D, "D") or robot.D_poly
     R, rng = robot.ring, random.Random(seed)
     lo, hi = math.inf, -math.inf
-    for _ in range(samples):
-        pts, angles = rational_configuration(robot, rng)
+    extra = list(extra)
+    for k in range(samples + len(extra)):
+        pts, angles = extra[k] if k < len(extra) else rational_configuration(robot, rng)
         M = [[R.evaluate(Dp[i][j], pts, None, None, robot.params) for j in range(robot.n)] for i in range(robot.n)]
         res = ldl(M)
         if not res.positive_definite:

@@ -348,9 +348,9 @@ def _inertia_verdict(robot, b):
     inconclusive."""
     if b["d_min"] > 0:
         return HOLDS, "", None
-    from ..properties import check_positive_definite
+    from ..properties import axis_configurations, check_positive_definite
 
-    pd = check_positive_definite(robot)
+    pd = check_positive_definite(robot, extra=axis_configurations(robot))  # q2 = 0 of a planar2 without m1, I1, I2
     if pd.verdict == FAILS:
         cx = pd.counterexample
         return FAILS, f"D(q) is not positive definite: {pd.detail}", {

@@ -66,7 +66,7 @@ from itertools import product
 
 import flint
 
-from ..errors import InputError
+from ..errors import InputError, ModelError
 from ..exact import to_fmpq
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, CheckResult
 from .spectrum import Spectrum, routh_rhp_count, spectrum
@@ -177,6 +177,16 @@ def _matrices(robot, task, pts):
 
 
 # -- linearisations ------------------------------------------------------------------
+def _inertia_inverse(robot, D):
+    """D^-1 at the configuration analysed; a singular D is a model whose inertia is not positive definite (a one-line
+    ModelError, not flint's ZeroDivisionError)."""
+    try:
+        return D.inv()
+    except ZeroDivisionError:
+        raise ModelError(f"{robot.name}: D(q) is singular at the configuration analysed: the model's inertia is not "
+                         "positive definite (a link with no mass and no inertia?); `lyapkit dynamics` shows where") from None
+
+
 def joint_selection_linearisation(robot, task, q_cs, S, K_p, K_v, *, k_e=None, k_f=0, b_f=0):
     """Exact state matrix of the Raibert-Craig law linearised at (q*, 0).
 
@@ -214,7 +224,7 @@ def joint_selection_linearisation(robot, task, q_cs, S, K_p, K_v, *, k_e=None, k
     D, J, B = _matrices(robot, task, _point(robot, q_cs))
     S = _selection(S, task.m)
     Kp, Kv = _square(K_p, n, "K_p"), _square(K_v, n, "K_v")
-    Jinv, Dinv = J.inv(), D.inv()
+    Jinv, Dinv = J.inv(), _inertia_inverse(robot, D)
     P = Jinv * S * J
     stiff, damp = Kp * P, Kv * P + B
     if k_e is not None:
@@ -281,7 +291,7 @@ def rank1_factor(robot, task, q_cs, S, K_p, K_v) -> dict:
         raise InputError(f"{robot.name}: the closed form assumes no viscous friction (B = 0)")
     s = flint.fmpq_mat([[1 if i == sel[0] else 0] for i in range(task.m)])
     u, v = J.inv() * s, J.transpose() * s
-    Dinv = D.inv()
+    Dinv = _inertia_inverse(robot, D)
     a = (v.transpose() * Dinv * _square(K_v, n, "K_v") * u)[0, 0]
     b = (v.transpose() * Dinv * _square(K_p, n, "K_p") * u)[0, 0]
     poly = flint.fmpq_poly([0] * (2 * n - 2) + [b, a, 1])
