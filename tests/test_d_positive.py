@@ -58,6 +58,7 @@ def test_a_regular_inertia_is_certified_not_assumed(controller):
     assert c["verdict"] == "holds" and float(json.loads(json.dumps(c["data"]["d_min"])).split("/")[0]) > 0
     assert v["verdict"] == "holds"
     assert D_POSITIVE not in v["assumptions"] and V_UNBOUNDED not in v["assumptions"]
+    assert "D(q) is nonsingular (positive definite)" not in v["assumptions"]  # d_min > 0 certifies that too
     assert any("(certified above)" in a for a in v["assumptions"])
     assert recheck(v["certificate"]).verdict == "holds"
 

@@ -630,7 +630,10 @@ def _result(loop, a, cert, out):
         from ..lyapunov.analysis import D_BOUNDED, D_POSITIVE, V_UNBOUNDED
 
         done = f"d_min I <= D(q) <= d_max I for {out['domain']} (certified above)"
-        assumptions = [done if x in (D_POSITIVE, D_BOUNDED) else x for x in assumptions]
+        from ..derivation.steps import describe_assumption
+
+        certified = (D_POSITIVE, D_BOUNDED, describe_assumption("D_inv"))  # d_min > 0: D(q) is nonsingular too
+        assumptions = [done if x in certified else x for x in assumptions]
         if verdict == HOLDS:  # every claim holds, K_p > 0 among them
             unbounded = ("V radially unbounded: K_p > 0 and D(q) >= d_min I > 0 for all q (certified above)"
                          if out["domain"] in (None, "all q") else
