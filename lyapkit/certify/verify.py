@@ -218,6 +218,10 @@ class _Solve:
     def inertia(self, name, robot, max_boxes):
         from .bounds import proof_text
 
+        from ..properties import axis_configurations, check_positive_definite
+
+        if check_positive_definite(robot, samples=0, extra=axis_configurations(robot)).verdict == FAILS:
+            max_boxes = 1  # D(q) is not positive definite at an exact configuration: no search can prove d_min > 0
         b = cached_inertia_bounds(robot, max_boxes=max_boxes)
         verdict, why, cx = _inertia_verdict(robot, b)
         detail = (f"d_min = {float(b['d_min']):.9g} (seen {b['d_min_seen']:.6g}), d_max = {float(b['d_max']):.9g} "
