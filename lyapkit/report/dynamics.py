@@ -275,7 +275,8 @@ def bounds_section(bounds, robot=None) -> Section:
            "the bounds are sound, only looser.")
     how = Paragraph(f"Proof of the D(q) bounds: {_proof_words(bounds.get('partition', ''))} "
                     f"(method {_short_method(bounds.get('method') or '?')}); {end} Proof of k_c and k_g: certified "
-                    "norm searches over the same domain (lyapkit.certify.norms).")
+                    "norm searches over the same domain (lyapkit.certify.norms), k_c of the model's C (the "
+                    "Christoffel form of the Dynamics section, also where --coriolis audits another).")
     return Section("Certified bounds over q", (
         intro,
         Table(("bound", "claim", "certified", "seen", "gap"), tuple(rows)),
