@@ -80,6 +80,8 @@ def progress(total: float | None, description: str) -> Iterator[Callable[[float]
     columns = [TextColumn("{task.description}"), BarColumn()]
     if total is not None and float(total).is_integer():
         columns.append(MofNCompleteColumn())
+    elif total is None:  # an unknown total: how much is done (boxes, steps) still shows that work goes on
+        columns.append(TextColumn("{task.completed:,.0f} done"))
     columns.append(TimeElapsedColumn())
     with Progress(*columns, console=console, transient=True) as bar:
         task = bar.add_task(description, total=total)

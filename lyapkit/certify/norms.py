@@ -97,13 +97,13 @@ def perron_upper(N):
     return ratio.max(axis=1)
 
 
-def _maximise(root, box_bound, budget, tol, batch=64):
+def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
     """Best-first branch and bound of a certified upper bound over boxes.
 
     ``box_bound(C, H)`` gives per box a certified upper bound of the quantity over the box, its float value
     at the centre (a guide) and split scores per dim. The ``batch`` boxes of largest bound above
     (1 + tol) times the largest centre value are split (each in its dim of largest score) until none is
-    left or the next round would pass ``budget`` boxes. Returns (the largest bound over the leaves, the
+    left or the next round would pass ``budget`` boxes (``progress``, optional, is told each round's boxes). Returns (the largest bound over the leaves, the
     largest centre value, boxes used, whether the tolerance was met, the leaves (centres, half-widths,
     bounds)).
     """
@@ -141,6 +141,8 @@ def _maximise(root, box_bound, budget, tol, batch=64):
         kc, kh = np.array(kc), np.array(kh)
         ub, e, sc = evaluate(kc, kh)
         used += len(kc)
+        if progress is not None:
+            progress(len(kc))
         best = max(best, float(e.max()))
         C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
         UB, SC = np.concatenate([UB[keep], ub]), np.concatenate([SC[keep], sc])
@@ -559,13 +561,14 @@ NORM_BOXES = 4000
 NORM_TOL = 0.02
 
 
-def gravity_gradient_bounds(robot):
+def gravity_gradient_bounds(robot, progress=None):
     """Certified bounds of the spectrum of dg/dq (k_g = the larger magnitude), with the extremes seen;
     None when dg/dq is not symmetric. Computed once per model (tolerance 0.02, :data:`GRAVITY_BOXES`).
 
     ``k_g`` is the smaller of the spectrum bounds' magnitude and the norm search's bound
     (:func:`norm_search` with the box function of :func:`gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
-    ``k_g_norm_complete``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either.
+    ``k_g_norm_complete``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either. ``progress`` (optional) is told
+    the boxes of both searches as they go.
     """
     if robot in _GRAVITY:
         return _GRAVITY[robot]
@@ -580,13 +583,14 @@ def gravity_gradient_bounds(robot):
         # with the vertex bounds of gravity_boxes the norm search decides k_g (the Panda: 76.0 against the
         # spectrum search's 263 with 2,046 boxes): the spectrum search then keeps a small budget, for its samples
         budget = GRAVITY_BOXES if enc.arcs() is None or enc.fourier_sup() is None else GRAVITY_SPECTRUM_BOXES
-        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(budget, default_max_boxes(enc)), samples=1000)
+        b = spectrum_bounds(enc, tol=0.02, max_boxes=min(budget, default_max_boxes(enc)), samples=1000,
+                            progress=progress)
         kg = max(abs(b["d_min"]), abs(b["d_max"]))
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
         if enc.dims:
             fn = gravity_boxes(enc)
-            nb = norm_search(enc, fn, NORM_BOXES, NORM_TOL)
+            nb = norm_search(enc, fn, NORM_BOXES, NORM_TOL, progress)
             out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
                        k_g_norm=nb["bound"], k_g_vertex_boxes=fn.decided["vertex"],
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
@@ -594,7 +598,7 @@ def gravity_gradient_bounds(robot):
     return out
 
 
-def norm_search(enc, box_bound, budget, tol):
+def norm_search(enc, box_bound, budget, tol, progress=None):
     """Certified maximum of a norm over an enclosure's box.
 
     The best-first branch and bound :func:`_maximise`, its result rounded up to an exact rational.
@@ -610,6 +614,8 @@ def norm_search(enc, box_bound, budget, tol):
         The most boxes evaluated (a count of work: the same result on every machine).
     tol : float
         The search stops when the largest bound is within ``tol`` of the largest centre value.
+    progress : callable, optional
+        Told the boxes evaluated, round by round (a progress bar; it changes nothing).
 
     Returns
     -------
@@ -618,7 +624,7 @@ def norm_search(enc, box_bound, budget, tol):
         some box got no finite bound), ``seen``
         (the largest centre value, float), ``boxes``, ``leaves``, ``complete`` (the tolerance was met).
     """
-    ub, best, used, done, leaves = _maximise(enc.root(), box_bound, budget, tol)
+    ub, best, used, done, leaves = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
     if not math.isfinite(ub) or ub > 1e300:
         return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False}
     bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=TARGET_DIGITS)
@@ -640,7 +646,7 @@ CORIOLIS_TERMS = 1500
 CORIOLIS_BOXES = 3000
 
 
-def coriolis_k(robot):
+def coriolis_k(robot, progress=None):
     """k_c >= ||C(q, qd)||_2 / ||qd|| on the configuration box (exact), and what was seen.
 
     With C(q, qd) = sum_i qd_i C_i(q): ||C x|| = ||[C_1 x ... C_n x] qd|| <= ||qd|| sqrt(x^T M x) with
@@ -650,7 +656,8 @@ def coriolis_k(robot):
     the norm search of :func:`coriolis_boxes` on D's enclosure (entrywise bounds of the Christoffel
     coefficients per box, from D's Taylor enclosure and capped by D's Fourier series, and Perron roots or
     Weyl's inequality; :data:`NORM_BOXES`); and the coefficient sum. Returns (k_c, sqrt of the largest
-    lambda_max(M) seen at evaluated points or None), computed once per model.
+    lambda_max(M) seen at evaluated points or None), computed once per model; ``progress`` (optional) is told
+    the boxes of the searches as they go.
     """
     if robot in _CORIOLIS:
         return _CORIOLIS[robot]
@@ -660,7 +667,7 @@ def coriolis_k(robot):
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
         if enc.dims:
-            nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL)
+            nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
             best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
@@ -680,7 +687,7 @@ def coriolis_k(robot):
         else:
             seen_lo, seen_hi = enc.seen(1000)
             d_max, _, _, _ = one_bound(enc, seen_hi, True, 0.02, min(CORIOLIS_BOXES, default_max_boxes(enc)),
-                                        None, [seen_lo, seen_hi])
+                                        progress, [seen_lo, seen_hi])
             best = min(best, round_outward(sqrt_up(d_max), up=True))
             seen = max(seen or 0.0, math.sqrt(max(seen_hi, 0.0)))
     _CORIOLIS[robot] = (best, seen)
@@ -715,9 +722,9 @@ def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=100, seed=0, progress=None):
     """All certified robot bounds, with the extremes seen on random samples (the model's numeric function)."""
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
-    kc, _ = coriolis_k(robot)
+    kc, _ = coriolis_k(robot, progress)
+    gb = gravity_gradient_bounds(robot, progress)  # computed here with the progress, then cached for k_g
     kg, _ = gravity_gradient_k(robot)
-    gb = gravity_gradient_bounds(robot)
     n = robot.n
     rng = np.random.default_rng(seed)
     Q = rng.uniform(-math.pi, math.pi, (samples, n))
