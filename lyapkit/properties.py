@@ -147,31 +147,26 @@ def axis_configurations(robot):
     for a platform (its pose angles live in a box)."""
     if robot.chain.platform is not None:
         return []
-    def ends(b):  # the exact rational limits of a prismatic joint (an irrational one is left out)
-        out = []
-        for v in b.limits or ():
-            v = sp.sympify(v)  # safe: a parsed model number (a joint limit), not user text
-            if v.is_Rational:
-                out.append(Fraction(int(v.p), int(v.q)))
-        return out
 
-    base = []
+    def rational(v):  # a joint limit as a Fraction, None where it is irrational
+        v = sp.sympify(v)  # safe: a parsed model number (a joint limit), not user text
+        return Fraction(int(v.p), int(v.q)) if v.is_Rational else None
+
+    base, moves = [], []
     for b in robot.chain.bodies:
         if b.kind == "revolute":
             base.append(((Fraction(1), Fraction(0)), 0.0))
-        else:
-            e = ends(b)
-            mid = (e[0] + e[1]) / 2 if len(e) == 2 else Fraction(float(b.limits[0]) + float(b.limits[1])) / 2 \
-                if b.limits else Fraction(0)
-            base.append((mid, float(mid)))
-    out = [base]
-    for i, b in enumerate(robot.chain.bodies):
-        if b.kind == "revolute":
-            moves = [((Fraction(0), Fraction(1)), math.pi / 2), ((Fraction(-1), Fraction(0)), math.pi),
-                     ((Fraction(0), Fraction(-1)), -math.pi / 2)]
-        else:
-            moves = [(x, float(x)) for x in ends(b)]
-        out += [base[:i] + [m] + base[i + 1:] for m in moves]
+            moves.append([((Fraction(0), Fraction(1)), math.pi / 2), ((Fraction(-1), Fraction(0)), math.pi),
+                          ((Fraction(0), Fraction(-1)), -math.pi / 2)])
+            continue
+        ends = [x for x in map(rational, b.limits or ()) if x is not None]
+        if len(ends) == 2:
+            mid = sum(ends) / 2
+        else:  # an irrational limit: a rational near the middle (no limits: 0)
+            mid = Fraction(sum(float(v) for v in b.limits) / 2) if b.limits else Fraction(0)
+        base.append((mid, float(mid)))
+        moves.append([(x, float(x)) for x in ends])
+    out = [base] + [base[:i] + [m] + base[i + 1:] for i, ms in enumerate(moves) for m in ms]
     return [([p for p, _ in conf], [a for _, a in conf]) for conf in out]
 
 

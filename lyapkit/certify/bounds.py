@@ -48,8 +48,8 @@ from .kinetic import (CEILING_TAG, FLOOR_TAG, check_kinetic_ceiling, check_kinet
                       kinetic_floor)
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
-           "spectrum_bounds", "prove_lower", "reverify_bounds", "configuration_box", "box_text", "default_max_boxes",
-           "leaf_count", "proof_text", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
+           "spectrum_bounds", "prove_lower", "half_proof", "reverify_bounds", "configuration_box", "box_text",
+           "default_max_boxes", "leaf_count", "proof_text", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
 METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure "
@@ -123,11 +123,23 @@ def _test(enc, C, H, d, upper, scores=True, only=None):
     return tuple(None if outs[0][k] is None else np.concatenate([o[k] for o in outs]) for k in range(5))
 
 
+def half_proof(half: str) -> str:
+    """What proves one half (``lower`` or ``upper``) of a stored partition, in words: the kinetic floor or
+    ceiling, its boxes, or (an empty half) the structural bound."""
+    if half.startswith(FLOOR_TAG):
+        return "the kinetic floor"
+    if half.startswith(CEILING_TAG):
+        return "the kinetic ceiling"
+    if not half:
+        return "the structural bound"
+    leaves = leaf_count(half)
+    return f"{leaves} box{'' if leaves == 1 else 'es'}"
+
+
 def proof_text(partition: str) -> str:
     """What proves stored bounds, in words: boxes, the kinetic floor or ceiling, structure."""
     parts = str(partition).split("|")
-    kinds = [("the kinetic floor" if p.startswith(FLOOR_TAG) else "the kinetic ceiling" if p.startswith(CEILING_TAG)
-              else None) for p in parts]
+    kinds = [w if w.startswith("the kinetic") else None for w in map(half_proof, parts)]
     leaves = sum(leaf_count(p) for p, k in zip(parts, kinds) if k is None)
     words = [k for k in kinds if k]
     if leaves or not words:

@@ -216,9 +216,8 @@ class _Solve:
                      {**data, **ev, **(extra or {})}, None, detail)
 
     def inertia(self, name, robot, max_boxes):
-        from .bounds import proof_text
-
         from ..properties import axis_configurations, check_positive_definite
+        from .bounds import proof_text
 
         if check_positive_definite(robot, samples=0, extra=axis_configurations(robot)).verdict == FAILS:
             max_boxes = 1  # D(q) is not positive definite at an exact configuration: no search can prove d_min > 0
@@ -227,7 +226,7 @@ class _Solve:
         detail = (f"d_min = {float(b['d_min']):.9g} (seen {b['d_min_seen']:.6g}), d_max = {float(b['d_max']):.9g} "
                   f"(seen {b['d_max_seen']:.6g}) on {b['domain']}, {proof_text(b['partition'])}")
         if verdict != HOLDS:
-            detail = why if verdict == FAILS else detail + why
+            detail = why if verdict == FAILS else f"{detail}: {why}"
             if verdict == INCONCLUSIVE and str(b["partition"]).endswith("|"):
                 detail += " (so d_max is the structural bound, not searched)"
         data = {k: b[k] for k in ("partition", "leaves", "max_boxes", "method", "domain", "dims")}
@@ -341,7 +340,7 @@ class _Stored(_Solve):
         verdict, why, _ = _inertia_verdict(robot, b)
         claim = Claim(name, "inertia_bounds", verdict, "recheck: every box re-verified", None, dict(c.data), None,
                       f"recheck: {detail}: d_min = {float(b['d_min']):.9g}, d_max = {float(b['d_max']):.9g}"
-                      + (why if verdict == INCONCLUSIVE else f"; {why}" if why else ""))
+                      + (f"; {why}" if why else ""))
         return claim, {**b, "cached": None}
 
 
@@ -359,7 +358,7 @@ def _inertia_verdict(robot, b):
         cx = pd.counterexample
         return FAILS, f"D(q) is not positive definite: {pd.detail}", {
             "q": cx["q"], "z": cx["z"], "meaning": "z^T D(q) z <= 0 there: D(q) > 0 fails (exact LDL^T)"}
-    return INCONCLUSIVE, ": the certified d_min is not positive within the budget of boxes", None
+    return INCONCLUSIVE, "the certified d_min is not positive within the budget of boxes", None
 
 
 def _upper_eig(P):
@@ -620,8 +619,8 @@ def _result(loop, a, cert, out):
     if b is not None:  # beside k_g where both were used (pd: K_p > k_g, and D > 0); "domain" is then D's
         if bounds is not None:
             bounds["k_g_domain"] = bounds["domain"]
-        bounds = {**(bounds or {}), "d_min": float(b["d_min"]), "d_max": float(b["d_max"]), "d_min_exact": str(b["d_min"]),
-                  "d_max_exact": str(b["d_max"]), "cached": b.get("cached"), "domain": b.get("domain")}
+        bounds = {**(bounds or {}), "d_min": float(b["d_min"]), "d_max": float(b["d_max"]),
+                  "d_min_exact": str(b["d_min"]), "d_max_exact": str(b["d_max"]), "cached": b.get("cached"), "domain": b.get("domain")}
         from .bounds import proof_text
 
         bounds["proof"] = proof_text(b["partition"])
@@ -631,11 +630,10 @@ def _result(loop, a, cert, out):
     assumptions = list(a.assumptions)
     if b is not None and any(c.kind == "inertia_bounds" and c.verdict == HOLDS for c in cert.claims):
         # derive could only cite these; verify certified them (the claims above)
+        from ..derivation.steps import describe_assumption
         from ..lyapunov.analysis import D_BOUNDED, D_POSITIVE, V_UNBOUNDED
 
         done = f"d_min I <= D(q) <= d_max I for {out['domain']} (certified above)"
-        from ..derivation.steps import describe_assumption
-
         certified = (D_POSITIVE, D_BOUNDED, describe_assumption("D_inv"))  # d_min > 0: D(q) is nonsingular too
         assumptions = [done if x in certified else x for x in assumptions]
         if verdict == HOLDS:  # every claim holds, K_p > 0 among them

@@ -184,7 +184,8 @@ def _inertia_inverse(robot, D):
         return D.inv()
     except ZeroDivisionError:
         raise ModelError(f"{robot.name}: D(q) is singular at the configuration analysed: the model's inertia is not "
-                         "positive definite (a link with no mass and no inertia?); `lyapkit dynamics` shows where") from None
+                         "positive definite (a link with no mass and no inertia?); `lyapkit dynamics` shows where"
+                         ) from None
 
 
 def joint_selection_linearisation(robot, task, q_cs, S, K_p, K_v, *, k_e=None, k_f=0, b_f=0):

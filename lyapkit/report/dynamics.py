@@ -228,22 +228,10 @@ def _proof_words(partition) -> str:
     """What proves each of d_min and d_max, from the stored partition ``lower|upper`` (as
     :func:`lyapkit.certify.bounds.proof_text`, bound by bound): boxes, the kinetic floor or ceiling, or (an
     empty half) the structural bound (min J and the trace bound, or a row-sum bound)."""
-    from ..certify.bounds import leaf_count
-    from ..certify.kinetic import CEILING_TAG, FLOOR_TAG
+    from ..certify.bounds import half_proof
 
     halves = (str(partition).split("|") + [""])[:2]
-    words = []
-    for name, half in zip(("d_min", "d_max"), halves):
-        if half.startswith(FLOOR_TAG):
-            how = "the kinetic floor"
-        elif half.startswith(CEILING_TAG):
-            how = "the kinetic ceiling"
-        elif not half:
-            how = "the structural bound"
-        else:
-            leaves = leaf_count(half)
-            how = f"{leaves} box{'' if leaves == 1 else 'es'}"
-        words.append(f"{name} by {how}")
+    words = [f"{name} by {half_proof(half)}" for name, half in zip(("d_min", "d_max"), halves)]
     return ", ".join(words)
 
 
