@@ -128,17 +128,13 @@ def test_another_models_certificate_does_not_verify():
     assert enc.lo_struct < 0  # nothing structural is known of a D that is not its chain's kinetic energy
 
 
-def test_no_floor_for_a_massless_tip_and_none_for_a_prismatic_joint():
+def test_no_floor_for_a_massless_tip():
+    """(A prismatic joint at the tip gets both bounds: tests/test_kinetic_tips.py.)"""
     tipless = _arm("tipless", tip_inertia=False)
     d, why = F.kinetic_floor(tipless)  # D(q) is singular: no floor exists
     assert d is None, why
     c, _ = F.kinetic_ceiling(tipless)
     assert c is not None and _extremes(tipless, 1000, 3)[1] <= float(c)
-    robot = _arm("prismatic", prismatic=True)
-    assert F.kinetic_identity(robot)[0]  # D - J >= 0 is still known
-    for bound in (F.kinetic_floor, F.kinetic_ceiling):
-        d, why = bound(robot)
-        assert d is None and "prismatic" in why, why
 
 
 @pytest.mark.parametrize("name", ["planar2", "puma560"])

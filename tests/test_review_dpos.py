@@ -2,10 +2,10 @@
 
 Goal of the review: make ``verify`` / ``recheck`` say "certified" / "re-verified" for something false.
 Holes were ``xfail(strict=True)`` tests that failed on the reviewed code (each docstring says what was wrong and
-what the right answer is); all but one are fixed and are now regression tests (platforms get the D(q) > 0 claim
+what the right answer is); all are fixed and are now regression tests (platforms get the D(q) > 0 claim
 too, hybrid's linearisation refuses a singular D in one line, the axis configurations find planar2's exact
-singularity at q = 0). The one left, the 9-joint panda.urdf, stays a strict xfail. Attacks that held are plain
-passing tests.
+singularity at q = 0, and the 9-joint panda.urdf gets a kinetic floor with its prismatic
+fingers). Attacks that held are plain passing tests.
 """
 
 from __future__ import annotations
@@ -144,16 +144,16 @@ def test_hybrid_on_a_singular_inertia_is_a_verdict_not_a_traceback():
 # ---------------------------------------------------------------------------------------------------------------
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: the 9-joint panda.urdf (prismatic fingers) gets no certified d_min > 0 "
-                   "within the box budget; before, pd-gravity was certified on the sampled D(q) > 0 assumption")
 def test_pd_gravity_on_the_panda_urdf_is_still_certified():
-    """panda.urdf has 9 joints (7 revolute, two prismatic fingers with limits [0, 0.04]); the kinetic floor needs
-    every joint revolute, and the box search does not prove any d_min > 0 within its budget, so the new claim is
-    inconclusive ("d_min = 0 (seen 0.0044)") and verify exits 3 where it exited 0 before (3.6 s -> 10-12 s
-    cold). D(q) of the Panda is positive definite; the right answer is certified with a certified d_min."""
+    """panda.urdf has 9 joints (7 revolute, two prismatic fingers with limits [0, 0.04]). Was a strict xfail: the
+    kinetic floor needed every joint revolute and the box search proved no d_min > 0 within its budget, so
+    pd-gravity was inconclusive where it had been "certified" on the sampled D(q) > 0 assumption. Fixed: the
+    floor takes the fingers apart from the arm (Young's inequality on their energy, tests/test_kinetic_tips.py),
+    d_min = 0.000381595 certified (seen 0.0044)."""
     robot = lk.load_robot(str(real_urdf_path("panda")))
     v = verify(close_loop(robot, "pd-gravity", PD))
     assert v["verdict"] == "holds", [c["detail"][:120] for c in v["claims"] if c["verdict"] != "holds"]
+    assert recheck(v.certificate).verdict == "holds"
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -351,7 +351,7 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
     lo_seen, hi_seen = enc.seen(samples)
     seen = [lo_seen, hi_seen]
     floor = ceiling = None
-    if enc.inertia and len(enc.dims) >= KINETIC_DIMS:  # the kinetic floor and ceiling, where they beat the rotor and
+    if enc.inertia and len(enc.dims) >= KINETIC_DIMS and enc.within_limits():  # the kinetic floor and ceiling, where they beat the rotor and
         # trace bounds (below KINETIC_DIMS joints the box search is cheaper than importing the solver)
         d, text = kinetic_floor(robot)
         if d is not None and d > enc.lo_struct:
@@ -463,6 +463,8 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
         if tree.startswith(tag):
             if not enc.inertia:
                 return False, f"a kinetic {what} is stored for {enc.name}, which is not D(q)"
+            if not enc.within_limits():
+                return False, f"a kinetic {what} is stored for a box beyond the prismatic joints' limits"
             ok, why = check(enc.robot, d, tree)
             if not ok:
                 return False, f"the stored kinetic {what} {name} = {float(d):.9g} does not re-verify: {why}"

@@ -378,6 +378,13 @@ class InertiaEnclosure:
         parts = [f"{self.robot.q[k]} in [{float(lo):.9g}, {float(hi):.9g}]" for k, (lo, hi) in sorted(self.box.items())]
         return "the box " + ", ".join(parts) + " (other joints over their whole range)"
 
+    def within_limits(self) -> bool:
+        """Whether the box keeps every prismatic joint within |x| <= xmax of its limits (:func:`prismatic_extent`),
+        where the kinetic floor and ceiling of :mod:`lyapkit.certify.kinetic` hold."""
+        xmax = prismatic_extent(self.robot)
+        return all(self.robot.kinds[k] != "prismatic" or max(abs(_frac_q(lo)), abs(_frac_q(hi))) <= xmax[k]
+                   for k, (lo, hi) in self.box.items())
+
     def _fourier_bounds(self, flat, max_work=60_000_000):
         """Global bounds of the second and third derivatives of the entries from their Fourier series.
 

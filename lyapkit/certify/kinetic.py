@@ -33,6 +33,14 @@ s_b qd_b^2 <= U_b^T A_b U_b + z^T G_b z; summed and grouped by body, sum_b s_b q
 K_b = A_b + sum over the children of T^T G_c' T. If M_b - r K_b >= 0 for every body, qd^T D qd >=
 sum_b (r s_b + J_b) qd_b^2 >= min_b (r s_b + J_b) |qd|^2. s_b is the exact Schur complement; r is stored.
 
+**Prismatic joints at the tips** (a gripper's fingers: no body beyond them, no other body moving with them). The
+floor and ceiling above are taken over the arm's revolute bodies alone (their energy is the arm's part of the
+exact identity below), and each tip's energy m_f |u_f + a_f w_f|^2 (u_f its velocity from the arm, a_f its own
+column, w_f its rate) is split by Young's inequality with a stored eps (floor) or delta (ceiling); the tip's
+Jacobian columns are bounded over the angles and |x| <= the limits' extent by their Fourier series
+(:func:`_tip_floor`, :func:`_tip_ceiling`). The stock 9-joint panda.urdf: d_min 0.000381595 (seen 0.0044: the
+split is loose where the arm's weakest direction is weaker than the fingers), d_max 4.7648 (seen 4.6600).
+
 **Choosing the certificates**: two small semidefinite programs (cvxpy with Clarabel; minimise max kappa, and
 kappa with M_b >= K_b / kappa at s_b = 1), with margins so that their numbers, rounded to dyadic rationals, are
 strictly feasible. Nothing the solver returns is trusted: every inequality above is decided exactly.
@@ -78,6 +86,7 @@ _RATIONAL = re.compile(r"-?[0-9]+(/[0-9]+)?")
 _STRUCTURE = weakref.WeakKeyDictionary()
 _FLOOR = weakref.WeakKeyDictionary()
 _CEILING = weakref.WeakKeyDictionary()
+_TIPS = weakref.WeakKeyDictionary()
 
 
 def _const(p):
@@ -124,8 +133,9 @@ def _structure(robot):
 
     chain, R, n = robot.chain, robot.ring, robot.n
 
-    def out(identity, bodies=None, why=None):
-        return {"identity": identity, "bodies": bodies if why is None else None, "why": why or identity}
+    def out(identity, bodies=None, why=None, arm=None):
+        return {"identity": identity, "bodies": bodies if why is None else None, "why": why or identity,
+                "arm": arm, "arm_why": (why or identity) if arm is None else None}
 
     if chain.platform is not None:
         return out("a parallel platform")
@@ -172,10 +182,16 @@ def _structure(robot):
             if R.reduce(Dc[a][c] - D[k]) != R.zero:
                 return out(f"D[{a + 1},{c + 1}] is not the kinetic energy of the chain (edited by hand?)")
             k += 1
-    # every joint revolute, the constants E_b = P_b P_b^T, u_b = P_b a_b, W_b = P_b [a_b]x P_b^T, and the recursion
-    if any(kd != "revolute" for kd in robot.kinds):
-        return out(None, why="a prismatic joint (the bounds take every joint revolute)")
-    for i, b in enumerate(chain.bodies):
+    # every joint revolute but leaf prismatic ones (the floor only), the constants E_b = P_b P_b^T, u_b = P_b a_b,
+    # W_b = P_b [a_b]x P_b^T, and the recursion
+    leaves = [i for i, kd in enumerate(robot.kinds) if kd != "revolute"]
+    arm = [i for i in range(n) if i not in leaves]
+    if leaves:
+        why = _leaves_apply(R, chain, leaves, cols, lins)
+        if why is not None:
+            return out(None, why=why)
+    for i in arm:
+        b = chain.bodies[i]
         a = bodies[i]["a"]
         if i not in cols[i] or any(x is None for x in a):
             return out(None, why=f"joint {i + 1}'s axis is not constant in its body's coordinates")
@@ -197,17 +213,44 @@ def _structure(robot):
                                   R.zero))) for c in range(3)] for r in range(3)]
         bodies[i].update(E=E, u=u, W=W)
         bodies[i]["P"] = P
-    return out(None, bodies, why=_spatial(R, frames, bodies, cols, lins, chain, num))
+    why = _spatial(R, frames, bodies, cols, lins, chain, num, arm)
+    if why is not None:
+        return out(None, why=why)
+    if not leaves:
+        return out(None, bodies, arm={"bodies": bodies, "joints": arm, "leaves": []})
+    # the bounds' view: the arm's bodies (parents renumbered) and, per leaf, its mass, inertia and Jacobian columns
+    place = {j: k for k, j in enumerate(arm)}
+    arm_bodies = [dict(bodies[i], parent=place.get(bodies[i]["parent"], -1)) for i in arm]
+    tips = [{"joint": f, "m": bodies[f]["m"], "I": bodies[f]["I"], "cols": lins[f], "wcols": cols[f]} for f in leaves]
+    return out(None, why="prismatic joints (at the tips: the bounds take them apart from the arm)",
+               arm={"bodies": arm_bodies, "joints": arm, "leaves": tips})
 
 
-def _spatial(R, frames, bodies, cols, lins, chain, num):
+def _leaves_apply(R, chain, leaves, cols, lins):
+    """None when every prismatic joint is a leaf the floor handles (see :func:`_leaf_floor`), else the reason:
+    no body beyond it, no other body moving with it, its own column a constant nonzero vector."""
+    for f in leaves:
+        if any(b.parent == f for b in chain.bodies):
+            return f"prismatic joint {f + 1} has bodies beyond it (the floor takes prismatic joints at the tips only)"
+        if any(f in lins[b] or f in cols[b] for b in range(len(chain.bodies)) if b != f):
+            return f"another body moves with prismatic joint {f + 1}"
+        if f not in lins[f] or any(j in leaves and j != f for j in lins[f]):
+            return f"body {f + 1} does not move with its own joint alone among the prismatic ones"
+        kappa = _const(R.reduce(sum((x * x for x in lins[f][f]), R.zero)))
+        if kappa is None or kappa <= 0:
+            return f"prismatic joint {f + 1}'s axis is not a constant nonzero vector in its body's coordinates"
+    return None
+
+
+def _spatial(R, frames, bodies, cols, lins, chain, num, arm):
     """None when the centre-of-mass velocities follow the joint-point recursion exactly (then ``o``, the joint
     origin in the body's coordinates, and ``t``, in its parent's, are added to the bodies), else the reason.
 
     With V_b = (v_b, w_b) the velocity of body b's centre of mass and U_b = T(o_b - c_b) V_b that of its joint
     origin (T(r) = [[I, -[r]x], [0, I]] moves the reference point by r): U_b = diag(P_b^T, P_b^T) T(t_b - c_p)
-    V_p + (0, a_b) qd_b (the joint origin is on the axis, so the rotation moves it not)."""
-    for i, b in enumerate(chain.bodies):
+    V_p + (0, a_b) qd_b (the joint origin is on the axis, so the rotation moves it not). ``arm``: the bodies
+    checked (the revolute ones)."""
+    for i in arm:
         (_, pb), (Rl, pl) = frames.before[i], frames.local[i]
         t = [_const(num(x)) for x in pb]
         o = [_const(num(-(Rl[0][k] * pl[0] + Rl[1][k] * pl[1] + Rl[2][k] * pl[2]))) for k in range(3)]
@@ -215,8 +258,8 @@ def _spatial(R, frames, bodies, cols, lins, chain, num):
         if any(x is None for x in t + o + c):
             return f"joint {i + 1}'s origin or body {i + 1}'s centre of mass is not constant"
         bodies[i].update(t=t, o=o)
-    for i, b in enumerate(chain.bodies):
-        body, p = bodies[i], b.parent
+    for i in arm:
+        body, p = bodies[i], chain.bodies[i].parent
         back = [body["c"][k] - body["o"][k] for k in range(3)]
         want = {i: ([_Q0] * 3, body["a"])}
         if p >= 0:
@@ -377,10 +420,12 @@ def _text(tag, rows):
 
 
 def _applies(robot, what):
+    """The bounds' view of the arm (:func:`_structure`: its revolute bodies and the prismatic tips) and None; or
+    None and why the bound does not apply."""
     got = _analyse(robot)
-    if got["bodies"] is None:
-        return None, f"the kinetic {what} does not apply to this model: {got['why']}"
-    return got["bodies"], None
+    if got["arm"] is None:
+        return None, f"the kinetic {what} does not apply to this model: {got['arm_why']}"
+    return got["arm"], None
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -415,7 +460,7 @@ def _floor_forms(bodies, nums):
     return s, K
 
 
-def _floor_decide(bodies, J, d, r, nums):
+def _floor_decide(bodies, J, d, r, nums, tips=(), eps=None):
     s, K = _floor_forms(bodies, nums)
     if any(x is None for x in s):
         return False, f"joint {s.index(None) + 1}: A + G is not positive definite, so its inequality is not proved"
@@ -425,9 +470,134 @@ def _floor_decide(bodies, J, d, r, nums):
         if not is_psd_exact(_add(_inertia6(body), [[-r * x for x in row] for row in K[b]])):
             return False, f"body {b + 1}: M_b - r K_b is not positive semidefinite"
     low = min(r * sb + jb for sb, jb in zip(s, J))
+    if tips:
+        if eps is None or not 0 < eps < 1:
+            return False, "the kinetic floor's split of the prismatic tips' energy is not in (0, 1)"
+        low = _tip_floor(low, tips, eps)
     if d > low:
         return False, f"the kinetic floor proves {float(low):.9g} I <= D(q), not {float(d):.9g} I"
-    return True, f"the kinetic floor: {len(bodies)} joint inequalities and body bounds decided exactly"
+    more = f", and the energy of {len(tips)} prismatic tip(s) split exactly" if tips else ""
+    return True, f"the kinetic floor: {len(bodies)} joint inequalities and body bounds decided exactly{more}"
+
+
+def _tip_floor(low, tips, eps):
+    """The floor of D(q) from the arm's floor ``low`` and the prismatic tips (exact; the data: :func:`_tips`).
+
+    With y the arm's joint rates and w the tips', qd^T D qd = (the arm bodies' energy + rotors) + sum_f (m_f
+    |u_f + a_f w_f|^2 + w_f^T I_f w_f + J_f w_f^2): u_f = Jv_f y is the tip's centre-of-mass velocity from the
+    arm, a_f its own column (|a_f|^2 = kappa_f). Only u_f's part along a_f meets w_f:
+    |u + a w|^2 = |u_perp|^2 + kappa (a.u / kappa + w)^2, and with Young's inequality (0 < eps < 1)
+    (s + w)^2 >= (1 - eps) w^2 - (1/eps - 1) s^2, where (a.u)^2 <= kappa a2 |y|^2 (Cauchy-Schwarz over the
+    arm's columns, a2 >= sup sum_j (a.Jv_f,j)^2 / kappa),
+    qd^T D qd >= (low - (1/eps - 1) sum_f m_f a2_f) |y|^2 + sum_f ((1 - eps) kappa_f m_f + J_f) w_f^2."""
+    arm = low - (1 / eps - 1) * sum((t["m"] * t["a2"] for t in tips), _Q0)
+    return min([arm] + [(1 - eps) * t["kappa"] * t["m"] + t["J"] for t in tips])
+
+
+def _best_eps(low, tips):
+    """The split eps in (0, 1) that maximises :func:`_tip_floor` (floats, bisection: the arm's term grows with
+    eps and the tips' falls), as a dyadic rational; or None when even eps -> 1 leaves no positive floor."""
+    L = sum(float(t["m"] * t["a2"]) for t in tips)
+    top = min(float(t["kappa"] * t["m"]) for t in tips)
+    lo, hi = 1e-12, 1 - 1e-12
+    if float(low) <= 0 or top <= 0:
+        return None
+    for _ in range(200):
+        e = (lo + hi) / 2
+        if float(low) - (1 / e - 1) * L < (1 - e) * top:
+            lo = e
+        else:
+            hi = e
+    eps = _dyadic(hi)
+    return eps if 0 < eps < 1 else None
+
+
+def _tip_data(robot, arm):
+    """:func:`_tips`, once per model ([] without prismatic tips)."""
+    return _once(_TIPS, robot, lambda rb: _tips(rb, arm)) if arm["leaves"] else []
+
+
+def _tips(robot, arm):
+    """Per prismatic tip: its mass m, rotor J, kappa = |a_f|^2 (its own column a_f), l2 >= sup ||Jv_f||_F^2,
+    a2 >= sup sum_j (a_f . Jv_f,j)^2 / kappa and w2 >= sup ||Jw_f||_F^2 over its arm columns j, and trace(I_f)
+    (exact rationals). sup |col|^2 is bounded per power of the prismatic
+    variables by the Fourier series of the angle polynomial in front of it (or the sum of its absolute
+    coefficients where there is none) times |x|^e <= xmax^e."""
+    from .enclosure import InertiaEnclosure, abs_bound, numeric_polys, prismatic_extent
+
+    R, J, xmax = robot.ring, _rotors(robot), prismatic_extent(robot)
+    names = R.ctx.names()
+    prism = [k for k, nm in enumerate(names) if nm[0] == "p" and nm[1:].isdigit()]
+
+    def sup(sq):  # >= sup |sq| over the angles and |x| <= xmax: per power of the prismatic variables
+        total = _Q0
+        parts = {}
+        for mono, c in zip(sq.monoms(), sq.coeffs()):
+            key = tuple(int(mono[k]) for k in prism)
+            rest = list(mono)
+            for k in prism:
+                rest[k] = 0
+            parts.setdefault(key, {})[tuple(rest)] = c
+        for key, terms in parts.items():
+            P = R.ctx.from_dict(terms)
+            bound = abs_bound(robot, P, xmax)
+            if not P.is_constant():
+                fs = InertiaEnclosure(robot, [[P]], name="a tip's Jacobian").fourier_sup()
+                if fs is not None and np.isfinite(fs[0, 0]):
+                    bound = min(bound, flint.fmpq(*float(fs[0, 0]).as_integer_ratio()))
+            for k, e in zip(prism, key):
+                bound *= xmax[int(names[k][1:]) - 1] ** e
+            total += bound
+        return total
+
+    def squares(vectors):  # sum_j |v_j|^2, reduced
+        acc = R.zero
+        for v in vectors:
+            for x in v:
+                acc = acc + x * x
+        return numeric_polys(robot, [R.reduce(acc)])[0]
+
+    out = []
+    for tip in arm["leaves"]:
+        f, cols = tip["joint"], tip["cols"]
+        own = cols[f]
+        kappa = _const(R.reduce(sum((x * x for x in own), R.zero)))
+        others = [j for j in cols if j != f]
+        along = [[R.reduce(own[0] * cols[j][0] + own[1] * cols[j][1] + own[2] * cols[j][2])] for j in others]
+        trace = tip["I"][0][0] + tip["I"][1][1] + tip["I"][2][2]  # >= lambda_max(I_f): I_f >= 0 is checked
+        l2 = sup(squares([cols[j] for j in others]))
+        # (a.u)^2 <= kappa |u|^2: the full norm's bound holds for the part along a_f too
+        out.append({"joint": f, "m": tip["m"], "J": J[f], "kappa": kappa, "trace": trace, "l2": l2,
+                    "a2": min(l2, sup(squares(along)) / kappa), "w2": sup(squares([tip["wcols"][j] for j in others]))})
+    return out
+
+
+def _tip_ceiling(top, tips, delta):
+    """The ceiling of D(q) from the arm's ceiling ``top`` and the prismatic tips (exact; see :func:`_tip_floor`).
+
+    |u + a w|^2 = |u|^2 - (a.u)^2 / kappa + kappa (a.u / kappa + w)^2 <= |u|^2 + (a.u)^2 / (kappa delta) +
+    (1 + delta) kappa w^2 (Young, delta > 0), with |u|^2 <= l2 |y|^2 (l2 >= sup ||Jv_f||_F^2) and
+    (a.u)^2 <= kappa a2 |y|^2; a tip turns with its parent, so w_f^T I_f w_f <= trace(I_f) w2 |y|^2
+    (w2 >= sup ||Jw_f||_F^2). Hence qd^T D qd <= (top + sum_f (m_f (l2_f + a2_f / delta) + trace(I_f) w2_f)) |y|^2
+    + sum_f ((1 + delta) kappa_f m_f + J_f) w_f^2."""
+    arm = top + sum((t["m"] * (t["l2"] + t["a2"] / delta) + t["trace"] * t["w2"] for t in tips), _Q0)
+    return max([arm] + [(1 + delta) * t["kappa"] * t["m"] + t["J"] for t in tips])
+
+
+def _best_delta(top, tips):
+    """The delta > 0 that minimises :func:`_tip_ceiling` (floats, bisection on log delta: the arm's term falls
+    with delta and the tips' grows), as a dyadic rational."""
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        e = (lo + hi) / 2
+        d = 2.0 ** e
+        arm = float(top) + sum(float(t["m"]) * (float(t["l2"]) + float(t["a2"]) / d) + float(t["trace"] * t["w2"])
+                               for t in tips)
+        if max((1 + d) * float(t["kappa"] * t["m"]) + float(t["J"]) for t in tips) < arm:
+            lo = e
+        else:
+            hi = e
+    return _dyadic(2.0 ** lo)
 
 
 def _floor_solve(bodies):
@@ -472,9 +642,10 @@ def kinetic_floor(robot):
 def _floor(robot):
     from .enclosure import round_outward
 
-    bodies, why = _applies(robot, "floor")
-    if bodies is None:
+    arm, why = _applies(robot, "floor")
+    if arm is None:
         return None, why
+    bodies, tips = arm["bodies"], _tip_data(robot, arm)
     sol = _floor_solve(bodies)
     if sol is None:
         return None, "the semidefinite program found no floor (a body without inertia?)"
@@ -491,12 +662,19 @@ def _floor(robot):
         Li = np.linalg.inv(L)
         top = float(np.linalg.eigvalsh(Li @ _fl(K[b]) @ Li.T)[-1])
         rs.append(np.inf if top <= 0 else 1 / top)
-    J = _rotors(robot)
+    J = [_rotors(robot)[j] for j in arm["joints"]]
     for shrink in (1 - 1e-6, 1 - 1e-4, 1 - 1e-2):
         r = _dyadic(min(rs) * shrink)
-        d = round_outward(min(r * sb + jb for sb, jb in zip(s, J)), up=False, digits=DIGITS)
-        if d > 0 and _floor_decide(bodies, J, d, r, nums)[0]:
-            return d, _text(FLOOR_TAG, nums + [[r]])
+        low = min(r * sb + jb for sb, jb in zip(s, J))
+        eps = None
+        if tips:
+            eps = _best_eps(low, tips)
+            if eps is None:
+                return None, "the prismatic tips leave no positive floor"
+            low = _tip_floor(low, tips, eps)
+        d = round_outward(low, up=False, digits=DIGITS)
+        if d > 0 and _floor_decide(bodies, J, d, r, nums, tips, eps)[0]:
+            return d, _text(FLOOR_TAG, nums + [[r] + ([eps] if tips else [])])
     return None, "the rounded floor does not decide exactly"
 
 
@@ -513,15 +691,17 @@ def check_kinetic_floor(robot, d, text):
     if _exact(d) is None:
         return False, f"the kinetic floor's bound {d!r} is not a number"
     d = _exact(d)
-    bodies, why = _applies(robot, "floor")
-    if bodies is None:
+    arm, why = _applies(robot, "floor")
+    if arm is None:
         return False, why
-    nums, why = _decode(str(text), FLOOR_TAG, [28] * len(bodies) + [1])
+    bodies, tips = arm["bodies"], _tip_data(robot, arm)
+    nums, why = _decode(str(text), FLOOR_TAG, [28] * len(bodies) + [2 if tips else 1])
     if nums is None:
         return False, why
     if d <= 0:
         return False, f"the kinetic floor claims d = {float(d):.9g}, which is not positive"
-    return _floor_decide(bodies, _rotors(robot), d, nums[-1][0], nums[:-1])
+    J = [_rotors(robot)[j] for j in arm["joints"]]
+    return _floor_decide(bodies, J, d, nums[-1][0], nums[:-1], tips, nums[-1][1] if tips else None)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -596,10 +776,11 @@ def kinetic_ceiling(robot):
 def _ceiling(robot):
     from .enclosure import round_outward
 
-    bodies, why = _applies(robot, "ceiling")
-    if bodies is None:
+    arm, why = _applies(robot, "ceiling")
+    if arm is None:
         return None, why
-    J = _rotors(robot)
+    bodies, tips = arm["bodies"], _tip_data(robot, arm)
+    J = [_rotors(robot)[j] for j in arm["joints"]]
     sol = _ceiling_solve(bodies, J)
     if sol is None:
         return None, "the semidefinite program found no ceiling"
@@ -607,8 +788,12 @@ def _ceiling(robot):
     kap = _ceiling_forms(bodies, nums)
     if any(k is None for k in kap):
         return None, "the rounded ceiling does not prove every joint's inequality"
-    d = round_outward(max(k + j for k, j in zip(kap, J)), up=True, digits=DIGITS)
-    return d, _text(CEILING_TAG, nums)
+    top = max(k + j for k, j in zip(kap, J))
+    if tips:
+        delta = _best_delta(top, tips)
+        top = _tip_ceiling(top, tips, delta)
+        nums = nums + [[delta]]
+    return round_outward(top, up=True, digits=DIGITS), _text(CEILING_TAG, nums)
 
 
 def check_kinetic_ceiling(robot, d, text):
@@ -616,19 +801,26 @@ def check_kinetic_ceiling(robot, d, text):
     if _exact(d) is None:
         return False, f"the kinetic ceiling's bound {d!r} is not a number"
     d = _exact(d)
-    bodies, why = _applies(robot, "ceiling")
-    if bodies is None:
+    arm, why = _applies(robot, "ceiling")
+    if arm is None:
         return False, why
-    nums, why = _decode(str(text), CEILING_TAG, [7] * len(bodies))
+    bodies, tips = arm["bodies"], _tip_data(robot, arm)
+    nums, why = _decode(str(text), CEILING_TAG, [7] * len(bodies) + ([1] if tips else []))
     if nums is None:
         return False, why
-    kap = _ceiling_forms(bodies, nums)
+    kap = _ceiling_forms(bodies, nums[:len(bodies)])
     if any(k is None for k in kap):
         return False, f"joint {kap.index(None) + 1}: G - N is not positive definite, so its inequality is not proved"
-    top = max(k + j for k, j in zip(kap, _rotors(robot)))
+    top = max(k + j for k, j in zip(kap, [_rotors(robot)[j] for j in arm["joints"]]))
+    more = ""
+    if tips:
+        delta = nums[-1][0]
+        if not delta > 0:
+            return False, "the kinetic ceiling's split of the prismatic tips' energy is not positive"
+        top, more = _tip_ceiling(top, tips, delta), f", and the energy of {len(tips)} prismatic tip(s) split exactly"
     if d < top:
         return False, f"the kinetic ceiling proves D(q) <= {float(top):.9g} I, not {float(d):.9g} I"
-    return True, f"the kinetic ceiling: {len(bodies)} joint inequalities decided exactly"
+    return True, f"the kinetic ceiling: {len(bodies)} joint inequalities decided exactly{more}"
 
 
 # ---------------------------------------------------------------------------------------------------------------
