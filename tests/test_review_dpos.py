@@ -149,7 +149,7 @@ def test_pd_gravity_on_the_panda_urdf_is_still_certified():
     kinetic floor needed every joint revolute and the box search proved no d_min > 0 within its budget, so
     pd-gravity was inconclusive where it had been "certified" on the sampled D(q) > 0 assumption. Fixed: the
     floor takes the fingers apart from the arm (Young's inequality on their energy, tests/test_kinetic_tips.py),
-    d_min = 0.000381595 certified (seen 0.0044)."""
+    d_min = 0.000415686 certified (seen 0.0044)."""
     robot = lk.load_robot(str(real_urdf_path("panda")))
     v = verify(close_loop(robot, "pd-gravity", PD))
     assert v["verdict"] == "holds", [c["detail"][:120] for c in v["claims"] if c["verdict"] != "holds"]

@@ -38,8 +38,8 @@ floor and ceiling above are taken over the arm's revolute bodies alone (their en
 exact identity below), and each tip's energy m_f |u_f + a_f w_f|^2 (u_f its velocity from the arm, a_f its own
 column, w_f its rate) is split by Young's inequality with a stored eps (floor) or delta (ceiling); the tip's
 Jacobian columns are bounded over the angles and |x| <= the limits' extent by their Fourier series
-(:func:`_tip_floor`, :func:`_tip_ceiling`). The stock 9-joint panda.urdf: d_min 0.000381595 (seen 0.0044: the
-split is loose where the arm's weakest direction is weaker than the fingers), d_max 4.7648 (seen 4.6600).
+(:func:`_tip_floor`, :func:`_tip_ceiling`). The stock 9-joint panda.urdf: d_min 0.000415686 (seen 0.0044: the
+split charges the fingers' coupling to the arm's weakest direction, whatever it is), d_max 4.76476 (seen 4.6600).
 
 **Choosing the certificates**: two small semidefinite programs (cvxpy with Clarabel; minimise max kappa, and
 kappa with M_b >= K_b / kappa at s_b = 1), with margins so that their numbers, rounded to dyadic rationals, are
