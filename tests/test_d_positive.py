@@ -105,3 +105,14 @@ def test_a_cached_run_shows_the_extremes_the_first_run_showed():
     assert not first["cached"] and again["cached"]
     assert abs(again["d_min_seen"] - first["d_min_seen"]) <= 0.01 * first["d_min_seen"]
     assert abs(again["d_max_seen"] - first["d_max_seen"]) <= 0.01 * first["d_max_seen"]
+
+
+def test_the_lyapunov_equation_is_listed_as_checked_only_where_its_claim_holds():
+    """computed-torque's P_L: its claim A^T P_L + P_L A = -Q_L is an exact identity; where it holds, the assumption
+    says so; where the equation has no solution (K_v = 0), it stays an assumption of a loop that is refuted."""
+    lyap = "P_L solves the Lyapunov equation A^T P_L + P_L A = -Q_L"
+    v = verify(close_loop(lk.load_robot("planar2"), "computed-torque", GAINS["computed-torque"]))
+    assert v["verdict"] == "holds" and f"{lyap} (checked exactly above)" in v["assumptions"], v["assumptions"]
+    assert lyap not in v["assumptions"]
+    bad = verify(close_loop(lk.load_robot("planar2"), "computed-torque", {"Kp": "100", "Kv": "0"}))
+    assert bad["verdict"] == "fails" and lyap in bad["assumptions"], bad["assumptions"]

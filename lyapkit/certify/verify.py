@@ -628,9 +628,14 @@ def _result(loop, a, cert, out):
             if k in b:
                 bounds[k] = b[k]
     assumptions = list(a.assumptions)
+    from ..derivation.steps import DECIDED_BY, describe_assumption
+
+    for key, name in DECIDED_BY.items():  # an assumption that a claim above proved (exactly) is no assumption
+        if any(c.name.startswith(name) and c.verdict == HOLDS for c in cert.claims):
+            text = describe_assumption(key)
+            assumptions = [f"{text} (checked exactly above)" if x == text else x for x in assumptions]
     if b is not None and any(c.kind == "inertia_bounds" and c.verdict == HOLDS for c in cert.claims):
         # derive could only cite these; verify certified them (the claims above)
-        from ..derivation.steps import describe_assumption
         from ..lyapunov.analysis import D_BOUNDED, D_POSITIVE, V_UNBOUNDED
 
         done = f"d_min I <= D(q) <= d_max I for {out['domain']} (certified above)"

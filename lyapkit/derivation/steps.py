@@ -39,7 +39,8 @@ from .backends.base import matmul
 from .symbols import B, C, D, J, g, qddot, qdot, uses_task
 from .grouped import structured_claim
 
-__all__ = ["Step", "Derivation", "check_derivation", "claim_value", "generic_backend", "ASSUMPTIONS", "describe_assumption"]
+__all__ = ["Step", "Derivation", "check_derivation", "claim_value", "generic_backend", "ASSUMPTIONS", "DECIDED_BY",
+           "describe_assumption"]
 
 ASSUMPTIONS = {
     "D_sym": "D(q) = D(q)^T",
@@ -63,6 +64,10 @@ ASSUMPTIONS = {
     "contact": "the plant in contact, D qddot + C qdot + B qdot + g + J^T F_e = u, F_e = K_e (x - x_e) + B_e xdot "
                "(bilateral)",
 }
+
+#: assumptions that a claim of ``verify`` decides: the key, and the start of the name of the claim that proves it
+#: (when that claim holds, verify lists the assumption as checked)
+DECIDED_BY = {"lyap": "A^T P_L + P_L A = -Q_L"}
 
 
 def describe_assumption(key):
