@@ -18,6 +18,15 @@ import lyapkit as lk
 from lyapkit.certify import norms as B
 from lyapkit.certify import enclosure as E
 
+
+@pytest.fixture(autouse=True)
+def _fresh_cache(tmp_path, monkeypatch):
+    """A cache of its own per test: the sabotage tests must search, not re-verify an honest entry with a
+    sabotaged box function (which then passes: the stored bound is above what the sabotage proves)."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+
 ERD = Path("/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots")
 if not ERD.is_dir():  # wherever the venv puts it
     import sys

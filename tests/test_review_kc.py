@@ -29,6 +29,15 @@ from lyapkit.errors import ModelError
 from lyapkit.models.dh import DHRow, chain_from_dh
 from conftest import with_polys
 
+
+@pytest.fixture(autouse=True)
+def _fresh_cache(tmp_path, monkeypatch):
+    """A cache of its own per test: the sabotage tests must search, not re-verify an honest entry with a
+    sabotaged box function (which then passes: the stored bound is above what the sabotage proves)."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+
 Rat = sp.Rational
 GY = sp.Matrix([0, Rat(-981, 100), 0])
 GZ = sp.Matrix([0, 0, Rat(-981, 100)])

@@ -44,6 +44,15 @@ from lyapkit.models.dh import DHRow, chain_from_dh
 from conftest import real_urdf_path, with_polys
 from test_oracle import DH_FILES, pinocchio_from_dh
 
+
+@pytest.fixture(autouse=True)
+def _fresh_cache(tmp_path, monkeypatch):
+    """A cache of its own per test: the sabotage tests must search, not re-verify an honest entry with a
+    sabotaged box function (which then passes: the stored bound is above what the sabotage proves)."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+
 pin = pytest.importorskip("pinocchio")
 
 Rat = sp.Rational

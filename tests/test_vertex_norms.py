@@ -17,6 +17,15 @@ from lyapkit.certify.polyeval import U
 
 from conftest import real_urdf_path
 
+
+@pytest.fixture(autouse=True)
+def _fresh_cache(tmp_path, monkeypatch):
+    """A cache of its own per test: the sabotage tests must search, not re-verify an honest entry with a
+    sabotaged box function (which then passes: the stored bound is above what the sabotage proves)."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+
 #: arcs (centre, half-width): narrow (a narrower one's triangle is too flat for this float test; the tiny boxes
 #: of test_review_kc cover them), the Bezier triangle up to its limit, just past it, pi/2 (the first split
 #: of the root), the root's whole circle (3217/1024 > pi) and wider
@@ -187,7 +196,7 @@ def test_boxes_in_batches_give_the_same_bounds_and_too_many_vertices_fall_back(m
     assert np.all(np.isfinite(ub)) and np.all(ub > t0)
 
 
-def test_k_g_is_the_same_with_one_or_two_blas_threads():
+def test_k_g_is_the_same_with_one_or_two_blas_threads(tmp_path):
     """The vertex bound picks t with LAPACK (the box's mean eigenvector, the redo's eigenvalues) and proves it with
     written-out Cholesky tests; t lies on a grid of 24-bit mantissas and k_g is rounded up to six digits, so the
     PUMA's k_g and the norm search's box count are the same exact numbers with 1 and 2 BLAS threads (new processes)."""
@@ -200,7 +209,8 @@ def test_k_g_is_the_same_with_one_or_two_blas_threads():
             "print(json.dumps([str(norms.gravity_gradient_k(r)[0]), str(b['k_g_norm']), b['k_g_norm_boxes']]))")
     outs = set()
     for threads in ("1", "2"):
-        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads,
+                   LYAPKIT_CACHE_DIR=str(tmp_path / threads))  # each searches (a cached run re-verifies the leaves)
         outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                                 env=env).stdout)
     assert len(outs) == 1, outs

@@ -49,7 +49,7 @@ from .kinetic import (CEILING_TAG, FLOOR_TAG, check_kinetic_ceiling, check_kinet
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
            "spectrum_bounds", "prove_lower", "half_proof", "reverify_bounds", "configuration_box", "box_text",
-           "default_max_boxes", "leaf_count", "proof_text", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
+           "default_max_boxes", "leaf_count", "proof_text", "encode_partition", "decode_partition", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
 METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure "
@@ -203,7 +203,7 @@ def prove_lower(enc, d, budget, progress=None):
     d_max = ``enc.hi_struct``."""
     seen = [math.inf, -math.inf]
     splits, _, open_, used, beyond = _search(enc, flint.fmpq(d), False, budget, progress, seen)
-    return (None if open_ or beyond is not None else _encode(splits, 1) + "|"), used
+    return (None if open_ or beyond is not None else encode_partition(splits, 1) + "|"), used
 
 
 def _target(x, upper, tol):
@@ -264,7 +264,7 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST, str
         if beyond is not None:
             break
         if not open_:
-            best, level = (target, _encode(splits, 1)), attempt
+            best, level = (target, encode_partition(splits, 1)), attempt
             if 30 * this > (budget - used_total if attempt == 0 else budget // 8):
                 break  # ten times tighter costs far more boxes than this attempt took: not affordable
             continue
@@ -302,7 +302,7 @@ def one_bound(enc, extreme, upper, tol, budget, progress, seen, first=FIRST, str
         return struct, struct_text, used_total, False
     for bx, tag in zip(boxes, best_tags):  # the leaves' tags: the tests that proved the bound returned
         splits[bx[0]] = tag
-    return cands[found], _encode(splits, 1), used_total, False
+    return cands[found], encode_partition(splits, 1), used_total, False
 
 
 def inertia_bounds(robot, *, tol=0.02, max_boxes=None, samples=4000, progress=None, upper_if_unproved=False):
@@ -381,9 +381,10 @@ def spectrum_bounds(enc, *, tol=0.02, max_boxes=None, samples=4000, progress=Non
             "method": METHOD, "domain": enc.domain(), "partition": partition}
 
 
-def _encode(splits, root):
+def encode_partition(splits, root):
     """Preorder string of the partition: a letter per split (the dim position), per leaf the tag of the test
-    that proved it (``splits[leaf]``, one of :data:`~lyapkit.certify.enclosure.TAGS`)."""
+    that proved it (``splits[leaf]``, one of :data:`~lyapkit.certify.enclosure.TAGS`, or the norm searches' tag).
+    ``splits``: node id -> (dim position, left id, right id) or a leaf's tag."""
     out, stack = [], [root]
     while stack:
         nid = stack.pop()
@@ -397,14 +398,17 @@ def _encode(splits, root):
     return "".join(out)
 
 
-def _decode(enc, tree):
-    """The leaves (centres, half-widths, tags) of a preorder split string, or an error message."""
+def decode_partition(enc, tree, tags=TAGS):
+    """The leaves (centres, half-widths, tags) of a preorder split string of :attr:`enc.root`'s box, or an error
+    message; ``tags``: the leaf tags it may hold."""
     dims = enc.dims
-    letters = set(TAGS + "".join(chr(97 + a) for a in range(len(dims))))
+    if not isinstance(tree, str):
+        return None, "the stored partition is not a string"
+    letters = set(tags + "".join(chr(97 + a) for a in range(len(dims))))
     if set(tree) - letters:
-        return None, ("the stored partition is not a string of splits over the joints D depends on and of leaf "
-                      f"tags ({' '.join(TAGS)})")
-    leaves = leaf_count(tree)
+        return None, ("the stored partition is not a string of splits over the joints the matrix depends on and of "
+                      f"leaf tags ({' '.join(tags)})")
+    leaves = sum(tree.count(t) for t in tags)
     if leaves > MAX_BOXES:
         return None, f"the stored partition has more than {MAX_BOXES} leaves"
     if len(tree) != 2 * leaves - 1:  # a binary tree has one leaf more than splits
@@ -417,7 +421,7 @@ def _decode(enc, tree):
         if not stack:
             return None, f"the stored partition has extra entries after position {pos}"
         c, h = stack.pop()
-        if ch in TAGS:
+        if ch in tags:
             C.append(c)
             H.append(h)
             T.append(ch)
@@ -476,7 +480,7 @@ def check_spectrum_partition(enc, d_min, d_max, partition, *, progress=None, sta
                 return False, (f"{name} = {float(d):.9g} is claimed by structure, but the structural bound is "
                                f"{float(struct):.9g}")
             continue
-        boxes, why = _decode(enc, tree)
+        boxes, why = decode_partition(enc, tree)
         if boxes is None:
             return False, why
         C, H, T = boxes

@@ -25,13 +25,16 @@ The **Coriolis and gravity-gradient bounds** ||C(q, qd)||_2 <= k_c ||qd||_2 and
 from __future__ import annotations
 
 import math
+import sys
 import weakref
 
 import flint
 import numpy as np
 
 from ..errors import ModelError
-from .bounds import TARGET_DIGITS, default_max_boxes, inertia_bounds, one_bound, spectrum_bounds, split_box
+from ..exact import to_fmpq
+from .bounds import (TARGET_DIGITS, decode_partition, default_max_boxes, encode_partition, inertia_bounds, one_bound,
+                     spectrum_bounds, split_box)
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent, round_outward,
                         sqrt_up, uses_prismatic)
 from .polyeval import BLANKET, ETA, gamma
@@ -40,9 +43,11 @@ from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
-           "perron_upper", "NORM_BOXES", "NORM_TOL"]
+           "perron_upper", "check_norm_partition", "cached_norm_search", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
+#: the leaf tag of a norm search's partition (every leaf is bounded by the same box function)
+NORM_TAG = "n"
 
 
 # -- maxima of norms by entrywise box bounds and Perron roots ------------------------------------------
@@ -105,14 +110,20 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
     (1 + tol) times the largest centre value are split (each in its dim of largest score) until none is
     left or the next round would pass ``budget`` boxes (``progress``, optional, is told each round's boxes). Returns (the largest bound over the leaves, the
     largest centre value, boxes used, whether the tolerance was met, the leaves (centres, half-widths,
-    bounds)).
+    bounds), the partition: its preorder split string, leaves tagged :data:`NORM_TAG`).
     """
     C, H = root
     C, H = C[None].copy(), H[None].copy()
+    ids, splits, nxt = np.array([1]), {}, 2  # node ids of the leaves; node id -> (dim, left id, right id)
 
     def evaluate(C, H):  # a bound that is not a number is no bound (inf)
         ub, e, sc = box_bound(C, H)
         return np.where(np.isnan(ub), np.inf, ub), np.nan_to_num(e, nan=0.0), np.nan_to_num(sc, nan=0.0)
+
+    def result(done):
+        for nid in ids:
+            splits[int(nid)] = NORM_TAG
+        return float(UB.max()), best, used, done, (C, H, UB), encode_partition(splits, 1)
 
     UB, est, SC = evaluate(C, H)
     best, used = float(est.max()), 1
@@ -123,19 +134,23 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
         top = order[:batch]
         top = top[(UB[top] > thr) & ~stuck[top]]
         if not len(top):
-            return float(UB.max()), best, used, bool(UB.max() <= thr), (C, H, UB)
+            return result(bool(UB.max() <= thr))
         if used + 2 * len(top) > budget:
-            return float(UB.max()), best, used, False, (C, H, UB)
-        kc, kh, keep = [], [], np.ones(len(UB), bool)
+            return result(False)
+        kc, kh, kid, keep = [], [], [], np.ones(len(UB), bool)
         for t in top:
-            halves = split_box(C[t], H[t], int(np.argmax(SC[t]))) if C.shape[1] else None
+            pos = int(np.argmax(SC[t]))
+            halves = split_box(C[t], H[t], pos) if C.shape[1] else None
             if halves is None:
                 stuck[t] = True
                 continue
             keep[t] = False
+            splits[int(ids[t])] = (pos, nxt, nxt + 1)
             for c2, h2 in halves:
                 kc.append(c2)
                 kh.append(h2)
+                kid.append(nxt)
+                nxt += 1
         if not kc:
             continue
         kc, kh = np.array(kc), np.array(kh)
@@ -146,6 +161,7 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
         best = max(best, float(e.max()))
         C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
         UB, SC = np.concatenate([UB[keep], ub]), np.concatenate([SC[keep], sc])
+        ids = np.concatenate([ids[keep], np.array(kid)])
         stuck = np.concatenate([stuck[keep], np.zeros(len(kc), bool)])
 
 
@@ -545,6 +561,11 @@ def gravity_gradient_proof(robot):
                "entrywise bounds, Perron roots and Taylor forms" if v == 0 else
                f"the vertex matrices of dg/dq at three points per arc on {v} of them, entrywise bounds, Perron "
                "roots and Taylor forms on the others")
+        if b.get("k_g_norm_cached"):
+            end = ("within 2 % of the largest value at a leaf's centre" if b["k_g_norm_complete"] else
+                   "not within 2 % of the largest value at a leaf's centre")
+            return b["k_g"], where, (f"from the cached partition of a norm search, its {total} leaves re-verified now "
+                                     f"({how}), {end}")
         end = ("within 2 % of the largest value at a box centre" if b["k_g_norm_complete"] else
                "at its budget of boxes")
         return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {end}"
@@ -566,8 +587,8 @@ def gravity_gradient_bounds(robot, progress=None):
     None when dg/dq is not symmetric. Computed once per model (tolerance 0.02, :data:`GRAVITY_BOXES`).
 
     ``k_g`` is the smaller of the spectrum bounds' magnitude and the norm search's bound
-    (:func:`norm_search` with the box function of :func:`gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
-    ``k_g_norm_complete``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either. ``progress`` (optional) is told
+    (:func:`cached_norm_search` with the box function of :func:`gravity_boxes`: ``k_g_norm``, ``k_g_norm_boxes``,
+    ``k_g_norm_complete``, ``k_g_norm_cached``); ``k_g_seen`` the largest ||dg/dq||_2 seen by either. ``progress`` (optional) is told
     the boxes of both searches as they go.
     """
     if robot in _GRAVITY:
@@ -590,10 +611,10 @@ def gravity_gradient_bounds(robot, progress=None):
         out = {**b, "k_g": kg, "k_g_seen": seen}
         if enc.dims:
             fn = gravity_boxes(enc)
-            nb = norm_search(enc, fn, NORM_BOXES, NORM_TOL, progress)
+            nb = cached_norm_search(enc, "k_g", fn, NORM_BOXES, NORM_TOL, progress)
             out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
                        k_g_norm=nb["bound"], k_g_vertex_boxes=fn.decided["vertex"],
-                       k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"])
+                       k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"], k_g_norm_cached=nb["cached"])
     _GRAVITY[robot] = out
     return out
 
@@ -624,14 +645,94 @@ def norm_search(enc, box_bound, budget, tol, progress=None):
         some box got no finite bound), ``seen``
         (the largest centre value, float), ``boxes``, ``leaves``, ``complete`` (the tolerance was met).
     """
-    ub, best, used, done, leaves = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
+    ub, best, used, done, leaves, partition = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
     if not math.isfinite(ub) or ub > 1e300:
-        return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False}
+        return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False,
+                "partition": partition}
     bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=TARGET_DIGITS)
     if float(bound) < best * (1 - 1e-9):
         raise ArithmeticError(f"{enc.robot.name}: certified norm bound {float(bound)} is below the value {best} "
                               "at a box centre: this is a bug in lyapkit, please report it")
-    return {"bound": bound, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": done}
+    return {"bound": bound, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": done,
+            "partition": partition}
+
+
+#: boxes per call of a box function when a stored partition is re-verified
+RECHECK_BATCH = 128
+
+
+def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progress=None):
+    """Re-verify a stored norm bound on every leaf of its partition (no search).
+
+    Parameters
+    ----------
+    enc : InertiaEnclosure
+        The enclosure whose root box the partition splits.
+    box_bound : callable
+        The search's box function (:func:`coriolis_boxes`, :func:`gravity_boxes`), applied to every leaf.
+    bound : str or fmpq
+        The stored bound.
+    partition : str
+        The preorder split string (:func:`_maximise`, leaves tagged :data:`NORM_TAG`).
+
+    Returns
+    -------
+    (dict or None, str)
+        The :func:`norm_search` record (``bound`` the stored one, ``seen`` the largest centre value of the leaves,
+        ``boxes`` = ``leaves`` their count, ``complete`` whether the largest leaf bound is within ``tol`` of it)
+        when every leaf's certified bound is at most the stored bound; else None and why not.
+    """
+    try:
+        bound = to_fmpq(bound, error=ValueError)
+    except ValueError:
+        return None, "the stored bound is not an exact number"
+    if not 0 <= bound <= 10 ** 300:
+        return None, "the stored bound is not a number between 0 and 1e300"
+    got, why = decode_partition(enc, partition, tags=NORM_TAG)
+    if got is None:
+        return None, why
+    C, H, _ = got
+    top, best = -math.inf, 0.0
+    for a in range(0, len(C), RECHECK_BATCH):
+        ub, e, _ = box_bound(C[a:a + RECHECK_BATCH], H[a:a + RECHECK_BATCH])
+        if not np.all(np.isfinite(ub)):
+            return None, f"a leaf of the stored partition (box {a + int(np.argmin(np.isfinite(ub))) + 1}) has no bound"
+        top, best = max(top, float(ub.max())), max(best, float(np.nan_to_num(e, nan=0.0).max()))
+        if progress is not None:
+            progress(len(ub))
+    if flint.fmpq(*top.as_integer_ratio()) > bound:
+        return None, f"a leaf of the stored partition proves only {top:.9g}, above the stored bound {float(bound):.9g}"
+    return {"bound": bound, "seen": best, "boxes": len(C), "leaves": len(C), "complete": top <= best * (1 + tol),
+            "partition": partition}, "every leaf re-verified"
+
+
+def cached_norm_search(enc, kind, box_bound, budget, tol, progress=None):
+    """:func:`norm_search` through the disk cache.
+
+    The key is a hash of the canonical model, ``kind`` (``"k_c"``, ``"k_g"``), the enclosure's box, the method, the
+    budget, the tolerance and the lyapkit version. A stored entry is never trusted: its partition is re-verified
+    leaf by leaf (:func:`check_norm_partition`), which costs the leaves' box bounds, about half the search's boxes
+    and none of its rounds; one that does not re-verify is recomputed with a warning on stderr. The record gets
+    ``cached`` (True, False).
+    """
+    from .. import __version__
+    from .bounds import METHOD
+    from .diskcache import cache_dir, entry_key, read_entry, write_entry
+    from .subject import canonical_model
+
+    box = repr(sorted((k, str(lo), str(hi)) for k, (lo, hi) in enc.box.items()))
+    key = entry_key(canonical_model(enc.robot), "norm", kind, enc.name, box, METHOD, budget, tol, __version__)
+    path = cache_dir() / f"norm-{kind}-{key}.json"
+    data = read_entry(path)
+    if data is not None and isinstance(data.get("bound"), str):
+        got, why = check_norm_partition(enc, box_bound, data["bound"], data.get("partition"), tol, progress)
+        if got is not None:
+            return {**got, "cached": True}
+        print(f"lyapkit: warning: cached {kind} bound {path} refused: {why}; recomputing", file=sys.stderr)
+    out = norm_search(enc, box_bound, budget, tol, progress)
+    if out["bound"] is not None:
+        write_entry(path, {"bound": str(out["bound"]), "partition": out["partition"]})
+    return {**out, "cached": False}
 
 
 _CORIOLIS = weakref.WeakKeyDictionary()
@@ -667,7 +768,7 @@ def coriolis_k(robot, progress=None):
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
         if enc.dims:
-            nb = norm_search(enc, coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
+            nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
             best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]

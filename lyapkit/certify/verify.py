@@ -29,12 +29,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from fractions import Fraction
-from pathlib import Path
 
 import flint
 import sympy as sp
@@ -42,16 +40,10 @@ import sympy as sp
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .certificate import Certificate, Claim, decide, rational_matrix, short_detail as _short, strings
+from .diskcache import cache_dir, write_entry
 from .sdp import max_margin, max_rate
 
 __all__ = ["verify", "VerifyResult", "CertifyTools", "recheck_loop", "cached_inertia_bounds", "cache_dir"]
-
-
-def cache_dir() -> Path:
-    """lyapkit's on-disk cache: ``$LYAPKIT_CACHE_DIR``, else ``$XDG_CACHE_HOME/lyapkit`` or ``~/.cache/lyapkit``."""
-    base = os.environ.get("LYAPKIT_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "lyapkit")
-    return Path(base)
 
 
 def _bounds_key(robot, max_boxes, tol):
@@ -93,20 +85,8 @@ def cached_inertia_bounds(robot, *, max_boxes=None, tol=0.02):
         _warn(f"cached D(q) bounds {path} refused: {detail}; recomputing")
     with progress(budget, f"certifying D(q) bounds of {robot.name}") as advance:
         b = inertia_bounds(robot, tol=tol, max_boxes=budget, progress=advance)
-    _write_cache(path, {k: (str(v) if isinstance(v, flint.fmpq) else v) for k, v in b.items()})
+    write_entry(path, {k: (str(v) if isinstance(v, flint.fmpq) else v) for k, v in b.items()})
     return {**b, "cached": False}
-
-
-def _write_cache(path, data):
-    """Write a cache entry atomically (a temporary file renamed into place); a cache that cannot be written is
-    only a slower next run."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(data))
-        tmp.replace(path)
-    except OSError:
-        pass
 
 
 def cached_workspace(robot):
@@ -140,7 +120,7 @@ def cached_workspace(robot):
             _warn(f"cached workspace certificate {path} refused: its re-verification differs; recomputing")
     if cert is None:
         cert = certify_workspace(robot).certificate
-        _write_cache(path, cert.to_dict())
+        write_entry(path, cert.to_dict())
     _WORKSPACES[key] = cert
     return cert
 

@@ -1,0 +1,158 @@
+"""The norm searches (k_c, k_g) through the disk cache: a stored partition is re-verified leaf by leaf, never trusted.
+
+A lowered bound, a coarser or truncated partition, a partition of another model, an entry written by a sabotaged
+search (its box bounds shrunk): each is refused with a warning and the bound recomputed; an honest entry gives the
+same bound as the search, on the search's leaves, in one pass.
+"""
+
+from __future__ import annotations
+
+import json
+
+import flint
+import numpy as np
+import pytest
+
+import lyapkit as lk
+from lyapkit.certify import norms as N
+from lyapkit.certify.diskcache import cache_dir
+from lyapkit.certify.enclosure import InertiaEnclosure, enclosure, numeric_polys
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _gravity(name="planar3"):
+    robot = lk.load_robot(name, symbolic=False)
+    R, g = robot.ring, numeric_polys(robot, robot.g_poly)
+    K = [[R.diff(g[a], k) for k in range(robot.n)] for a in range(robot.n)]
+    enc = InertiaEnclosure(robot, K, name="dg/dq")
+    return enc, N.gravity_boxes(enc)
+
+
+def _entry():
+    (path,) = cache_dir().glob("norm-k_g-*.json")
+    return path, json.loads(path.read_text())
+
+
+def test_a_cached_bound_is_the_searched_one_on_its_leaves(capsys):
+    enc, fn = _gravity()
+    first = N.cached_norm_search(enc, "k_g", fn, 400, 0.02)
+    again = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    assert not first["cached"] and again["cached"] and again["bound"] == first["bound"]
+    assert again["leaves"] == first["leaves"] and again["boxes"] == first["leaves"] < first["boxes"]
+    assert again["seen"] <= float(again["bound"]) and "warning" not in capsys.readouterr().err
+    fresh = N.norm_search(enc, N.gravity_boxes(enc), 400, 0.02)
+    assert fresh["partition"] == first["partition"] and fresh["bound"] == first["bound"]  # the same on every run
+
+
+def _refused(enc, capsys, edit):
+    first = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    path, data = _entry()
+    path.write_text(json.dumps(edit(data, first)))
+    again = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    err = capsys.readouterr().err
+    assert not again["cached"] and "refused" in err, err
+    assert again["bound"] == first["bound"]  # recomputed, and written back honestly
+    assert N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)["cached"]
+    return err
+
+
+def test_a_lowered_bound_is_refused(capsys):
+    enc, _ = _gravity()
+    low = lambda d, f: {**d, "bound": str(f["bound"] * flint.fmpq(9, 10))}  # noqa: E731
+    assert "above the stored bound" in _refused(enc, capsys, low)
+
+
+@pytest.mark.parametrize("edit", ["truncated", "extra", "letters", "not a string", "tag"])
+def test_an_edited_partition_is_refused(capsys, edit):
+    enc, _ = _gravity()
+
+    def change(d, f):
+        p = d["partition"]
+        new = {"truncated": p[:-1], "extra": p + N.NORM_TAG, "letters": p.replace("a", "z", 1),
+               "not a string": 7, "tag": p.replace(N.NORM_TAG, ".", 1)}[edit]
+        return {**d, "partition": new}
+
+    _refused(enc, capsys, change)
+
+
+def test_a_coarser_partition_is_used_only_where_its_leaves_prove_the_bound(capsys):
+    """The root box alone: sound to use exactly when the box function proves the stored bound on it."""
+    enc, fn = _gravity()
+    first = N.cached_norm_search(enc, "k_g", fn, 400, 0.02)
+    path, data = _entry()
+    root_ub = float(fn(*[x[None] for x in enc.root()])[0][0])
+    for bound in (first["bound"], flint.fmpq(*root_ub.as_integer_ratio()) * flint.fmpq(999, 1000)):
+        path.write_text(json.dumps({"bound": str(bound), "partition": N.NORM_TAG}))
+        got = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+        assert got["cached"] == (root_ub <= float(bound)), (root_ub, float(bound))
+        path.write_text(json.dumps(data))
+
+
+def test_another_models_entry_is_not_used_and_a_copied_one_is_refused(capsys):
+    enc, _ = _gravity()
+    N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    path, data = _entry()
+    heavy, _ = _gravity_heavy()
+    got = N.cached_norm_search(heavy, "k_g", N.gravity_boxes(heavy), 400, 0.02)
+    assert not got["cached"]  # another key
+    (other,) = [p for p in cache_dir().glob("norm-k_g-*.json") if p != path]
+    other.write_text(json.dumps(data))  # the light model's partition and bound under the heavy model's key
+    again = N.cached_norm_search(heavy, "k_g", N.gravity_boxes(heavy), 400, 0.02)
+    assert not again["cached"] and again["bound"] == got["bound"] and "refused" in capsys.readouterr().err
+
+
+def _gravity_heavy():
+    robot = lk.load_robot("planar3", {"m3": 5}, symbolic=False)
+    R, g = robot.ring, numeric_polys(robot, robot.g_poly)
+    K = [[R.diff(g[a], k) for k in range(robot.n)] for a in range(robot.n)]
+    enc = InertiaEnclosure(robot, K, name="dg/dq")
+    return enc, N.gravity_boxes(enc)
+
+
+def test_an_entry_of_a_sabotaged_search_is_refused_by_the_honest_recheck(capsys):
+    """The search's box bounds shrunk halfway to the centre values (the PUMA's k_c, a search that stops at its
+    budget): it stores a bound below what the boxes prove; the recheck runs the honest box function on the
+    stored leaves and refuses it."""
+    enc = enclosure(lk.load_robot("puma560"))
+    fn = N.coriolis_boxes(enc)
+
+    top = [0.0]
+
+    def shrunk(C, H):  # never below a centre value seen (the search checks that much)
+        ub, e, sc = fn(C, H)
+        top[0] = max(top[0], float(e.max()))
+        return np.maximum(top[0], (ub + e) / 2), e, sc
+
+    bad = N.cached_norm_search(enc, "k_c", shrunk, 300, 0.02)
+    honest = N.norm_search(enc, N.coriolis_boxes(enc), 300, 0.02)
+    assert bad["bound"] < honest["bound"]
+    again = N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 300, 0.02)
+    assert not again["cached"] and again["bound"] == honest["bound"] and "refused" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bound", ["-1", "1/0", "x", "1e999", None, ""])
+def test_a_garbage_entry_is_recomputed(capsys, bound):
+    enc, _ = _gravity()
+    first = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    path, data = _entry()
+    path.write_text(json.dumps({**data, "bound": bound}))
+    again = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+    assert not again["cached"] and again["bound"] == first["bound"]
+    path.write_text("{not json")
+    assert not N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)["cached"]
+
+
+def test_k_c_is_cached_and_rechecked_too():
+    robot = lk.load_robot("puma560")
+    enc = enclosure(robot)
+    first = N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)
+    again = N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)
+    assert again["cached"] and again["bound"] == first["bound"]
+    (path,) = cache_dir().glob("norm-k_c-*.json")
+    data = json.loads(path.read_text())
+    path.write_text(json.dumps({**data, "bound": str(first["bound"] / 2)}))
+    assert not N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)["cached"]
