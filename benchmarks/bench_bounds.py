@@ -38,6 +38,8 @@ def _urdf(name, tmp):
         return None
     if name == "ur5":
         return str(base / "ur_description/urdf/ur5_robot.urdf")
+    if name == "panda9":  # the stock URDF: two prismatic fingers
+        return str(base / "panda_description/urdf/panda.urdf")
     text = (base / "panda_description/urdf/panda.urdf").read_text()
     for j in ("panda_finger_joint1", "panda_finger_joint2"):
         text = text.replace(f'<joint name="{j}" type="prismatic">', f'<joint name="{j}" type="fixed">')

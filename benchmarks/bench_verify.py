@@ -8,7 +8,8 @@ on it. With ``--baseline DIR`` (a checkout of an earlier lyapkit, e.g. made by
 "before" and "after" come from one run on one machine.
 Also prints the tightness of the certified D(q) bounds (certified vs the extremes seen).
 
-Also planar3, the UR5 and the Panda with its fingers fixed (issue 15), from example-robot-data's URDFs.
+Also planar3, the UR5 and the Panda with its fingers fixed (issue 15), from example-robot-data's URDFs, and the stock
+9-joint Panda (``panda9``: two prismatic fingers, whose kinetic floor came in stop 28).
 
 ``--controller pd-gravity`` (or computed-torque) times that controller instead, with K_p = 100, K_d (K_v) = 20: since
 stop 27 its claims include D(q) > 0 (the same certified D(q) bounds), which the baseline left to an assumption.
@@ -32,7 +33,8 @@ CASES = (("planar2", ["--gain", "Kd=100", "--gain", "Lambda=20"]),
          ("planar3", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
          ("puma560", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
          ("ur5", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
-         ("panda7", ["--gain", "Kd=50", "--gain", "Lambda=5"]))
+         ("panda7", ["--gain", "Kd=50", "--gain", "Lambda=5"]),
+         ("panda9", ["--gain", "Kd=50", "--gain", "Lambda=5"]))
 
 
 def _run(args, env, cwd=None):
@@ -80,7 +82,7 @@ def main():
         if name not in args.robots.split(","):
             continue
         gains = gains if ctrl == "li-slotine" else OTHER_GAINS[ctrl]
-        robot = _urdf(name, urdfs) if name in ("ur5", "panda7") else name
+        robot = _urdf(name, urdfs) if name in ("ur5", "panda7", "panda9") else name
         if robot is None:
             print(f"{name}: example-robot-data not found, skipped")
             continue
