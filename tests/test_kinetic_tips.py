@@ -156,3 +156,15 @@ def test_the_stock_panda_urdf_bounds_hold_against_pinocchio():
         lo, hi = min(lo, ev[0]), max(hi, ev[-1])
     assert 0 < float(d) <= lo and hi <= float(c), (float(d), lo, float(c), hi)
     assert float(c) <= 1.1 * hi and float(d) >= lo / 20, (float(d), lo, float(c), hi)
+
+
+def test_a_prismatic_tip_without_limits_gets_no_kinetic_bound_and_no_traceback():
+    tip = DHRow(kind="prismatic", mass=sp.Integer(1), inertia=sp.diag(*[sp.Rational(1, 50)] * 3))
+    rows = [_link(0, 3, [sp.Rational(1, 10)] * 3), _link(1, 2, [sp.Rational(1, 20), sp.Rational(1, 6), sp.Rational(1, 6)]),
+            tip]
+    robot = derive_dynamics(chain_from_dh("unlimited", rows))
+    for bound in (F.kinetic_floor, F.kinetic_ceiling):
+        d, why = bound(robot)
+        assert d is None and "limits" in why, why
+    ok, why = F.check_kinetic_floor(robot, 1, F.FLOOR_TAG + "1")
+    assert not ok and "limits" in why, why

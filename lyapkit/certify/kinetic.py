@@ -65,6 +65,7 @@ import flint
 import numpy as np
 
 from ..dynamics import Frames, add_kinetic_energy, jacobian_columns
+from ..errors import ModelError
 from ..exact import is_pd_exact, is_psd_exact, to_fmpq
 
 __all__ = ["kinetic_identity", "kinetic_structure", "kinetic_floor", "check_kinetic_floor", "kinetic_ceiling",
@@ -425,6 +426,10 @@ def _applies(robot, what):
     got = _analyse(robot)
     if got["arm"] is None:
         return None, f"the kinetic {what} does not apply to this model: {got['arm_why']}"
+    try:
+        _tip_data(robot, got["arm"])  # computed once; a prismatic tip without limits has no bound
+    except ModelError as e:
+        return None, f"the kinetic {what} does not apply to this model: {e}"
     return got["arm"], None
 
 
@@ -542,7 +547,10 @@ def _tips(robot, arm):
             P = R.ctx.from_dict(terms)
             bound = abs_bound(robot, P, xmax)
             if not P.is_constant():
-                fs = InertiaEnclosure(robot, [[P]], name="a tip's Jacobian").fourier_sup()
+                try:
+                    fs = InertiaEnclosure(robot, [[P]], name="a tip's Jacobian").fourier_sup()
+                except ModelError:  # e.g. beyond 12 joints: the coefficient sum alone
+                    fs = None
                 if fs is not None and np.isfinite(fs[0, 0]):
                     bound = min(bound, flint.fmpq(*float(fs[0, 0]).as_integer_ratio()))
             for k, e in zip(prism, key):
