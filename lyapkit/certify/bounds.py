@@ -26,10 +26,11 @@
   is sound on its own a recheck that passes is a proof whatever the tags say.
   The bounds are exact rationals with six significant digits, and the float
   tests use them rounded inwards, so what is claimed is what was proved.
-* The **kinetic floor and ceiling** (:mod:`lyapkit.certify.kinetic`): for an all-revolute chain whose bodies
+* The **kinetic floor and ceiling** (:mod:`lyapkit.certify.kinetic`): for a revolute chain whose bodies
   have full spatial inertias, d_min I <= D(q) <= d_max I on the whole torus from the structure of the kinetic
   energy, each one small exact certificate instead of a partition (stored as the partition ``K...`` or
-  ``C...``). They are the structural bounds when they beat the rotor and trace bounds: targets no better than
+  ``C...``); prismatic joints at the tips (a gripper's fingers) are split off by Young's inequality, and the
+  bounds then hold within the prismatic limits' extent (an enclosure box beyond it does not use them). They are the structural bounds when they beat the rotor and trace bounds: targets no better than
   them are not searched (on the UR5 and the Panda both are within 0.5 % of the extremes seen, so nothing is).
 * **Coriolis and gravity-gradient bounds** k_c, k_g on the same box: :mod:`lyapkit.certify.norms`.
 """
@@ -52,7 +53,8 @@ __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_par
            "default_max_boxes", "leaf_count", "proof_text", "encode_partition", "decode_partition", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
-METHOD = ("bb6: the kinetic floor and ceiling (exact certificates on the whole torus); float Taylor enclosure "
+METHOD = ("bb7: the kinetic floor and ceiling (exact certificates: on the whole torus for revolute joints, with "
+          "prismatic tips split off by Young's inequality over their limits' extent); float Taylor enclosure "
           "with rigorous error bounds, ball-arithmetic trig values, Fourier second-derivative bounds; scaled, "
           "interval and preconditioned vertex Cholesky tests; for revolute joints the rational Bezier control-point vertex test; one partition per bound, each leaf tagged with the test "
           "that proved it (the recheck runs that test alone)")

@@ -500,21 +500,31 @@ def _tip_floor(low, tips, eps):
 
 
 def _best_eps(low, tips):
-    """The split eps in (0, 1) that maximises :func:`_tip_floor` (floats, bisection: the arm's term grows with
-    eps and the tips' falls), as a dyadic rational; or None when even eps -> 1 leaves no positive floor."""
+    """The split eps in (0, 1) that maximises :func:`_tip_floor` (floats: the arm's term grows with eps and the tips'
+    falls, so the best is where they cross, by bisection, or eps -> 1 where the arm's term stays below), as a
+    dyadic rational; or None when no eps gives a positive floor (checked exactly by the caller)."""
     L = sum(float(t["m"] * t["a2"]) for t in tips)
-    top = min(float(t["kappa"] * t["m"]) for t in tips)
-    lo, hi = 1e-12, 1 - 1e-12
-    if float(low) <= 0 or top <= 0:
+
+    def arm(e):
+        return float(low) - (1 / e - 1) * L
+
+    def tip(e):
+        return min((1 - e) * float(t["kappa"] * t["m"]) + float(t["J"]) for t in tips)
+
+    lo, hi = 1e-12, 1 - 2.0 ** -40
+    if arm(hi) < tip(hi):  # a rotor keeps the tips' term up as eps -> 1 (a massless tip with a rotor)
+        lo = hi
+    else:
+        for _ in range(200):
+            e = (lo + hi) / 2
+            if arm(e) < tip(e):
+                lo = e
+            else:
+                hi = e
+    eps = _dyadic(lo)
+    if not 0 < eps < 1 or min(arm(float(eps)), tip(float(eps))) <= 0:
         return None
-    for _ in range(200):
-        e = (lo + hi) / 2
-        if float(low) - (1 / e - 1) * L < (1 - e) * top:
-            lo = e
-        else:
-            hi = e
-    eps = _dyadic(hi)
-    return eps if 0 < eps < 1 else None
+    return eps
 
 
 def _tip_data(robot, arm):
@@ -608,8 +618,12 @@ def _best_delta(top, tips):
     return _dyadic(2.0 ** lo)
 
 
-def _floor_solve(bodies):
+def _floor_solve(bodies, weights=None):
+    """The floor's numbers from the solver: per body the 21 of A_b and 7 of G_b, with the joint inequalities'
+    targets s_b >= ``weights[b]`` (default 1: one scale for every joint) and the smallest kappa."""
     import cvxpy as cp
+
+    w = [1.0] * len(bodies) if weights is None else [float(x) for x in weights]
 
     n, kids, scale = len(bodies), _children(bodies), _scale(bodies)
     A = [cp.Variable((6, 6), symmetric=True) for _ in range(n)]
@@ -621,9 +635,9 @@ def _floor_solve(bodies):
         S = np.array([float(v) for v in _axis6(body)])
         AS = A[b] @ S
         if body["parent"] < 0:
-            cons += [S @ AS >= 1, X[b] == 0]
+            cons += [S @ AS >= w[b], X[b] == 0]
         else:
-            cons.append(_block7(A[b] + _fcomm(X[b], *_own(body)), AS, S @ AS - 1) >> margin)
+            cons.append(_block7(A[b] + _fcomm(X[b], *_own(body)), AS, S @ AS - w[b]) >> margin)
         K = A[b]
         for c in kids[b]:
             K = K + _fpassed(bodies, b, c, X[c])
