@@ -168,3 +168,37 @@ def test_a_prismatic_tip_without_limits_gets_no_kinetic_bound_and_no_traceback()
         assert d is None and "limits" in why, why
     ok, why = F.check_kinetic_floor(robot, 1, F.FLOOR_TAG + "1")
     assert not ok and "limits" in why, why
+
+
+def test_an_overflowing_cholesky_is_not_ok_and_prints_no_warning():
+    """The xarm7 and panda_collision.urdf runs printed numpy's 'overflow encountered in multiply' from the float
+    Cholesky: an overflow makes a pivot -inf or NaN, which is refused, and is no news for the user."""
+    import warnings
+
+    from lyapkit.certify.psd import cholesky_certifies, factor
+
+    A = np.array([[[1e300, 1e300 * 0.9], [1e300 * 0.9, 1e300]], [[1e-3, 1e308], [1e308, 1e-3]],
+                  [[2.0, 1.0], [1.0, 2.0]]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, ok = factor(A)
+        proved = cholesky_certifies(A, np.zeros(3))
+    assert list(ok) == [True, False, True] and list(proved) == [True, False, True]
+
+
+def test_the_solver_s_inaccurate_warning_is_not_printed(monkeypatch):
+    """cvxpy's 'Solution may be inaccurate' (seen on the UR10) reached the user's terminal; the floor's numbers are
+    decided exactly whatever the solver says, so it is kept out of the output."""
+    import warnings
+
+    import cvxpy as cp
+
+    def noisy(self, *a, **k):
+        warnings.warn("Solution may be inaccurate. Try another solver", UserWarning)
+        return None
+
+    bodies = F.kinetic_structure(lk.load_robot("puma560"))[0]
+    monkeypatch.setattr(cp.Problem, "solve", noisy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert F._floor_solve(bodies) is None  # no solution: no floor, and no warning

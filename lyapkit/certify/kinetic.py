@@ -404,9 +404,13 @@ def _block7(top, v, corner):
 
 
 def _run(prob):
+    import warnings
+
     import cvxpy as cp
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():  # "solution may be inaccurate" shows in the status; every number is checked
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
         return False
     return prob.status in ("optimal", "optimal_inaccurate")

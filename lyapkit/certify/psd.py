@@ -37,18 +37,19 @@ def factor_t(At):
     n = At.shape[0]
     Lt = np.zeros_like(At)
     ok = np.isfinite(At).all(axis=(0, 1))
-    for j in range(n):
-        s = At[j, j].copy()
-        for k in range(j):
-            s = s - Lt[j, k] * Lt[j, k]
-        ok &= s > 1e-280
-        d = np.sqrt(np.where(ok, s, 1.0))
-        Lt[j, j] = d
-        for i in range(j + 1, n):
-            v = At[i, j].copy()
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow makes a pivot -inf or NaN: not ok
+        for j in range(n):
+            s = At[j, j].copy()
             for k in range(j):
-                v = v - Lt[i, k] * Lt[j, k]
-            Lt[i, j] = v / d
+                s = s - Lt[j, k] * Lt[j, k]
+            ok &= s > 1e-280
+            d = np.sqrt(np.where(ok, s, 1.0))
+            Lt[j, j] = d
+            for i in range(j + 1, n):
+                v = At[i, j].copy()
+                for k in range(j):
+                    v = v - Lt[i, k] * Lt[j, k]
+                Lt[i, j] = v / d
     return Lt, ok
 
 
