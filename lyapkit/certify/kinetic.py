@@ -622,12 +622,10 @@ def _best_delta(top, tips):
     return _dyadic(2.0 ** lo)
 
 
-def _floor_solve(bodies, weights=None):
+def _floor_solve(bodies):
     """The floor's numbers from the solver: per body the 21 of A_b and 7 of G_b, with the joint inequalities'
-    targets s_b >= ``weights[b]`` (default 1: one scale for every joint) and the smallest kappa."""
+    s_b >= 1 (one scale for every joint) and the smallest kappa."""
     import cvxpy as cp
-
-    w = [1.0] * len(bodies) if weights is None else [float(x) for x in weights]
 
     n, kids, scale = len(bodies), _children(bodies), _scale(bodies)
     A = [cp.Variable((6, 6), symmetric=True) for _ in range(n)]
@@ -639,9 +637,9 @@ def _floor_solve(bodies, weights=None):
         S = np.array([float(v) for v in _axis6(body)])
         AS = A[b] @ S
         if body["parent"] < 0:
-            cons += [S @ AS >= w[b], X[b] == 0]
+            cons += [S @ AS >= 1, X[b] == 0]
         else:
-            cons.append(_block7(A[b] + _fcomm(X[b], *_own(body)), AS, S @ AS - w[b]) >> margin)
+            cons.append(_block7(A[b] + _fcomm(X[b], *_own(body)), AS, S @ AS - 1) >> margin)
         K = A[b]
         for c in kids[b]:
             K = K + _fpassed(bodies, b, c, X[c])
