@@ -32,7 +32,7 @@ import sympy as sp
 
 import lyapkit as lk
 import lyapkit.certify.enclosure as E
-from lyapkit.certify.bounds import _decode, check_inertia_partition, inertia_bounds, reverify_bounds
+from lyapkit.certify.bounds import check_inertia_partition, decode_partition, inertia_bounds, reverify_bounds
 from lyapkit.certify.enclosure import enclosure
 from lyapkit.certify.polyeval import PolyArray
 
@@ -72,7 +72,7 @@ def _eigs(robot, Q):
 
 def _leaf_intervals(enc, tree):
     """Exact real intervals [c - h, c + h] of the leaves (one dim)."""
-    (C, H, _), why = _decode(enc, tree)
+    (C, H, _), why = decode_partition(enc, tree)
     assert why is None
     return sorted((Fraction(c) - Fraction(h), Fraction(c) + Fraction(h)) for c, h in zip(C[:, 0], H[:, 0]))
 
@@ -171,7 +171,7 @@ def test_malformed_long_partition_is_refused_before_decoding():
     len(tree) == 2 * leaves - 1; check that (and the leaf count) before decoding."""
     enc = enclosure(lk.load_robot("planar2"))
     t = time.perf_counter()
-    boxes, why = _decode(enc, "a" * 1_500_000 + ".")
+    boxes, why = decode_partition(enc, "a" * 1_500_000 + ".")
     assert boxes is None and why
     assert time.perf_counter() - t < 0.5, f"{time.perf_counter() - t:.2f} s to refuse a malformed partition"
 
