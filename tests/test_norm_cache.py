@@ -15,6 +15,7 @@ import pytest
 
 import lyapkit as lk
 from lyapkit.certify import norms as N
+from lyapkit.certify.bounds import decode_partition
 from lyapkit.certify.diskcache import cache_dir
 from lyapkit.certify.enclosure import InertiaEnclosure, enclosure, numeric_polys
 
@@ -156,3 +157,45 @@ def test_k_c_is_cached_and_rechecked_too():
     data = json.loads(path.read_text())
     path.write_text(json.dumps({**data, "bound": str(first["bound"] / 2)}))
     assert not N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)["cached"]
+
+
+@pytest.mark.parametrize("kind", ["k_c", "k_g"])
+def test_the_recheck_skips_the_vertex_bounds_only_where_the_first_bound_proves_the_leaf(kind):
+    """A re-check asks the box function for its costly second bound (the vertex matrices) only on boxes whose
+    first bound is above ``enough``: where it is skipped the first bound is at most ``enough``, elsewhere the
+    result is the full one, so a box that only the vertex bound proves below ``enough`` still gets it
+    (planar3's k_c leaves, planar3's k_g on boxes of half-width 0.5)."""
+    if kind == "k_c":
+        enc = enclosure(lk.load_robot("planar3"))
+        fn = N.coriolis_boxes(enc)
+        (C, H, _), _ = decode_partition(enc, N.norm_search(enc, fn, 600, 0.02)["partition"], tags=N.NORM_TAG)
+    else:
+        enc, fn = _gravity()
+        C = np.random.default_rng(0).uniform(-3, 3, (64, len(enc.dims)))
+        H = np.full_like(C, 0.5)
+    full = fn(C, H)[0]
+    assert np.array_equal(fn(C, H, enough=-1.0)[0], full)  # every box gets both bounds
+    cheap = fn(C, H, enough=np.inf)[0]  # no box gets the second bound
+    assert np.all(cheap >= full)
+    enough = float(np.median(full))
+    assert np.any((full <= enough) & (cheap > enough)), "the test needs a box only the vertex bound proves"
+    lazy = fn(C, H, enough=enough)[0]
+    assert np.array_equal(lazy[cheap > enough], full[cheap > enough])
+    assert np.array_equal(lazy[cheap <= enough], cheap[cheap <= enough])
+
+
+def test_a_stored_bound_only_the_vertex_bounds_prove_is_re_verified(capsys):
+    """planar3's k_c: the first bounds of its leaves reach 2.04, the vertex bounds bring them to 2.004; the
+    re-check (which skips the vertex bounds where the first bound suffices) still proves the stored 2.00437 from
+    the cache, and refuses a bound just below the leaves' maximum."""
+    enc = enclosure(lk.load_robot("planar3"))
+    fn = N.coriolis_boxes(enc)
+    first = N.cached_norm_search(enc, "k_c", fn, 600, 0.02)
+    (C, H, _), _ = decode_partition(enc, first["partition"], tags=N.NORM_TAG)
+    full, cheap = fn(C, H)[0], fn(C, H, enough=np.inf)[0]
+    assert cheap.max() > float(first["bound"]) >= full.max()
+    again = N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)
+    assert again["cached"] and again["bound"] == first["bound"] and not capsys.readouterr().err
+    assert again["complete"] == (float(again["bound"]) <= again["seen"] * 1.02)  # the leaves' centres: 1.9566
+    below = flint.fmpq(*np.nextafter(float(full.max()), 0).as_integer_ratio())
+    assert N.check_norm_partition(enc, fn, below, first["partition"])[0] is None

@@ -358,6 +358,13 @@ def _christoffel_sup(enc):
     return out
 
 
+def _needs_more(ub, enough):
+    """Which boxes a box function's second, costlier bound is computed on: all without ``enough``; with it
+    (a re-verification against a stored bound), only those whose first bound ``ub`` is above it. Any sound
+    bound at most the stored one proves a leaf, so the rest need no more work."""
+    return np.ones(len(ub), bool) if enough is None else ~(ub <= enough)
+
+
 def coriolis_boxes(enc):
     """Box bounds of k_c from the enclosure of D (for :func:`norm_search`).
 
@@ -370,8 +377,9 @@ def coriolis_boxes(enc):
     Returns
     -------
     callable
-        (centres, half-widths) -> (per box a certified float upper bound of max ||C(q, qd)||_2 / ||qd|| over
-        the box, the float value of the bound's quantity at the centre, split scores per dim).
+        (centres, half-widths, enough=None) -> (per box a certified float upper bound of max ||C(q, qd)||_2 /
+        ||qd|| over the box, the float value of the bound's quantity at the centre, split scores per dim); with
+        ``enough``, the second-order vertex bound only on boxes whose first bound is above it.
 
     Notes
     -----
@@ -384,7 +392,7 @@ def coriolis_boxes(enc):
     n, dims = enc.n, enc.dims
     glob = _christoffel_sup(enc)
 
-    def bound(C, H):
+    def bound(C, H, enough=None):
         G, R, score = enc.gradient_enclosure(C, H)
         B = len(C)
         Gf, Rf = np.zeros((B, n, n, n)), np.zeros((B, n, n, n))  # [b, i, k, j]: dD_kj / dq_i
@@ -399,10 +407,11 @@ def coriolis_boxes(enc):
         b2, e2 = _gram_upper(cen.transpose(0, 1, 3, 2), rad.transpose(0, 1, 3, 2),
                              None if glob is None else glob.transpose(0, 2, 1))
         lam = np.minimum(b1, b2)
-        vert = _coriolis_vertex(enc, C, H)
+        need = _needs_more(np.sqrt(lam), enough)
+        vert = _coriolis_vertex(enc, C[need], H[need]) if need.any() else None
         if vert is not None:
-            score = np.where((vert[0] < lam)[:, None], vert[2], score)
-            lam = np.minimum(lam, vert[0])
+            score[need] = np.where((vert[0] < lam[need])[:, None], vert[2], score[need])
+            lam[need] = np.minimum(lam[need], vert[0])
         ub = np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf)
         return ub, np.sqrt(np.maximum(np.minimum(e1, e2), 0.0)), score
 
@@ -443,8 +452,9 @@ def gravity_boxes(enc):
     Returns
     -------
     callable
-        (centres, half-widths) -> (per box a certified float upper bound of ||dg/dq||_2 over the box; the
-        centre's largest |eigenvalue|; split scores per dim).
+        (centres, half-widths, enough=None) -> (per box a certified float upper bound of ||dg/dq||_2 over the
+        box; the centre's largest |eigenvalue|; split scores per dim); with ``enough``, the vertex bounds only on
+        boxes whose Perron bound is above it.
 
     Notes
     -----
@@ -465,24 +475,26 @@ def gravity_boxes(enc):
     if arcs is not None and glob is not None:
         moves = np.array([perron_upper(enc.fourier_sup(a)[None])[0] for a in range(len(enc.dims))])
 
-    def bound(C, H):
+    def bound(C, H, enough=None):
         U, A0, score = enc.entry_bounds(C, H)
         if glob is not None:  # the Fourier bounds of the entries hold on every box
             U = np.minimum(U, glob[None])
         ev = np.linalg.eigvalsh(A0)
         ub = perron_upper(U)
-        if H.shape[1]:
-            vert = np.full(len(C), np.inf)
+        need = _needs_more(ub, enough)
+        if H.shape[1] and need.any():
+            Cn, Hn = C[need], H[need]
+            vert = np.full(len(Cn), np.inf)
             if arcs is not None:
-                t, err = arcs.vertex_norms(C, H)
+                t, err = arcs.vertex_norms(Cn, Hn)
                 vert = np.nextafter((t + perron_upper(err)) * (1 + 2 * U_), np.inf)
             rest = ~np.isfinite(vert)
             if rest.any():
-                vert[rest] = _norm_vertex(enc, C[rest], H[rest])[0]
+                vert[rest] = _norm_vertex(enc, Cn[rest], Hn[rest])[0]
             if moves is not None:
-                score = np.where((vert < ub)[:, None], H * moves, score)
-            decided["vertex"] += int((~rest & (vert <= ub)).sum())
-            ub = np.minimum(ub, vert)
+                score[need] = np.where((vert < ub[need])[:, None], Hn * moves, score[need])
+            decided["vertex"] += int((~rest & (vert <= ub[need])).sum())
+            ub[need] = np.minimum(ub[need], vert)
         return ub, np.maximum(np.abs(ev[:, 0]), np.abs(ev[:, -1])), score
 
     bound.decided = decided
@@ -679,8 +691,14 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
     -------
     (dict or None, str)
         The :func:`norm_search` record (``bound`` the stored one, ``seen`` the largest centre value of the leaves,
-        ``boxes`` = ``leaves`` their count, ``complete`` whether the largest leaf bound is within ``tol`` of it)
+        ``boxes`` = ``leaves`` their count, ``complete`` whether the stored bound is within ``tol`` of it)
         when every leaf's certified bound is at most the stored bound; else None and why not.
+
+    Notes
+    -----
+    The box function is called with ``enough`` (just below the stored bound): a leaf its first, cheaper bound
+    already proves gets no second one (on the Panda, the vertex bounds of k_c and k_g were most of a
+    re-check's time, and no leaf needs them).
     """
     try:
         bound = to_fmpq(bound, error=ValueError)
@@ -693,8 +711,9 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
         return None, why
     C, H, _ = got
     top, best = -math.inf, 0.0
+    enough = float(np.nextafter(float(bound), -np.inf))  # a leaf whose first bound is below it is proved
     for a in range(0, len(C), RECHECK_BATCH):
-        ub, e, _ = box_bound(C[a:a + RECHECK_BATCH], H[a:a + RECHECK_BATCH])
+        ub, e, _ = box_bound(C[a:a + RECHECK_BATCH], H[a:a + RECHECK_BATCH], enough=enough)
         if not np.all(np.isfinite(ub)):
             return None, f"a leaf of the stored partition (box {a + int(np.argmin(np.isfinite(ub))) + 1}) has no bound"
         top, best = max(top, float(ub.max())), max(best, float(np.nan_to_num(e, nan=0.0).max()))
@@ -702,7 +721,7 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
             progress(len(ub))
     if flint.fmpq(*top.as_integer_ratio()) > bound:
         return None, f"a leaf of the stored partition proves only {top:.9g}, above the stored bound {float(bound):.9g}"
-    return {"bound": bound, "seen": best, "boxes": len(C), "leaves": len(C), "complete": top <= best * (1 + tol),
+    return {"bound": bound, "seen": best, "boxes": len(C), "leaves": len(C), "complete": float(bound) <= best * (1 + tol),
             "partition": partition}, "every leaf re-verified"
 
 
