@@ -21,6 +21,7 @@ z^T M z = d_k <= 0 (definiteness), or z^T M z < 0 (semidefiniteness).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from decimal import Decimal
 from fractions import Fraction
@@ -35,6 +36,11 @@ __all__ = ["to_fmpq", "to_fraction", "rational_matrix", "quad", "LDLResult", "PS
            "is_pd_exact", "is_psd_exact"]
 
 _fmpq = flint.fmpq
+#: the largest decimal exponent a number written as text (or a Decimal) may have: ``1e1000000000`` would make
+#: ``Fraction`` compute a billion-digit power of ten (a hang), and no robot or gain needs more than Python's own
+#: limit on the digits of an int read from text (4,300)
+MAX_EXPONENT = 4300
+_EXPONENT = re.compile(r"[eE]\s*([+-]?\d{1,30})")
 _0 = _fmpq(0)
 _1 = _fmpq(1)
 
@@ -84,10 +90,13 @@ def to_fmpq(x, what=None, *, error=InputError) -> flint.fmpq:
             raise error(f"{pre}entry {x} is not finite")
         x = Fraction(float(x))
     elif isinstance(x, str):
+        exp = _EXPONENT.search(x)
+        if exp and abs(int(exp.group(1))) > MAX_EXPONENT:  # Fraction would build the power of ten first
+            raise error(f"{pre}{x[:40]!r} has an exponent beyond +-{MAX_EXPONENT}")
         try:
             x = Fraction(x)
         except (ValueError, ZeroDivisionError):
-            raise error(f"{pre}{x!r} is not a rational number") from None
+            raise error(f"{pre}{x[:40]!r} is not a rational number") from None
     elif isinstance(x, sp.Basic):
         x = sp.Rational(x) if isinstance(x, sp.Float) and x.is_finite else x
         if not x.is_Rational:
@@ -96,6 +105,8 @@ def to_fmpq(x, what=None, *, error=InputError) -> flint.fmpq:
     elif isinstance(x, Decimal):
         if not x.is_finite():
             raise error(f"{pre}entry {x} is not finite")
+        if abs(x.adjusted()) > MAX_EXPONENT:
+            raise error(f"{pre}entry {x} has an exponent beyond +-{MAX_EXPONENT}")
         x = Fraction(x)
     if isinstance(x, Rational):
         return _fmpq(int(x.numerator), int(x.denominator))

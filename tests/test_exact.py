@@ -92,3 +92,20 @@ def test_factor_reads_the_lower_triangle_and_leaves_its_input():
 def test_ldl_refuses_non_symmetric(M, match):
     with pytest.raises(InputError, match=match):
         ldl(M)
+
+
+@pytest.mark.parametrize("text", ["1e1000000000", "1E-99999999", "2.5e+4301", "1e" + "9" * 40])
+def test_a_number_with_a_huge_exponent_is_refused_at_once(text):
+    """Fraction('1e1000000000') builds a billion-digit power of ten (a hang); to_fmpq refuses exponents beyond
+    MAX_EXPONENT before, with an error naming the field."""
+    import time
+    from decimal import Decimal
+
+    t = time.perf_counter()
+    with pytest.raises(InputError, match="mass: .* exponent beyond"):
+        to_fmpq(text, "mass")
+    if len(text) < 20:  # Decimal itself refuses a 40-digit exponent
+        with pytest.raises(InputError, match="exponent beyond"):
+            to_fmpq(Decimal(text))
+    assert time.perf_counter() - t < 1
+    assert to_fmpq("1e4300") == flint.fmpq(10) ** 4300 and to_fmpq("2.5e-3") == flint.fmpq(1, 400)

@@ -74,7 +74,7 @@ def test_an_edited_partition_is_refused(capsys, edit):
     def change(d, f):
         p = d["partition"]
         new = {"truncated": p[:-1], "extra": p + N.NORM_TAG, "letters": p.replace("a", "z", 1),
-               "not a string": 7, "tag": p.replace(N.NORM_TAG, ".", 1)}[edit]
+               "not a string": 7, "tag": p.replace(N.NORM_TAG, ".", 1)}[edit]  # a D(q) partition's Taylor tag
         return {**d, "partition": new}
 
     _refused(enc, capsys, change)

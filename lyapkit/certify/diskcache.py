@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 from pathlib import Path
 
 __all__ = ["cache_dir", "entry_key", "read_entry", "write_entry"]
@@ -28,11 +29,29 @@ def entry_key(*parts) -> str:
     return hashlib.sha256("\n".join(str(p) for p in parts).encode()).hexdigest()[:32]
 
 
+#: the largest entry read (bytes): a D(q) partition of the most boxes a search may leave (400,000) takes under
+#: 8 MB; anything larger is not an entry lyapkit wrote
+MAX_ENTRY_BYTES = 64 * 2 ** 20
+
+
 def read_entry(path):
-    """The JSON object stored at ``path``, or None (missing, unreadable or not an object)."""
+    """The JSON object stored at ``path``, or None: missing, not a regular file (a FIFO, a device, a directory:
+    opened without blocking and not read), larger than :data:`MAX_ENTRY_BYTES`, unreadable, nested too deeply
+    for the parser, or not an object."""
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError:
+        return None
+    try:
+        with os.fdopen(fd, "rb") as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_ENTRY_BYTES:
+                return None
+            raw = f.read(MAX_ENTRY_BYTES + 1)
+        if len(raw) > MAX_ENTRY_BYTES:
+            return None
+        data = json.loads(raw.decode("utf-8"))
+    except (OSError, ValueError, RecursionError):
         return None
     return data if isinstance(data, dict) else None
 
@@ -40,10 +59,13 @@ def read_entry(path):
 def write_entry(path, data):
     """Write a JSON entry atomically; silently nothing where the cache cannot be written."""
     path = Path(path)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps(data))
         tmp.replace(path)
     except OSError:
-        pass
+        try:
+            tmp.unlink()
+        except OSError:
+            pass

@@ -43,11 +43,12 @@ from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
-           "perron_upper", "check_norm_partition", "cached_norm_search", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
+           "perron_upper", "check_norm_partition", "cached_norm_search", "norm_cache_path", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
-#: the leaf tag of a norm search's partition (every leaf is bounded by the same box function)
-NORM_TAG = "n"
+#: the leaf tag of a norm search's partition (every leaf is bounded by the same box function); not a letter,
+#: since the splits are letters a, b, ... by dim (it was "n", the 14th dim's split)
+NORM_TAG = "#"
 
 
 # -- maxima of norms by entrywise box bounds and Perron roots ------------------------------------------
@@ -673,7 +674,7 @@ def norm_search(enc, box_bound, budget, tol, progress=None):
 RECHECK_BATCH = 128
 
 
-def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progress=None):
+def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progress=None, max_leaves=None):
     """Re-verify a stored norm bound on every leaf of its partition (no search).
 
     Parameters
@@ -681,11 +682,15 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
     enc : InertiaEnclosure
         The enclosure whose root box the partition splits.
     box_bound : callable
-        The search's box function (:func:`coriolis_boxes`, :func:`gravity_boxes`), applied to every leaf.
+        The search's box function (:func:`coriolis_boxes`, :func:`gravity_boxes`), applied to every leaf; it
+        takes a keyword ``enough`` (a box whose first bound is at most it may skip the rest).
     bound : str or fmpq
         The stored bound.
     partition : str
         The preorder split string (:func:`_maximise`, leaves tagged :data:`NORM_TAG`).
+    max_leaves : int, optional
+        A partition of more leaves is refused before any is evaluated (the search's budget: it cannot leave
+        more, so a re-check never costs more than the search it replaces).
 
     Returns
     -------
@@ -700,10 +705,14 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
     already proves gets no second one (on the Panda, the vertex bounds of k_c and k_g were most of a
     re-check's time, and no leaf needs them).
     """
+    if not isinstance(bound, (str, flint.fmpq)):
+        return None, "the stored bound is not written as an exact number"
     try:
         bound = to_fmpq(bound, error=ValueError)
     except ValueError:
         return None, "the stored bound is not an exact number"
+    if max_leaves is not None and isinstance(partition, str) and partition.count(NORM_TAG) > max_leaves:
+        return None, f"the stored partition has more leaves than a search of {max_leaves} boxes can leave"
     if not 0 <= bound <= 10 ** 300:
         return None, "the stored bound is not a number between 0 and 1e300"
     got, why = decode_partition(enc, partition, tags=NORM_TAG)
@@ -725,6 +734,21 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
             "partition": partition}, "every leaf re-verified"
 
 
+def norm_cache_path(enc, kind, budget, tol):
+    """The disk-cache file of a norm search (:func:`cached_norm_search`): its name is the hash of the canonical
+    model, ``kind``, the enclosure's name and box, the method and the partition's leaf tag, the budget, the
+    tolerance and the lyapkit version."""
+    from .. import __version__
+    from .bounds import METHOD
+    from .diskcache import cache_dir, entry_key
+    from .subject import canonical_model
+
+    box = repr(sorted((k, str(lo), str(hi)) for k, (lo, hi) in enc.box.items()))
+    key = entry_key(canonical_model(enc.robot), "norm", kind, enc.name, box, METHOD, NORM_TAG, budget, tol,
+                    __version__)
+    return cache_dir() / f"norm-{kind}-{key}.json"
+
+
 def cached_norm_search(enc, kind, box_bound, budget, tol, progress=None):
     """:func:`norm_search` through the disk cache.
 
@@ -734,17 +758,13 @@ def cached_norm_search(enc, kind, box_bound, budget, tol, progress=None):
     and none of its rounds; one that does not re-verify is recomputed with a warning on stderr. The record gets
     ``cached`` (True, False).
     """
-    from .. import __version__
-    from .bounds import METHOD
-    from .diskcache import cache_dir, entry_key, read_entry, write_entry
-    from .subject import canonical_model
+    from .diskcache import read_entry, write_entry
 
-    box = repr(sorted((k, str(lo), str(hi)) for k, (lo, hi) in enc.box.items()))
-    key = entry_key(canonical_model(enc.robot), "norm", kind, enc.name, box, METHOD, budget, tol, __version__)
-    path = cache_dir() / f"norm-{kind}-{key}.json"
+    path = norm_cache_path(enc, kind, budget, tol)
     data = read_entry(path)
-    if data is not None and isinstance(data.get("bound"), str):
-        got, why = check_norm_partition(enc, box_bound, data["bound"], data.get("partition"), tol, progress)
+    if data is not None:
+        got, why = check_norm_partition(enc, box_bound, data.get("bound"), data.get("partition"), tol, progress,
+                                        max_leaves=budget)
         if got is not None:
             return {**got, "cached": True}
         print(f"lyapkit: warning: cached {kind} bound {path} refused: {why}; recomputing", file=sys.stderr)
