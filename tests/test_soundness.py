@@ -339,3 +339,31 @@ def test_tiny_rotor_inertia_is_not_a_self_contradiction():
                        "--gain", "Kd=100", "--gain", "Lambda=20", "--format", "json"])
     assert r.code in (0, 3) and "Traceback" not in r.stderr, r.stderr
     assert json.loads(r.stdout)["bounds"]["d_min"] > 0
+
+
+@pytest.mark.parametrize("plant", ["fifo", "nested", "dev-zero"])
+def test_a_cache_path_that_is_no_entry_is_recomputed_without_hanging(tmp_path, plant):
+    """The D(q) bounds' cache reader takes a regular file of bounded size only (lyapkit.certify.diskcache.
+    read_entry): a FIFO at the entry's path (it blocked the run), JSON nested 100,000 deep (RecursionError, a
+    traceback) or a link to /dev/zero (read whole) give a fresh search and no error."""
+    import os
+    import threading
+
+    loop = close_loop(lk.load_robot("planar2"), "li-slotine", {"Kd": "100", "Lambda": "20"})
+    honest = verify(loop)
+    (entry,) = (tmp_path / "cache").glob("inertia-*.json")
+    entry.unlink()
+    if plant == "fifo":
+        os.mkfifo(entry)
+    elif plant == "nested":
+        entry.write_text("[" * 100_000)
+    else:
+        entry.symlink_to("/dev/zero")
+    out = {}
+    t = threading.Thread(target=lambda: out.update(v=verify(loop)), daemon=True)
+    t.start()
+    t.join(60)
+    if t.is_alive() and plant == "fifo":  # unblock the reader before failing
+        os.close(os.open(entry, os.O_WRONLY | os.O_NONBLOCK))
+    assert not t.is_alive(), "verify hung on the cache entry"
+    assert out["v"]["bounds"]["cached"] is False and out["v"]["bounds"]["d_max"] == honest["bounds"]["d_max"]

@@ -27,7 +27,6 @@ recomputed one.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import sys
 from collections.abc import Mapping
@@ -40,7 +39,7 @@ import sympy as sp
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .certificate import Certificate, Claim, decide, rational_matrix, short_detail as _short, strings
-from .diskcache import cache_dir, write_entry
+from .diskcache import cache_dir, read_entry, write_entry
 from .sdp import max_margin, max_rate
 
 __all__ = ["verify", "VerifyResult", "CertifyTools", "recheck_loop", "cached_inertia_bounds", "cache_dir"]
@@ -73,12 +72,8 @@ def cached_inertia_bounds(robot, *, max_boxes=None, tol=0.02):
 
     budget = default_max_boxes(enclosure(robot)) if max_boxes is None else int(max_boxes)
     path = cache_dir() / f"inertia-{_bounds_key(robot, budget, tol)}.json"
-    data = None
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        pass
-    if isinstance(data, dict):
+    data = read_entry(path)  # None unless a JSON object in a regular file of bounded size
+    if data is not None:
         ok, detail, record = reverify_bounds(robot, data, label="re-verifying the cached D(q) bounds")
         if ok:  # only what was re-verified is taken from the entry; the rest is recomputed
             return {**record, "max_boxes": budget, "cached": True}
@@ -106,9 +101,10 @@ def cached_workspace(robot):
     if key in _WORKSPACES:  # decided in this process already (memory, not a file anyone can edit)
         return _WORKSPACES[key]
     path = cache_dir() / f"workspace-{key[:32]}.json"
+    data = read_entry(path)
     try:
-        stored = Certificate.from_dict(json.loads(path.read_text()))
-    except (OSError, ValueError, KeyError, TypeError):
+        stored = None if data is None else Certificate.from_dict(data)
+    except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
         stored = None
     cert = None
     if stored is not None:
