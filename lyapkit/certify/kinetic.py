@@ -228,7 +228,7 @@ def _structure(robot):
 
 
 def _leaves_apply(R, chain, leaves, cols, lins):
-    """None when every prismatic joint is a leaf the floor handles (see :func:`_leaf_floor`), else the reason:
+    """None when every prismatic joint is a leaf the bounds handle (see :func:`_tip_floor`), else the reason:
     no body beyond it, no other body moving with it, its own column a constant nonzero vector."""
     for f in leaves:
         if any(b.parent == f for b in chain.bodies):

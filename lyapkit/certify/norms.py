@@ -33,8 +33,9 @@ import numpy as np
 
 from ..errors import ModelError
 from ..exact import to_fmpq
-from .bounds import (TARGET_DIGITS, decode_partition, default_max_boxes, encode_partition, inertia_bounds, one_bound,
-                     spectrum_bounds, split_box)
+from .bounds import (METHOD, TARGET_DIGITS, decode_partition, default_max_boxes, encode_partition, inertia_bounds,
+                     one_bound, spectrum_bounds, split_box)
+from .diskcache import cache_dir, entry_key, read_entry, write_entry
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent, round_outward,
                         sqrt_up, uses_prismatic)
 from .polyeval import BLANKET, ETA, gamma
@@ -739,8 +740,6 @@ def norm_cache_path(enc, kind, budget, tol):
     model, ``kind``, the enclosure's name and box, the method and the partition's leaf tag, the budget, the
     tolerance and the lyapkit version."""
     from .. import __version__
-    from .bounds import METHOD
-    from .diskcache import cache_dir, entry_key
     from .subject import canonical_model
 
     box = repr(sorted((k, str(lo), str(hi)) for k, (lo, hi) in enc.box.items()))
@@ -752,14 +751,11 @@ def norm_cache_path(enc, kind, budget, tol):
 def cached_norm_search(enc, kind, box_bound, budget, tol, progress=None):
     """:func:`norm_search` through the disk cache.
 
-    The key is a hash of the canonical model, ``kind`` (``"k_c"``, ``"k_g"``), the enclosure's box, the method, the
-    budget, the tolerance and the lyapkit version. A stored entry is never trusted: its partition is re-verified
-    leaf by leaf (:func:`check_norm_partition`), which costs the leaves' box bounds, about half the search's boxes
-    and none of its rounds; one that does not re-verify is recomputed with a warning on stderr. The record gets
-    ``cached`` (True, False).
+    The entry is the file of :func:`norm_cache_path` (``kind``: ``"k_c"``, ``"k_g"``). It is never trusted: its
+    partition is re-verified leaf by leaf (:func:`check_norm_partition`, at most ``budget`` leaves), which costs the
+    leaves' box bounds, about half the search's boxes and none of its rounds; one that does not re-verify is
+    recomputed with a warning on stderr. The record gets ``cached`` (True, False).
     """
-    from .diskcache import read_entry, write_entry
-
     path = norm_cache_path(enc, kind, budget, tol)
     data = read_entry(path)
     if data is not None:
