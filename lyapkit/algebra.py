@@ -113,6 +113,7 @@ class TrigRing:
         self.zero = self.ctx.constant(0)
         self.one = self.ctx.constant(1)
         self._angle_sums = None
+        self._gen_str = None  # the generators' sympy strings, for :meth:`to_text`
 
     # -- generators ---------------------------------------------------------
     def cos(self, i):
@@ -247,6 +248,34 @@ class TrigRing:
         if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
             return len(terms), lambda number=None: A.terms_expr(terms, number)
         return monomials
+
+    def compact_text(self, p, laurent=None) -> str:
+        """The string of :meth:`compact` (the same form, the same value) written term by term in the ring's
+        order, without building the sympy expression (sympy's ``str`` sorts every sum: the Panda's C took 40 s).
+
+        The text parses back with sympy to an expression equal to :meth:`compact`'s; its terms are in the
+        ring's order, not sympy's. ``laurent`` as in :meth:`compact_form`.
+        """
+        if p.is_constant() or laurent is False:
+            return self.to_text(p)
+        A = self.angle_sums
+        L = A.from_trig(p) if laurent is None else laurent
+        if len(L) < 2 * len(p):
+            terms = A.terms(L)
+            if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
+                return A.terms_text(terms)
+        return self.to_text(p)
+
+    def to_text(self, p) -> str:
+        """The string of :meth:`to_expr` (monomials in cos(q_i), sin(q_i), ...) in the ring's term order."""
+        names = self._gen_text()
+        return _sum_text((coeff, [names[g] if e == 1 else f"{names[g]}**{e}" for g, e in enumerate(monom) if e])
+                         for monom, coeff in zip(p.monoms(), p.coeffs()))
+
+    def _gen_text(self):
+        if self._gen_str is None:
+            self._gen_str = [str(g) for g in self._gen_expr]
+        return self._gen_str
 
     def to_expr(self, p, number=None):
         """Convert back to a sympy expression in cos(q_i), sin(q_i), ...
@@ -477,6 +506,27 @@ class AngleSums:
 
         return _sum_of_products(term(*t) for t in terms)
 
+    def terms_text(self, terms) -> str:
+        """The string of :meth:`terms_expr` (the same sum, its terms in the order of :meth:`terms`)."""
+        q = [str(self.ring.q[i]) for i, _, _ in self._pairs]
+        rest = [str(e) for _, e in self._rest]
+
+        def angle(k):
+            parts = []
+            for kk, qq in zip(k, q):
+                if kk:
+                    word = qq if abs(kk) == 1 else f"{abs(kk)}*{qq}"
+                    parts.append((" - " if kk < 0 else " + ") + word if parts else ("-" if kk < 0 else "") + word)
+            return "".join(parts)
+
+        def term(c, r, k, f):
+            factors = [e if x == 1 else f"{e}**{x}" for e, x in zip(rest, r) if x]
+            if any(k):  # the first frequency of k is positive (:meth:`terms`), so no sign leaves the argument
+                factors.append(f"{f}({angle(k)})")
+            return c, factors
+
+        return _sum_text(term(*t) for t in terms)
+
     def to_expr(self, L):
         """L as a sympy sum of cos/sin of angle combinations."""
         return self.terms_expr(self.terms(L))
@@ -484,6 +534,29 @@ class AngleSums:
 
 def _rational(c):
     return sp.Rational(int(c.p), int(c.q))
+
+
+def _sum_text(terms) -> str:
+    """The string of a sum of products (fmpq coefficient, [factor strings]), as sympy writes one term
+    (``3*cos(q2)/4``, ``-sin(q1)``), the terms joined by `` + `` and `` - ``; ``0`` for no term."""
+    out = []
+    for c, factors in terms:
+        if c == 0:
+            continue
+        neg = c < 0
+        num, den = abs(int(c.p)), int(c.q)
+        body = "*".join(factors)
+        if not body:
+            text = str(num) if den == 1 else f"{num}/{den}"
+        else:
+            text = body if num == 1 else f"{num}*{body}"
+            if den != 1:
+                text = f"{text}/{den}"
+        out.append((neg, text))
+    if not out:
+        return "0"
+    first = ("-" if out[0][0] else "") + out[0][1]
+    return first + "".join((" - " if neg else " + ") + text for neg, text in out[1:])
 
 
 def _sum_of_products(terms):

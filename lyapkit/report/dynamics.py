@@ -365,6 +365,21 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto", 
     return Document(f"Dynamics of {robot.name}", tuple(sections))
 
 
+def _json_text(robot) -> dict:
+    """D, C, g and C qd as strings for an arm whose entries the text report does not print in full (:func:`_fits`):
+    the same compact forms as the sympy matrices (:meth:`lyapkit.algebra.TrigRing.compact_text`), written
+    term by term from the polynomials. Building and printing the sympy expressions took 55 s for the Panda
+    (sympy's ``str`` sorts every sum), this takes a second."""
+    R, n = robot.ring, robot.n
+    Cqd_forms = None if robot.angle_sums_help else False
+    return {
+        "D": [[R.compact_text(robot.D_poly[i][j], robot.D_compact_forms[i][j]) for j in range(n)] for i in range(n)],
+        "C": [[R.compact_text(robot.C_poly[i][j], robot.C_compact_forms[i][j]) for j in range(n)] for i in range(n)],
+        "g": [R.compact_text(p, L) for p, L in zip(robot.g_poly, robot.g_angle_sums)],
+        "Cqd": [R.compact_text(p, Cqd_forms) for p in robot.Cqd_poly],
+    }
+
+
 def dynamics_dict(robot, checks=(), values=None, state=None, bounds=None) -> dict:
     """The JSON form of the dynamics report (stable keys, see README); ``"bounds"`` only with ``bounds``."""
     def smat(M):
@@ -379,9 +394,11 @@ def dynamics_dict(robot, checks=(), values=None, state=None, bounds=None) -> dic
         "symbolic": robot.symbolic,
         "notes": list(robot.chain.notes),
     }
-    if values is None:
+    if values is None and _fits(list(_compact_entries(robot))):
         out.update({"D": smat(robot.D), "C": smat(robot.C), "g": [str(e) for e in robot.g],
                     "Cqd": [str(e) for e in robot.Cqd], "at": None})
+    elif values is None:  # entries past the text report's size: written from the polynomials, not through sympy
+        out.update({**_json_text(robot), "at": None})
     else:
         out.update({"D": values["D"].tolist(), "C": values["C"].tolist(), "g": values["g"].tolist(),
                     "Cqd": values["Cqd"].tolist(), "at": state})
