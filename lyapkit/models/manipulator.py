@@ -12,6 +12,7 @@ chain's C is never expanded) and an efficient form with common subexpressions.
 from __future__ import annotations
 
 import os
+import re
 from fractions import Fraction
 from functools import cached_property
 from types import MappingProxyType
@@ -353,6 +354,108 @@ NUMERIC_TERMS = 20_000
 COMPILE_INSTRUCTIONS = 40_000
 
 
+def _numeric_index(robot, compiling):
+    """The cache entry of a model's :class:`NumericDynamics` function (keyed by the canonical model, whether it
+    is compiled, the lyapkit and CasADi versions and the compiler flags)."""
+    import casadi as ca
+
+    from .. import __version__
+    from ..certify.diskcache import cache_dir, entry_key
+    from ..certify.subject import canonical_model
+    from ..simulate.compile import FLAGS
+
+    key = entry_key(canonical_model(robot), "numeric", compiling, COMPILE_INSTRUCTIONS, ca.__version__,
+                    " ".join(FLAGS), __version__)
+    return cache_dir() / f"numeric-{key}.json"
+
+
+#: the file names an index entry may give: a compiled library of the compile cache (the function's name and its
+#: source's hash) or a saved CasADi function (the index's own key)
+_LIBRARY = re.compile(r"lyapkit_dynamics_\d+-[0-9a-f]{24}\.so")
+_SAVED = re.compile(r"numeric-[0-9a-f]{32}\.casadi")
+
+
+def _store_indexed(index, fn, path, why):
+    """Record the compiled library ``path`` of ``fn`` (or, interpreted, ``fn`` saved beside it, with ``why``)."""
+    from ..certify.diskcache import write_entry
+    from ..simulate.compile import library_dir
+
+    if path is not None:
+        write_entry(index, {"library": path.name, "name": fn.name()})
+        return
+    saved = library_dir() / index.with_suffix(".casadi").name
+    tmp = saved.with_suffix(f".{os.getpid()}.tmp")
+    try:
+        saved.parent.mkdir(parents=True, exist_ok=True)
+        fn.save(str(tmp))
+        tmp.replace(saved)
+    except (OSError, RuntimeError):
+        tmp.unlink(missing_ok=True)
+        return
+    write_entry(index, {"saved": saved.name, "name": fn.name(), "why": str(why)})
+
+
+def _load_indexed(robot, index):
+    """(function, its file, compiled, why interpreted) of an index entry, or None: no entry, a file name that is
+    not one lyapkit writes, a missing file, one that does not load or has other inputs and outputs, or one whose
+    values at a fixed state differ from the model's exact evaluation (with a warning on stderr: the entry or
+    the file was changed; the function is then built afresh). A check at one state catches a stale or broken
+    file, not a forged one: these functions give numbers to look at (:meth:`Manipulator.evaluate`, the sampled
+    k_c), never a certificate's evidence."""
+    import casadi as ca
+
+    from ..certify.diskcache import read_entry
+    from ..simulate.compile import library_dir
+
+    data = read_entry(index)
+    if data is None:
+        return None
+    n, name = robot.n, data.get("name")
+    lib, saved = data.get("library"), data.get("saved")
+    if name != f"lyapkit_dynamics_{n}":
+        return None
+    if isinstance(lib, str) and _LIBRARY.fullmatch(lib) and lib.startswith(name + "-"):
+        path, compiled = library_dir() / lib, True
+    elif isinstance(saved, str) and saved == index.with_suffix(".casadi").name and _SAVED.fullmatch(saved):
+        path, compiled = library_dir() / saved, False
+    else:
+        return None
+    if not path.is_file():
+        return None
+    try:
+        fn = ca.external(name, str(path)) if compiled else ca.Function.load(str(path))
+    except RuntimeError:
+        return None
+    if (fn.n_in(), fn.n_out(), fn.nnz_in(0), fn.nnz_out(0)) != (1, 1, 2 * n, 2 * n * n + 3 * n):
+        return None
+    why = _spot_check(robot, fn)
+    if why:
+        import sys
+
+        print(f"lyapkit: warning: cached numeric model {path} refused: {why}; building it afresh", file=sys.stderr)
+        return None
+    return fn, path, compiled, str(data.get("why", ""))
+
+
+def _spot_check(robot, fn):
+    """Why the compiled ``fn`` is not the model's D, C, g, C qd, B at a fixed state (compared with the exact
+    evaluation, relative 1e-9 of the largest entry), or None."""
+    n = robot.n
+    q = [Fraction(3 * i + 1, 7) - Fraction(1, 2) for i in range(n)]
+    qd = [Fraction(2 - i, 5) for i in range(n)]
+    qdd = [Fraction(i + 1, 3) for i in range(n)]
+    want = robot.evaluate(q, qd, qdd, exact=True)
+    out = np.asarray(fn(np.array([float(v) for v in q + qd]))).ravel()
+    D, C = out[:n * n].reshape(n, n), out[n * n:2 * n * n].reshape(n, n)
+    g, cqd, b = (out[2 * n * n + k * n:2 * n * n + (k + 1) * n] for k in range(3))
+    tau = D @ np.array(qdd, float) + cqd + b * np.array(qd, float) + g
+    for key, got in (("D", D), ("C", C), ("g", g), ("Cqd", cqd), ("tau", tau)):
+        ref = np.asarray(want[key], float)
+        if not np.all(np.isfinite(got)) or np.abs(got - ref).max() > 1e-9 * (1 + np.abs(ref).max()):
+            return f"its {key} differs from the model's"
+    return None
+
+
 class NumericDynamics:
     """D, C, g and C qd of a numeric model as one compiled function.
 
@@ -384,36 +487,50 @@ class NumericDynamics:
     def __init__(self, robot, direct=True):
         import casadi as ca
 
-        from ..simulate.compile import EntryPoint, compile_function
-        from ..simulate.system import model_values
+        from ..simulate.compile import EntryPoint, compile_function, switched_off
 
         n = self.n = robot.n
-        q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
-        v = model_values(robot, q, qd)  # the simulator's SX values of D, C, B, g
-        D, C = (ca.vertcat(*[ca.horzcat(*row) for row in v[k]]) for k in ("D", "C"))
-        g = ca.vertcat(*[row[0] for row in v["g"]])
-        b = ca.vertcat(*[v["B"][i][i] for i in range(n)])
-        fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
-                         [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), b)])
-        self.fn, self.compiled, self.direct, self._entry, self._maps = fn, False, False, None, {}
-        if fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes (Panda with fingers)
-            self.note = (f"interpreted CasADi function ({fn.n_instructions()} instructions, more than the "
-                         f"{COMPILE_INSTRUCTIONS} compiled for a quick evaluate)")
-            return
-        path, why = compile_function(fn)
-        if path is None:
-            self.note = f"interpreted CasADi function ({why})"
-            return
-        try:
-            self.fn, self.compiled = ca.external(fn.name(), str(path)), True
-        except RuntimeError as exc:
-            path.unlink(missing_ok=True)  # as compiled() does: the next build compiles it afresh
-            self.note = f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"
-            return
+        self.compiled, self.direct, self._entry, self._maps = False, False, None, {}
+        off = switched_off()
+        index = _numeric_index(robot, off is None)
+        got = _load_indexed(robot, index)
+        if got is not None:  # this very model's function, checked at a state: no SX graph to build (4 s, Panda)
+            self.fn, path, self.compiled, why = got
+            if not self.compiled:
+                self.note = f"interpreted CasADi function ({why}; loaded from the cache)"
+                return
+            why = f"cached {path.name}"
+        else:
+            from ..simulate.system import model_values
+
+            q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+            v = model_values(robot, q, qd)  # the simulator's SX values of D, C, B, g
+            D, C = (ca.vertcat(*[ca.horzcat(*row) for row in v[k]]) for k in ("D", "C"))
+            g = ca.vertcat(*[row[0] for row in v["g"]])
+            b = ca.vertcat(*[v["B"][i][i] for i in range(n)])
+            fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
+                             [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), b)])
+            self.fn = fn
+            path, why = None, off
+            if off is None and fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes
+                why = (f"{fn.n_instructions()} instructions, more than the {COMPILE_INSTRUCTIONS} compiled for a "
+                       "quick evaluate")
+            elif off is None:
+                path, why = compile_function(fn)
+            if path is not None:
+                try:
+                    self.fn, self.compiled = ca.external(fn.name(), str(path)), True
+                except RuntimeError as exc:
+                    path.unlink(missing_ok=True)  # as compiled() does: the next build compiles it afresh
+                    path, why = None, f"loading {path.name} failed: {str(exc)[:120]}"
+            _store_indexed(index, fn, path, why)
+            if path is None:
+                self.note = f"interpreted CasADi function ({why})"
+                return
         self.note = f"compiled C ({why}), called through the CasADi external"
         if direct:
             try:
-                self._entry = EntryPoint(path, fn)
+                self._entry = EntryPoint(path, self.fn)
             except (OSError, ValueError) as exc:
                 why_not = str(exc).replace(str(path), os.path.basename(str(path)))  # the cache path can be long
                 self.note += f" (its C entry point could not be used: {why_not[:200]})"

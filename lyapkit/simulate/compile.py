@@ -30,7 +30,7 @@ import tempfile
 from ..errors import InputError
 
 __all__ = ["FLAGS", "EntryPoint", "compile_function", "compile_source", "compiled", "find_compiler", "switched_off",
-           "no_compile_from_env"]
+           "no_compile_from_env", "library_dir"]
 
 FLAGS = ("-O3", "-fPIC", "-shared")
 COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C file
@@ -65,8 +65,9 @@ def _compiler_id(cc):
 _IDS = {}
 
 
-def _cache_dir():
-    from ..certify.verify import cache_dir as base
+def library_dir():
+    """Where the compiled libraries are cached: the ``casadi`` folder of lyapkit's cache."""
+    from ..certify.diskcache import cache_dir as base
 
     return base() / "casadi"
 
@@ -80,7 +81,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
         return None, "no C compiler found (or $CC is not a command): set CC"
     key = hashlib.sha256("\n".join([ca.__version__, *cc, _compiler_id(cc), *flags, *libs, key_extra, code])
                          .encode()).hexdigest()[:24]
-    cache = _cache_dir()
+    cache = library_dir()
     path = cache / f"{name}-{key}.so"
     if path.exists():
         return path, f"cached {path.name}"
