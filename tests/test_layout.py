@@ -18,7 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent / "lyapkit"
 
 #: bottom to top; a unit may import only units listed before it
-LAYERS = ("errors", "exact", "verdict", "progress", "parse", "algebra", "models", "dynamics", "kinematics", "parallel", "lagrange",
+LAYERS = ("errors", "exact", "verdict", "progress", "parse", "diskcache", "algebra", "models", "dynamics", "kinematics", "parallel", "lagrange",
           "properties", "derivation", "control", "lyapunov", "certify", "simulate", "report", "cli", "lyapkit")
 
 #: (importer unit, imported unit) -> why the edge is still there. Remove an entry when its reason goes.

@@ -16,7 +16,7 @@ import pytest
 import lyapkit as lk
 from lyapkit.certify import norms as N
 from lyapkit.certify.bounds import decode_partition
-from lyapkit.certify.diskcache import cache_dir
+from lyapkit.diskcache import cache_dir
 from lyapkit.certify.enclosure import InertiaEnclosure, enclosure, numeric_polys
 
 

@@ -32,7 +32,7 @@ import pytest
 import lyapkit as lk
 from lyapkit.certify import norms as N
 from lyapkit.certify.bounds import MAX_BOXES, decode_partition
-from lyapkit.certify.diskcache import cache_dir
+from lyapkit.diskcache import cache_dir
 from lyapkit.certify.enclosure import InertiaEnclosure, enclosure, numeric_polys
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -235,7 +235,7 @@ _HUGE_EXPONENT = textwrap.dedent("""
     import json, sys, time
     import lyapkit as lk
     from lyapkit.certify import norms as N
-    from lyapkit.certify.diskcache import cache_dir
+    from lyapkit.diskcache import cache_dir
     from lyapkit.certify.enclosure import enclosure
     enc = enclosure(lk.load_robot("planar2", symbolic=False))
     N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), N.NORM_BOXES, N.NORM_TOL)
@@ -453,7 +453,7 @@ _BIG_FILE = textwrap.dedent("""
     import json, os, resource, sys
     import lyapkit as lk
     from lyapkit.certify import norms as N
-    from lyapkit.certify.diskcache import cache_dir
+    from lyapkit.diskcache import cache_dir
     from lyapkit.certify.enclosure import enclosure
     enc = enclosure(lk.load_robot("planar2", symbolic=False))
     N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), N.NORM_BOXES, N.NORM_TOL)
@@ -538,7 +538,7 @@ _WRITER = textwrap.dedent("""
     import sys
     import lyapkit as lk
     from lyapkit.certify import norms as N
-    from lyapkit.certify.diskcache import write_entry
+    from lyapkit.diskcache import write_entry
     from lyapkit.certify.enclosure import enclosure
     enc = enclosure(lk.load_robot("planar3", symbolic=False))
     out = N.norm_search(enc, N.coriolis_boxes(enc), N.NORM_BOXES, N.NORM_TOL)

@@ -343,7 +343,7 @@ def test_tiny_rotor_inertia_is_not_a_self_contradiction():
 
 @pytest.mark.parametrize("plant", ["fifo", "nested", "dev-zero"])
 def test_a_cache_path_that_is_no_entry_is_recomputed_without_hanging(tmp_path, plant):
-    """The D(q) bounds' cache reader takes a regular file of bounded size only (lyapkit.certify.diskcache.
+    """The D(q) bounds' cache reader takes a regular file of bounded size only (lyapkit.diskcache.
     read_entry): a FIFO at the entry's path (it blocked the run), JSON nested 100,000 deep (RecursionError, a
     traceback) or a link to /dev/zero (read whole) give a fresh search and no error."""
     import os

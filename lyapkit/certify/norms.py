@@ -35,7 +35,7 @@ from ..errors import ModelError
 from ..exact import to_fmpq
 from .bounds import (METHOD, TARGET_DIGITS, decode_partition, default_max_boxes, encode_partition, inertia_bounds,
                      one_bound, spectrum_bounds, split_box)
-from .diskcache import cache_dir, entry_key, read_entry, write_entry
+from ..diskcache import cache_dir, entry_key, read_entry, write_entry
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent, round_outward,
                         sqrt_up, uses_prismatic)
 from .polyeval import BLANKET, ETA, gamma

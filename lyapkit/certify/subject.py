@@ -15,43 +15,14 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-import weakref
 from pathlib import Path
 
 from ..errors import InputError
+from ..models.canonical import canonical_model
 
 __all__ = ["model_hash", "loop_subject", "rebuild_loop", "rebuild_robot", "robot_record", "canonical_model"]
 
 SUBJECT_KIND = "closed-loop"
-
-
-_CANONICAL = weakref.WeakKeyDictionary()
-
-
-def canonical_model(robot) -> str:
-    """Text of everything the analysis and the bounds see of a model (not its name or layout).
-
-    Computed once per model: what it reads is set once (a model's forms, chain and parameters cannot be
-    reassigned, and the chain's bodies are frozen).
-    """
-    got = _CANONICAL.get(robot)
-    if got is None:
-        got = _CANONICAL[robot] = _canonical_text(robot)
-    return got
-
-
-def _canonical_text(robot):
-    def rows(polys):
-        return repr([[str(p) for p in row] for row in polys])
-
-    joints = [(b.kind, None if b.limits is None else [str(v) for v in b.limits]) for b in robot.chain.bodies]
-    params = sorted((str(k), str(v)) for k, v in robot.params.items())
-    return "\n".join([
-        "ring " + repr(robot.ring.ctx.names()), "joints " + repr(joints), "params " + repr(params),
-        "symbolic " + repr(bool(robot.symbolic)), "D " + rows(robot.D_poly), "C " + rows(robot.C_poly),
-        "g " + repr([str(p) for p in robot.g_poly]), "J " + repr([str(p) for p in robot.J_poly]),
-        "B " + repr([str(p) for p in robot.B_poly])]
-        + ([] if robot.chain.platform is None else ["platform " + repr(robot.chain.platform.to_dict())]))
 
 
 def model_hash(robot) -> str:

@@ -39,7 +39,7 @@ import sympy as sp
 from ..errors import InputError
 from ..verdict import FAILS, HOLDS, INCONCLUSIVE, worst
 from .certificate import Certificate, Claim, decide, rational_matrix, short_detail as _short, strings
-from .diskcache import cache_dir, read_entry, write_entry
+from ..diskcache import cache_dir, read_entry, write_entry
 from .sdp import max_margin, max_rate
 
 __all__ = ["verify", "VerifyResult", "CertifyTools", "recheck_loop", "cached_inertia_bounds", "cache_dir"]

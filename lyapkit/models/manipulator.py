@@ -360,8 +360,8 @@ def _numeric_index(robot, compiling):
     import casadi as ca
 
     from .. import __version__
-    from ..certify.diskcache import cache_dir, entry_key
-    from ..certify.subject import canonical_model
+    from ..diskcache import cache_dir, entry_key
+    from .canonical import canonical_model
     from ..simulate.compile import FLAGS
 
     key = entry_key(canonical_model(robot), "numeric", compiling, COMPILE_INSTRUCTIONS, ca.__version__,
@@ -377,7 +377,7 @@ _SAVED = re.compile(r"numeric-[0-9a-f]{32}\.casadi")
 
 def _store_indexed(index, fn, path, why):
     """Record the compiled library ``path`` of ``fn`` (or, interpreted, ``fn`` saved beside it, with ``why``)."""
-    from ..certify.diskcache import write_entry
+    from ..diskcache import write_entry
     from ..simulate.compile import library_dir
 
     if path is not None:
@@ -404,8 +404,8 @@ def _load_indexed(robot, index):
     k_c), never a certificate's evidence."""
     import casadi as ca
 
-    from ..certify.diskcache import read_entry
-    from ..simulate.compile import library_dir
+    from ..diskcache import read_entry
+    from ..simulate.compile import library_dir, library_intact
 
     data = read_entry(index)
     if data is None:
@@ -420,7 +420,7 @@ def _load_indexed(robot, index):
         path, compiled = library_dir() / saved, False
     else:
         return None
-    if not path.is_file():
+    if not path.is_file() or (compiled and not library_intact(path)):  # a truncated library: dlopen dies of SIGBUS
         return None
     try:
         fn = ca.external(name, str(path)) if compiled else ca.Function.load(str(path))
@@ -442,7 +442,7 @@ def _spot_check(robot, fn):
     evaluation, relative 1e-9 of the largest entry), or None."""
     n = robot.n
     q = [Fraction(3 * i + 1, 7) - Fraction(1, 2) for i in range(n)]
-    qd = [Fraction(2 - i, 5) for i in range(n)]
+    qd = [Fraction((-1) ** i * (i + 2), 5) for i in range(n)]  # none zero: every column of C and every B shows
     qdd = [Fraction(i + 1, 3) for i in range(n)]
     want = robot.evaluate(q, qd, qdd, exact=True)
     out = np.asarray(fn(np.array([float(v) for v in q + qd]))).ravel()
@@ -487,7 +487,7 @@ class NumericDynamics:
     def __init__(self, robot, direct=True):
         import casadi as ca
 
-        from ..simulate.compile import EntryPoint, compile_function, switched_off
+        from ..simulate.compile import EntryPoint, discard_library, compile_function, switched_off
 
         n = self.n = robot.n
         self.compiled, self.direct, self._entry, self._maps = False, False, None, {}
@@ -511,19 +511,35 @@ class NumericDynamics:
             fn = ca.Function(f"lyapkit_dynamics_{n}", [ca.vertcat(q, qd)],
                              [ca.vertcat(ca.vec(D.T), ca.vec(C.T), g, ca.mtimes(C, qd), b)])
             self.fn = fn
-            path, why = None, off
+            path, why, lasting = None, off, True  # lasting: the function stays interpreted in this setting
             if off is None and fn.n_instructions() > COMPILE_INSTRUCTIONS:  # the C compiler would take minutes
                 why = (f"{fn.n_instructions()} instructions, more than the {COMPILE_INSTRUCTIONS} compiled for a "
                        "quick evaluate")
             elif off is None:
-                path, why = compile_function(fn)
-            if path is not None:
-                try:
-                    self.fn, self.compiled = ca.external(fn.name(), str(path)), True
-                except RuntimeError as exc:
-                    path.unlink(missing_ok=True)  # as compiled() does: the next build compiles it afresh
-                    path, why = None, f"loading {path.name} failed: {str(exc)[:120]}"
-            _store_indexed(index, fn, path, why)
+                lasting = False  # a compiler missing or failing now may work next time: not recorded
+                suspect = False
+                for _ in range(2):
+                    path, why = compile_function(fn)
+                    if path is None:
+                        break
+                    try:
+                        lib = ca.external(fn.name(), str(path))
+                    except RuntimeError as exc:
+                        discard_library(path)  # as compiled() does: the next build compiles it afresh
+                        path, why = None, f"loading {path.name} failed: {str(exc)[:120]}"
+                        break
+                    if (suspect or why.startswith("cached")) and _spot_check(robot, lib):
+                        # the compile cache's file of this source is not this function (edited or swapped):
+                        # removed and compiled afresh (once the old library is let go: dlopen of the same path
+                        # would return it)
+                        del lib
+                        discard_library(path)
+                        path, why, suspect = None, f"{path.name} in the cache is not this model's", True
+                        continue
+                    self.fn, self.compiled = lib, True
+                    break
+            if path is not None or lasting:
+                _store_indexed(index, fn, path, why)
             if path is None:
                 self.note = f"interpreted CasADi function ({why})"
                 return

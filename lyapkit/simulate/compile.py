@@ -30,7 +30,7 @@ import tempfile
 from ..errors import InputError
 
 __all__ = ["FLAGS", "EntryPoint", "compile_function", "compile_source", "compiled", "find_compiler", "switched_off",
-           "no_compile_from_env", "library_dir"]
+           "no_compile_from_env", "library_dir", "library_intact", "discard_library"]
 
 FLAGS = ("-O3", "-fPIC", "-shared")
 COMPILE_TIMEOUT = 600  # seconds; a very large robot's closed loop is a big C file
@@ -67,9 +67,37 @@ _IDS = {}
 
 def library_dir():
     """Where the compiled libraries are cached: the ``casadi`` folder of lyapkit's cache."""
-    from ..certify.diskcache import cache_dir as base
+    from ..diskcache import cache_dir as base
 
     return base() / "casadi"
+
+
+def library_intact(path) -> bool:
+    """Whether a cached library is whole, as far as its header tells: an ELF file is at least as long as its
+    program and section header tables reach (the linker writes the section headers last, so a truncated file
+    loses them; ``dlopen`` of one dies of SIGBUS instead of failing). Other formats are not checked."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+            size = os.fstat(f.fileno()).st_size
+    except OSError:
+        return False
+    if head[:4] != b"\x7fELF":
+        return True
+    if len(head) < 52 or head[4] not in (1, 2) or head[5] not in (1, 2):
+        return False
+    order = "little" if head[5] == 1 else "big"
+
+    def num(at, width):
+        return int.from_bytes(head[at:at + width], order)
+
+    if head[4] == 2:  # 64-bit
+        if len(head) < 64:
+            return False
+        tables = ((num(0x20, 8), num(0x36, 2), num(0x38, 2)), (num(0x28, 8), num(0x3A, 2), num(0x3C, 2)))
+    else:
+        tables = ((num(0x1C, 4), num(0x2A, 2), num(0x2C, 2)), (num(0x20, 4), num(0x2E, 2), num(0x30, 2)))
+    return all(off + entsize * count <= size for off, entsize, count in tables)
 
 
 def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
@@ -83,7 +111,7 @@ def compile_source(name, code, flags, libs=("-lm",), key_extra=""):
                          .encode()).hexdigest()[:24]
     cache = library_dir()
     path = cache / f"{name}-{key}.so"
-    if path.exists():
+    if path.is_file() and library_intact(path):  # a truncated library would crash dlopen (SIGBUS), not fail
         return path, f"cached {path.name}"
     try:
         cache.mkdir(parents=True, exist_ok=True)
@@ -186,8 +214,16 @@ def compiled(fn, *, enabled=True, fd=False):
         opts = {"enable_fd": True, "fd_method": "central"} if fd else {}
         return ca.external(fn.name(), str(path), opts), True, f"compiled C ({note})"
     except RuntimeError as exc:
-        path.unlink(missing_ok=True)
+        discard_library(path)
         return fn, False, f"interpreted CasADi function (loading {path.name} failed: {str(exc)[:120]})"
+
+
+def discard_library(path):
+    """Remove a cached library that does not load (the next build compiles it afresh); nothing if it cannot be."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 class EntryPoint:
