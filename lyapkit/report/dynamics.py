@@ -367,7 +367,8 @@ def dynamics_document(robot, checks=(), values=None, state=None, digits="auto", 
 
 def _json_text(robot) -> dict:
     """D, C, g and C qd as strings for an arm whose entries the text report does not print in full (:func:`_fits`):
-    the same compact forms as the sympy matrices (:meth:`lyapkit.algebra.TrigRing.compact_text`), written
+    D, C and g in the same compact forms as the sympy matrices (:meth:`lyapkit.algebra.TrigRing.compact_text`),
+    C qd in angle sums only where they help D (as C; the sympy ``Cqd`` tries them entry by entry), written
     term by term from the polynomials. Building and printing the sympy expressions took 55 s for the Panda
     (sympy's ``str`` sorts every sum), this takes a second."""
     R, n = robot.ring, robot.n
