@@ -44,7 +44,7 @@ from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
-           "perron_upper", "check_norm_partition", "cached_norm_search", "norm_cache_path", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
+           "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
 #: the leaf tag of a norm search's partition (every leaf is bounded by the same box function); not a letter,
@@ -545,6 +545,72 @@ def gravity_gradient_bound(robot):
     return total
 
 
+def prismatic_parts(robot, matrix):
+    """(A, B, xmax) with matrix = A + B: A its entries with every prismatic joint variable at 0 (functions of the
+    revolute joints only), B the rest (every term has a prismatic variable), xmax the bounds |x_i| <= xmax_i of
+    the prismatic variables (:func:`~lyapkit.certify.enclosure.prismatic_extent`); None for a platform, a matrix
+    that depends on no prismatic joint, or a prismatic joint without limits.
+
+    What the split norm bounds use (:func:`gravity_gradient_bounds`, :func:`coriolis_k`): ||M|| <= sup ||A|| +
+    sup ||B|| on the box |x_i| <= xmax_i, the first by the revolute machinery (the Fourier series and vertex
+    matrices of the norm searches, which do not apply to a prismatic variable), the second by coefficient sums.
+    On the stock Panda the prismatic joints are its fingers, of 15 g each: B is small."""
+    if robot.chain.platform is not None:
+        return None
+    pris = [i for i in range(robot.n) if robot.kinds[i] == "prismatic"]
+    if not pris or not uses_prismatic(robot, [p for row in matrix for p in row]):
+        return None
+    try:
+        xmax = prismatic_extent(robot)
+    except ModelError:  # a prismatic joint without limits: no finite coefficient bound
+        return None
+    zero = {f"p{i + 1}": 0 for i in pris}
+    A = [[p.subs(zero) for p in row] for row in matrix]
+    B = [[p - a for p, a in zip(row, arow)] for row, arow in zip(matrix, A)]
+    return A, B, xmax
+
+
+def _row_sum_bound(robot, B, xmax):
+    """An exact bound of sup ||B||_2 on the box: ||B||_2 <= sqrt(||B||_1 ||B||_inf) <= the larger of the largest
+    row and column sums of sup |B_ij| (:func:`~lyapkit.certify.enclosure.abs_bound`)."""
+    U = [[abs_bound(robot, p, xmax) for p in row] for row in B]
+    rows = max((sum(row, _Q0) for row in U), default=_Q0)
+    cols = max((sum((row[j] for row in U), _Q0) for j in range(len(U))), default=_Q0) if U else _Q0
+    return max(rows, cols)
+
+
+def _split_gravity(robot, K, progress):
+    """k_g by :func:`prismatic_parts`: the norm search of dg/dq with the prismatic joints at 0 plus the row-sum
+    bound of the rest; a dict (``k_g_split`` exact, ``k_g_split_rest``, the search's ``boxes``, ``complete``,
+    ``cached``) or None."""
+    parts = prismatic_parts(robot, K)
+    if parts is None:
+        return None
+    A, B, xmax = parts
+    try:
+        enc = InertiaEnclosure(robot, A, name="dg/dq with the prismatic joints at 0")
+    except ModelError:
+        return None
+    if not enc.dims:
+        return None
+    nb = cached_norm_search(enc, "k_g", gravity_boxes(enc), NORM_BOXES, NORM_TOL, progress)
+    if nb["bound"] is None:
+        return None
+    rest = _row_sum_bound(robot, B, xmax)
+    return {"k_g_split": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "k_g_split_rest": rest,
+            "k_g_split_boxes": nb["boxes"], "k_g_split_complete": nb["complete"], "k_g_split_cached": nb["cached"],
+            "k_g_split_small": _small_rest(rest, nb["bound"])}
+
+
+def _small_rest(rest, bound):
+    """Whether a split's rest is at most :data:`NORM_TOL` of the revolute part's bound: then the split is within
+    about twice the tolerance of the true maximum (which is at least sup ||A|| - rest), so no search of the
+    whole matrix can do much better and none is run (the stock Panda's: 72.2 and 198 against the splits'
+    19.0 and 74.1); else both are, and the smaller bound is kept (a heavy prismatic link: the whole matrix's
+    search is the better one)."""
+    return rest <= to_fmpq(NORM_TOL) * bound
+
+
 _GRAVITY = weakref.WeakKeyDictionary()
 
 
@@ -569,6 +635,18 @@ def gravity_gradient_proof(robot):
     b = gravity_gradient_bounds(robot)
     if b is None or coeff <= b["k_g"]:
         return coeff, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
+    if b.get("k_g_split") is not None and b["k_g"] == b["k_g_split"]:
+        boxes = b["k_g_split_boxes"]
+        if b["k_g_split_cached"]:
+            search = (f"the cached partition of a norm search of dg/dq with the prismatic joints at 0, its {boxes} "
+                      "leaves re-verified now (" + ("within" if b["k_g_split_complete"] else "not within")
+                      + " 2 % of the largest value at a leaf's centre)")
+        else:
+            search = (f"a norm search of dg/dq with the prismatic joints at 0 over {boxes} boxes ("
+                      + ("within 2 % of the largest value at a box centre" if b["k_g_split_complete"] else
+                         "at its budget of boxes") + ")")
+        return b["k_g"], where, (f"from {search}, plus {float(b['k_g_split_rest']):.3g} for the terms of the "
+                                 "prismatic joints (row sums of their coefficient bounds over the joint limits)")
     if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
         v, total = b.get("k_g_vertex_boxes", 0), b["k_g_norm_boxes"]
         how = ("the vertex matrices of dg/dq at three points per arc" if v == total else
@@ -616,17 +694,23 @@ def gravity_gradient_bounds(robot, progress=None):
         out = None
     else:
         # with the vertex bounds of gravity_boxes the norm search decides k_g (the Panda: 76.0 against the
-        # spectrum search's 263 with 2,046 boxes): the spectrum search then keeps a small budget, for its samples
-        budget = GRAVITY_BOXES if enc.arcs() is None or enc.fourier_sup() is None else GRAVITY_SPECTRUM_BOXES
+        # spectrum search's 263 with 2,046 boxes): the spectrum search then keeps a small budget, for its samples;
+        # so it does where the prismatic joints are split off (prismatic_parts: the stock Panda's fingers)
+        split = _split_gravity(robot, K, progress)
+        budget = (GRAVITY_BOXES if split is None and (enc.arcs() is None or enc.fourier_sup() is None)
+                  else GRAVITY_SPECTRUM_BOXES)
         b = spectrum_bounds(enc, tol=0.02, max_boxes=min(budget, default_max_boxes(enc)), samples=1000,
                             progress=progress)
         kg = max(abs(b["d_min"]), abs(b["d_max"]))
         seen = max(abs(b["d_min_seen"]), abs(b["d_max_seen"]))
         out = {**b, "k_g": kg, "k_g_seen": seen}
-        if enc.dims:
+        if split is not None:  # the prismatic terms split off (the whole matrix gets no Fourier or vertex bounds)
+            out.update(split, k_g=min(kg, split["k_g_split"]))
+        if enc.dims and not (split is not None and split["k_g_split_small"]):
             fn = gravity_boxes(enc)
             nb = cached_norm_search(enc, "k_g", fn, NORM_BOXES, NORM_TOL, progress)
-            out.update(k_g=kg if nb["bound"] is None else min(kg, nb["bound"]), k_g_seen=max(seen, nb["seen"]),
+            out.update(k_g=out["k_g"] if nb["bound"] is None else min(out["k_g"], nb["bound"]),
+                       k_g_seen=max(seen, nb["seen"]),
                        k_g_norm=nb["bound"], k_g_vertex_boxes=fn.decided["vertex"],
                        k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"], k_g_norm_cached=nb["cached"])
     _GRAVITY[robot] = out
@@ -802,7 +886,10 @@ def coriolis_k(robot, progress=None):
     seen = None
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
-        if enc.dims:
+        split = _split_coriolis(robot, progress) if enc.dims else None
+        if split is not None:  # the prismatic terms split off: the revolute machinery on the rest
+            best = min(best, split[0])
+        if enc.dims and not (split is not None and split[1]):
             nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
             best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
@@ -828,6 +915,37 @@ def coriolis_k(robot, progress=None):
             seen = max(seen or 0.0, math.sqrt(max(seen_hi, 0.0)))
     _CORIOLIS[robot] = (best, seen)
     return _CORIOLIS[robot]
+
+
+def _split_coriolis(robot, progress):
+    """k_c by :func:`prismatic_parts` of D = A + B: (the bound, exact; whether its rest is small,
+    :func:`_small_rest`), or None. C is linear in D (the Christoffel form, which
+    the caller checked), so ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||; the first is the norm search of
+    :func:`coriolis_boxes` on A's enclosure (revolute joints only), the second at most ||qd|| times the
+    Frobenius norm of B's Christoffel coefficients, each bounded by its coefficient sum over the joint limits."""
+    n, R = robot.n, robot.ring
+    parts = prismatic_parts(robot, [numeric_polys(robot, row) for row in robot.D_poly])
+    if parts is None:
+        return None
+    A, B, xmax = parts
+    try:
+        enc = InertiaEnclosure(robot, A, name="D(q) with the prismatic joints at 0")
+    except ModelError:
+        return None
+    if not enc.dims:
+        return None
+    nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
+    if nb["bound"] is None:
+        return None
+    dB = [[[R.diff(B[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
+    half, total = flint.fmpq(1, 2), _Q0
+    for i in range(n):
+        for k in range(n):
+            for j in range(n):
+                gamma_ = (dB[i][k][j] + dB[j][k][i] - dB[k][i][j]) * half
+                total += abs_bound(robot, gamma_, xmax) ** 2
+    rest = sqrt_up(total)
+    return round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), _small_rest(rest, nb["bound"])
 
 
 def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
