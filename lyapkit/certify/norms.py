@@ -603,11 +603,13 @@ def _split_gravity(robot, K, progress):
 
 
 def _small_rest(rest, bound):
-    """Whether a split's rest is at most :data:`NORM_TOL` of the revolute part's bound: then the split is within
-    about twice the tolerance of the true maximum (which is at least sup ||A|| - rest), so no search of the
-    whole matrix can do much better and none is run (the stock Panda's: 72.2 and 198 against the splits'
-    19.0 and 74.1); else both are, and the smaller bound is kept (a heavy prismatic link: the whole matrix's
-    search is the better one)."""
+    """Whether a split's rest is at most :data:`NORM_TOL` of the revolute part's bound: then the whole matrix's
+    search is not run. The true maximum is at least sup ||A|| - rest, so where A's search closed within its
+    tolerance the split is within about twice it and no search of the whole matrix can do much better; where
+    A's search ended at its budget (the stock Panda's k_g) the gap is that search's, which the whole matrix's
+    search (no Fourier or vertex bounds) does not close either (the stock Panda's: 72.2 and 198 against the
+    splits' 19.0 and 74.1). Else both are run, and the smaller bound is kept (a heavy prismatic link: the whole
+    matrix's search is the better one)."""
     return rest <= to_fmpq(NORM_TOL) * bound
 
 
@@ -646,7 +648,8 @@ def gravity_gradient_proof(robot):
                       + ("within 2 % of the largest value at a box centre" if b["k_g_split_complete"] else
                          "at its budget of boxes") + ")")
         return b["k_g"], where, (f"from {search}, plus {float(b['k_g_split_rest']):.3g} for the terms of the "
-                                 "prismatic joints (row sums of their coefficient bounds over the joint limits)")
+                                 "prismatic joints (row sums of their coefficient bounds for |x| up to the largest "
+                                 "magnitude of the limits)")
     if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
         v, total = b.get("k_g_vertex_boxes", 0), b["k_g_norm_boxes"]
         how = ("the vertex matrices of dg/dq at three points per arc" if v == total else
