@@ -48,6 +48,19 @@ def _urdf(name, tmp):
     return str(path)
 
 
+
+def robot_sources(names):
+    """(name, what `load_robot` and the CLI take) for each name of a comma-separated list: example-robot-data's
+    URDFs for ur5, panda7 (fingers fixed) and panda9 where it is installed (a line says which are skipped), the
+    built-ins by name."""
+    tmp = tempfile.mkdtemp()
+    for name in names.split(","):
+        src = _urdf(name, tmp) if name in ("ur5", "panda7", "panda9") else name
+        if src is None:
+            print(f"{name}: example-robot-data not found, skipped")
+            continue
+        yield name, src
+
 WORKER = r"""
 import json, sys, time
 import lyapkit as lk

@@ -48,14 +48,9 @@ def main():
     floor = statistics.median(_timed([sys.executable, "-c", "import sympy"]) for _ in range(args.repeat))
     print(f"baseline `python -c 'import sympy'`: median {floor:.3g} s")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_bounds import _urdf
+    from bench_bounds import robot_sources
 
-    urdfs = tempfile.mkdtemp()
-    for name in args.robots.split(","):
-        robot = _urdf(name, urdfs) if name in ("ur5", "panda7", "panda9") else name
-        if robot is None:
-            print(f"{name}: example-robot-data not found, skipped")
-            continue
+    for name, robot in robot_sources(args.robots):
         t, size = _time(robot, args.repeat)
         line = f"dynamics {name} --format json: median {t:.3g} s ({t / floor:.1f}x the sympy floor), {size:,} bytes"
         if args.baseline:

@@ -51,14 +51,9 @@ def main():
                               for _ in range(args.repeat))
     print(f"baseline `python -c 'import sympy'`: median {floor:.3g} s")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_bounds import _urdf
+    from bench_bounds import robot_sources
 
-    urdfs = tempfile.mkdtemp()
-    for name in args.robots.split(","):
-        robot = _urdf(name, urdfs) if name in ("ur5", "panda7", "panda9") else name
-        if robot is None:
-            print(f"{name}: example-robot-data not found, skipped")
-            continue
+    for name, robot in robot_sources(args.robots):
         first, cached, b = _times(robot, args.repeat)
         vals = ", ".join(f"{k} {float(b[k]['exact'].split('/')[0]) / float((b[k]['exact'] + '/1').split('/')[1]):.6g}"
                          f" (seen {b[k]['seen']:.6g})" for k in ("d_min", "d_max", "k_c", "k_g") if k in b)

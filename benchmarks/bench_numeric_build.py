@@ -55,14 +55,9 @@ def main():
     ap.add_argument("--baseline", type=Path, default=None, help="an earlier lyapkit tree to time beside this one")
     args = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_bounds import _urdf
+    from bench_bounds import robot_sources
 
-    urdfs = tempfile.mkdtemp()
-    for name in args.robots.split(","):
-        robot = _urdf(name, urdfs) if name in ("ur5", "panda7", "panda9") else name
-        if robot is None:
-            print(f"{name}: example-robot-data not found, skipped")
-            continue
+    for name, robot in robot_sources(args.robots):
         first, warm = _times(robot, args.repeat)
         line = f"{name}: robot.numeric() first {first:.3g} s, cache filled (median) {warm:.3g} s"
         if args.baseline:

@@ -237,17 +237,24 @@ class TrigRing:
 
         ``laurent=False``: the monomial form, without trying angle sums.
         """
-        monomials = len(p), lambda number=None: self.to_expr(p, number)
+        terms = self._angle_terms(p, laurent)
+        if terms is None:
+            return len(p), lambda number=None: self.to_expr(p, number)
+        return len(terms), lambda number=None: self.angle_sums.terms_expr(terms, number)
+
+    def _angle_terms(self, p, laurent):
+        """The angle-sum terms of :meth:`compact` (:meth:`AngleSums.terms`) where that form is chosen, else None
+        (the monomial form)."""
         if p.is_constant() or laurent is False:
-            return monomials
+            return None
         A = self.angle_sums
         L = A.from_trig(p) if laurent is None else laurent
         if len(L) >= 2 * len(p):  # each real term but the constant stands for two Laurent terms (z^k, z^-k)
-            return monomials
+            return None
         terms = A.terms(L)
         if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
-            return len(terms), lambda number=None: A.terms_expr(terms, number)
-        return monomials
+            return terms
+        return None
 
     def compact_text(self, p, laurent=None) -> str:
         """The string of :meth:`compact` (the same form, the same value) written term by term in the ring's
@@ -256,15 +263,8 @@ class TrigRing:
         The text parses back with sympy to an expression equal to :meth:`compact`'s; its terms are in the
         ring's order, not sympy's. ``laurent`` as in :meth:`compact_form`.
         """
-        if p.is_constant() or laurent is False:
-            return self.to_text(p)
-        A = self.angle_sums
-        L = A.from_trig(p) if laurent is None else laurent
-        if len(L) < 2 * len(p):
-            terms = A.terms(L)
-            if len(terms) < len(p) and all(abs(x) <= 1 for *_, k, _ in terms for x in k):
-                return A.terms_text(terms)
-        return self.to_text(p)
+        terms = self._angle_terms(p, laurent)
+        return self.to_text(p) if terms is None else self.angle_sums.terms_text(terms)
 
     def to_text(self, p) -> str:
         """The string of :meth:`to_expr` (monomials in cos(q_i), sin(q_i), ...) in the ring's term order."""

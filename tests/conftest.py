@@ -49,6 +49,23 @@ def real_urdf_path(name: str) -> Path:
     return path
 
 
+def states_within_limits(robot, samples, seed, corners=1 / 3):
+    """(Q, rng): ``samples`` random configurations, revolute joints anywhere on the circle, prismatic joints within
+    their limits with the first ``corners`` of the rows at the limits themselves (alternately lower and upper);
+    the generator (seeded with ``seed``) is returned for the velocities."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    Q = rng.uniform(-np.pi, np.pi, (samples, robot.n))
+    k = int(samples * corners)
+    for i, b in enumerate(robot.chain.bodies):
+        if b.kind == "prismatic":
+            lo, hi = float(b.limits[0]), float(b.limits[1])
+            Q[:, i] = rng.uniform(lo, hi, samples)
+            Q[:k:2, i], Q[1:k:2, i] = lo, hi
+    return Q, rng
+
+
 @dataclass(frozen=True)
 class Run:
     """The outcome of one CLI run (subprocess or in-process)."""

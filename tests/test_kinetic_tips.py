@@ -15,7 +15,7 @@ import pytest
 import sympy as sp
 
 import lyapkit as lk
-from conftest import real_urdf_path
+from conftest import real_urdf_path, states_within_limits
 from lyapkit.certify import enclosure as E
 from lyapkit.certify import kinetic as F
 from lyapkit.certify.bounds import check_spectrum_partition, spectrum_bounds
@@ -46,13 +46,7 @@ def _gripper(name="gripper", tip_mass=1, order="RRP"):
 def _extremes(robot, samples, seed):
     """The smallest and largest eigenvalue of D at random angles and prismatic positions within the limits (the
     limits themselves included)."""
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-np.pi, np.pi, (samples, robot.n))
-    for i, b in enumerate(robot.chain.bodies):
-        if b.kind == "prismatic":
-            lo, hi = float(b.limits[0]), float(b.limits[1])
-            Q[:, i] = rng.uniform(lo, hi, samples)
-            Q[: samples // 10, i], Q[samples // 10: samples // 5, i] = lo, hi
+    Q, _ = states_within_limits(robot, samples, seed, corners=0.2)
     ev = np.linalg.eigvalsh(robot.numeric().batch(Q)["D"])
     return float(ev[:, 0].min()), float(ev[:, -1].max())
 

@@ -15,18 +15,8 @@ import pytest
 import lyapkit as lk
 from lyapkit.certify import norms as N
 from lyapkit.certify.enclosure import _dims, numeric_polys
+from conftest import states_within_limits
 from test_kinetic_tips import _gripper
-
-
-def _states(robot, samples, seed):
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-np.pi, np.pi, (samples, robot.n))
-    for i, b in enumerate(robot.chain.bodies):
-        if b.kind == "prismatic":
-            lo, hi = float(b.limits[0]), float(b.limits[1])
-            Q[:, i] = rng.uniform(lo, hi, samples)
-            Q[: samples // 10, i], Q[samples // 10: samples // 5, i] = lo, hi
-    return Q, rng
 
 
 def _kg_seen(robot, Q, h=1e-6):
@@ -73,7 +63,7 @@ def test_split_bounds_hold_and_the_whole_search_runs_only_when_it_can_help(tip_m
     assert b["k_g"] == min([b["k_g_split"]] + ([b["k_g_norm"]] if not skips and b["k_g_norm"] is not None else [])
                            + [max(abs(b["d_min"]), abs(b["d_max"]))])
     kc, _ = N.coriolis_k(robot)
-    Q, rng = _states(robot, 4000, 1)
+    Q, rng = states_within_limits(robot, 4000, 1)
     assert float(N.gravity_gradient_k(robot)[0]) >= _kg_seen(robot, Q) * (1 - 1e-6)
     assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
 
@@ -109,7 +99,7 @@ def test_a_rest_taken_as_zero_is_caught_by_the_samples(monkeypatch, tmp_path):
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
     b = N.gravity_gradient_bounds(robot)
     assert b["k_g_split_small"] and "k_g_norm" not in b
-    Q, rng = _states(robot, 4000, 2)
+    Q, rng = states_within_limits(robot, 4000, 2)
     assert float(b["k_g_split"]) < _kg_seen(robot, Q)
     kc, _ = N.coriolis_k(robot)
     assert float(kc) < float(N.round_outward(N.sqrt_up(N.coriolis_bound(robot)), up=True))  # the split decided

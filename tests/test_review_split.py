@@ -7,13 +7,13 @@ from __future__ import annotations
 import glob
 import os
 
-import numpy as np
 import pytest
 import sympy as sp
 
 from lyapkit.certify import norms as N
 from lyapkit.dynamics import derive_dynamics
 from lyapkit.models.dh import DHRow, chain_from_dh
+from conftest import states_within_limits
 from test_kinetic_tips import _link
 from test_prismatic_split import _kg_seen
 
@@ -33,18 +33,6 @@ def _arm(name, limits, tip_mass=R_(1, 2000), middle=False):
     return derive_dynamics(chain_from_dh(name, rows, gravity=sp.Matrix([R_(-981, 100), 0, 0])))
 
 
-def _states(robot, samples, seed):
-    """Random states, the prismatic joints within their limits, a third of them at the limits' corners."""
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-np.pi, np.pi, (samples, robot.n))
-    for i, b in enumerate(robot.chain.bodies):
-        if b.kind == "prismatic":
-            lo, hi = float(b.limits[0]), float(b.limits[1])
-            Q[:, i] = rng.uniform(lo, hi, samples)
-            Q[: samples // 3: 2, i], Q[1: samples // 3: 2, i] = lo, hi
-    return Q, rng
-
-
 @pytest.mark.parametrize("limits, middle", [((5, R_(51, 10)), False), ((-1, R_(-1, 2)), True)])
 def test_split_bounds_hold_where_the_limits_exclude_zero(limits, middle, tmp_path, monkeypatch):
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
@@ -55,7 +43,7 @@ def test_split_bounds_hold_where_the_limits_exclude_zero(limits, middle, tmp_pat
     assert kg == b["k_g_split"] and "prismatic joints at 0" in how and str(limits[0]) in where
     kc, _ = N.coriolis_k(robot)
     assert N._split_coriolis(robot, None) is not None
-    Q, rng = _states(robot, 3000, 11)
+    Q, rng = states_within_limits(robot, 3000, 11)
     assert float(kg) >= _kg_seen(robot, Q) * (1 - 1e-6)
     assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
 

@@ -48,20 +48,29 @@ __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "
            "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
+
+
+def _christoffel_polys(R, D):
+    """The Christoffel coefficients of a symmetric polynomial matrix D (n x n, ring R), exactly:
+    out[i][k][j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2."""
+    n = len(D)
+    dD = [[[R.diff(D[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
+    half = flint.fmpq(1, 2)
+    return [[[(dD[i][k][j] + dD[j][k][i] - dD[k][i][j]) * half for j in range(n)] for k in range(n)]
+            for i in range(n)]
+
+
 def _christoffel_of_d(robot):
     """Whether C(q, qd) is the Christoffel form of D(q), exactly in the ring:
     dC/dqd_i [k, j] = (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) / 2 (what the box bounds of k_c use), with C linear
     in qd (:func:`require_linear_in_qd`, which raises otherwise)."""
     require_linear_in_qd(robot)
     n, R = robot.n, robot.ring
-    Dp = [numeric_polys(robot, row) for row in robot.D_poly]
-    dD = [[[R.diff(Dp[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
-    half = flint.fmpq(1, 2)
+    want = _christoffel_polys(R, [numeric_polys(robot, row) for row in robot.D_poly])
     for k, row in enumerate(numeric_polys(robot, r) for r in robot.C_poly):
         for j in range(n):
             for i in range(n):
-                want = (dD[i][k][j] + dD[j][k][i] - dD[k][i][j]) * half
-                if R.reduce(row[j].derivative(f"qd{i + 1}") - want) != R.zero:
+                if R.reduce(row[j].derivative(f"qd{i + 1}") - want[i][k][j]) != R.zero:
                     return False
     return True
 
@@ -460,23 +469,32 @@ def _row_sum_bound(robot, B, xmax):
     return max(rows, cols)
 
 
-def _split_gravity(robot, K, progress):
-    """k_g by :func:`prismatic_parts`: the norm search of dg/dq with the prismatic joints at 0 plus the row-sum
-    bound of the rest; a dict (``k_g_split`` exact, ``k_g_split_rest``, the search's ``boxes``, ``complete``,
-    ``cached``) or None."""
-    parts = prismatic_parts(robot, K)
+def _split_search(robot, matrix, name, kind, boxes, progress):
+    """The revolute part of a split (:func:`prismatic_parts`): (the :func:`cached_norm_search` record of
+    ``boxes(enc)`` on the enclosure of A, named ``name``; B; xmax), or None where the split does not apply, A is
+    constant or the search gives no bound."""
+    parts = prismatic_parts(robot, matrix)
     if parts is None:
         return None
     A, B, xmax = parts
     try:
-        enc = InertiaEnclosure(robot, A, name="dg/dq with the prismatic joints at 0")
+        enc = InertiaEnclosure(robot, A, name=name)
     except ModelError:
         return None
     if not enc.dims:
         return None
-    nb = cached_norm_search(enc, "k_g", gravity_boxes(enc), NORM_BOXES, NORM_TOL, progress)
-    if nb["bound"] is None:
+    nb = cached_norm_search(enc, kind, boxes(enc), NORM_BOXES, NORM_TOL, progress)
+    return None if nb["bound"] is None else (nb, B, xmax)
+
+
+def _split_gravity(robot, K, progress):
+    """k_g by :func:`prismatic_parts`: the norm search of dg/dq with the prismatic joints at 0 plus the row-sum
+    bound of the rest; a dict (``k_g_split`` exact, ``k_g_split_rest``, the search's ``boxes``, ``complete``,
+    ``cached``) or None."""
+    got = _split_search(robot, K, "dg/dq with the prismatic joints at 0", "k_g", gravity_boxes, progress)
+    if got is None:
         return None
+    nb, B, xmax = got
     rest = _row_sum_bound(robot, B, xmax)
     return {"k_g_split": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "k_g_split_rest": rest,
             "k_g_split_boxes": nb["boxes"], "k_g_split_complete": nb["complete"], "k_g_split_cached": nb["cached"],
@@ -668,28 +686,13 @@ def _split_coriolis(robot, progress):
     the caller checked), so ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||; the first is the norm search of
     :func:`coriolis_boxes` on A's enclosure (revolute joints only), the second at most ||qd|| times the
     Frobenius norm of B's Christoffel coefficients, each bounded by its coefficient sum over the joint limits."""
-    n, R = robot.n, robot.ring
-    parts = prismatic_parts(robot, [numeric_polys(robot, row) for row in robot.D_poly])
-    if parts is None:
+    got = _split_search(robot, [numeric_polys(robot, row) for row in robot.D_poly],
+                        "D(q) with the prismatic joints at 0", "k_c", coriolis_boxes, progress)
+    if got is None:
         return None
-    A, B, xmax = parts
-    try:
-        enc = InertiaEnclosure(robot, A, name="D(q) with the prismatic joints at 0")
-    except ModelError:
-        return None
-    if not enc.dims:
-        return None
-    nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
-    if nb["bound"] is None:
-        return None
-    dB = [[[R.diff(B[a][b], i) for b in range(n)] for a in range(n)] for i in range(n)]
-    half, total = flint.fmpq(1, 2), _Q0
-    for i in range(n):
-        for k in range(n):
-            for j in range(n):
-                gamma_ = (dB[i][k][j] + dB[j][k][i] - dB[k][i][j]) * half
-                total += abs_bound(robot, gamma_, xmax) ** 2
-    rest = sqrt_up(total)
+    nb, B, xmax = got
+    rest = sqrt_up(sum((abs_bound(robot, p, xmax) ** 2 for Gi in _christoffel_polys(robot.ring, B) for row in Gi
+                        for p in row), _Q0))
     return round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), _small_rest(rest, nb["bound"])
 
 
