@@ -199,3 +199,54 @@ def test_a_stored_bound_only_the_vertex_bounds_prove_is_re_verified(capsys):
     assert again["complete"] == (float(again["bound"]) <= again["seen"] * 1.02)  # the leaves' centres: 1.9566
     below = flint.fmpq(*np.nextafter(float(full.max()), 0).as_integer_ratio())
     assert N.check_norm_partition(enc, fn, below, first["partition"])[0] is None
+
+
+def _kc(name):
+    robot = lk.load_robot(name, symbolic=False)
+    enc = enclosure(robot)
+    return enc, N.coriolis_boxes(enc)
+
+
+@pytest.mark.parametrize("kind,name,budget", [("k_g", "planar3", 400), ("k_g", "puma560", 300),
+                                              ("k_c", "planar3", 300), ("k_c", "puma560", 200)])
+def test_a_cached_run_says_what_the_search_said(kind, name, budget, capsys):
+    """seen and complete of a re-check are the search's: the entry names the box of the largest value seen (a split,
+    usually, not a leaf), which the re-check evaluates beside the leaves."""
+    enc, fn = _gravity(name) if kind == "k_g" else _kc(name)
+    first = N.cached_norm_search(enc, kind, fn, budget, 0.02)
+    again = N.cached_norm_search(enc, kind, N.gravity_boxes(enc) if kind == "k_g" else N.coriolis_boxes(enc),
+                                 budget, 0.02)
+    assert again["cached"] and "warning" not in capsys.readouterr().err
+    assert (again["bound"], again["seen"], again["complete"]) == (first["bound"], first["seen"], first["complete"])
+    assert again["complete"] == N.within_tolerance(first["bound"], first["seen"], 0.02)
+    C, H, _ = decode_partition(enc, first["partition"], tags=N.NORM_TAG)[0]
+    leaves = max(float(fn(C[a:a + 128], H[a:a + 128])[1].max()) for a in range(0, len(C), 128))
+    assert leaves <= first["seen"]
+    if (kind, name) == ("k_c", "planar3"):  # a split, above every leaf: the leaves alone would say less
+        assert first["partition"][first["seen_node"]] != N.NORM_TAG and leaves < first["seen"]
+
+
+@pytest.mark.parametrize("node", [-1, 10 ** 9, "0", 1.5, True, [0]])
+def test_a_stored_position_that_is_no_box_is_refused(node, capsys):
+    _refused(_gravity()[0], capsys, lambda data, first: {**data, "seen_node": node})
+
+
+def test_another_box_or_none_changes_only_the_words(capsys):
+    """Any node is a box of the configuration space, so a wrong position cannot change the bound: the entry is
+    accepted, with the seen value of that box (or of the leaves alone, an entry written before the position was
+    stored), and 'complete' judged against it."""
+    enc, fn = _gravity()
+    first = N.cached_norm_search(enc, "k_g", fn, 400, 0.02)
+    path, data = _entry()
+    for node in (None, 0, len(first["partition"]) - 1):
+        path.write_text(json.dumps({k: v for k, v in data.items() if k != "seen_node"} if node is None
+                                   else {**data, "seen_node": node}))
+        got = N.cached_norm_search(enc, "k_g", N.gravity_boxes(enc), 400, 0.02)
+        assert got["cached"] and got["bound"] == first["bound"] and got["seen"] <= first["seen"]
+        assert got["complete"] == N.within_tolerance(got["bound"], got["seen"], 0.02)
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_within_tolerance_is_exact():
+    assert N.within_tolerance(flint.fmpq(1019, 1000), 1.0, 0.02) and not N.within_tolerance(flint.fmpq(1021, 1000), 1.0, 0.02)
+    assert N.within_tolerance(flint.fmpq(1), 1.0, 0.0) and not N.within_tolerance(flint.fmpq(101, 100), 1.0, 0.0)

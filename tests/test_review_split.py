@@ -67,10 +67,10 @@ def test_swapped_cache_entries_of_the_split_and_the_whole_matrix_are_refused(tmp
     assert capsys.readouterr().err.count("refused") == 4
 
 
-@pytest.mark.xfail(strict=True, reason="check_norm_partition judges 'complete' by the leaves' centres only, the "
-                   "search by every box it evaluated: a cached run of the same split says 'not within 2 %' where "
-                   "the first said 'within 2 %' (the bound itself is the same); pre-existing in the norm cache")
 def test_the_cached_run_words_the_split_as_the_first(tmp_path, monkeypatch):
+    """Was a strict xfail: the re-check judged 'complete' by the leaves' centres only and the search by every box it
+    evaluated, so a cached run said 'not within 2 %' where the first said 'within 2 %'. The cache entry now names
+    the box of the largest value seen (its preorder position), which the re-check evaluates too."""
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
     first = _arm("review_words", (R_(1, 5), 1))
     k1, _, how1 = N.gravity_gradient_proof(first)

@@ -50,7 +50,7 @@ from .kinetic import (CEILING_TAG, FLOOR_TAG, check_kinetic_ceiling, check_kinet
 
 __all__ = ["InertiaEnclosure", "enclosure", "inertia_bounds", "check_inertia_partition", "check_spectrum_partition",
            "spectrum_bounds", "prove_lower", "half_proof", "reverify_bounds", "configuration_box", "box_text",
-           "default_max_boxes", "leaf_count", "proof_text", "encode_partition", "decode_partition", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
+           "default_max_boxes", "leaf_count", "proof_text", "encode_partition", "decode_partition", "partition_node", "one_bound", "split_box", "BOX_WORK", "MAX_BOXES", "METHOD", "TARGET_DIGITS"]
 
 #: name and version of the branch and bound (part of every cache key and certificate)
 METHOD = ("bb7: the kinetic floor and ceiling (exact certificates: on the whole torus for revolute joints, with "
@@ -435,6 +435,25 @@ def decode_partition(enc, tree, tags=TAGS):
     if stack:
         return None, "the stored partition does not cover the configuration box (it ends early)"
     return (np.array(C).reshape(len(C), len(dims)), np.array(H).reshape(len(H), len(dims)), np.array(T)), None
+
+
+def partition_node(enc, tree, index, tags=TAGS):
+    """The box (centre, half-widths) of the node at preorder position ``index`` (a split or a leaf) of a split
+    string that :func:`decode_partition` accepted with the same ``tags``, or None when ``index`` is not a
+    position of it."""
+    if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(tree):
+        return None
+    stack = [enc.root()]
+    for pos, ch in enumerate(tree):
+        c, h = stack.pop()
+        if pos == index:
+            return c, h
+        if ch not in tags:
+            kids = split_box(c, h, ord(ch) - 97)
+            if kids is None:
+                return None
+            stack += [kids[1], kids[0]]
+    return None
 
 
 def check_inertia_partition(robot, d_min, d_max, partition, *, progress=None, stats=None):

@@ -36,7 +36,7 @@ from ..errors import ModelError
 from ..exact import to_fmpq
 from .bounds import TARGET_DIGITS, default_max_boxes, inertia_bounds, one_bound, spectrum_bounds
 from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, check_norm_partition, norm_cache_path, norm_search,
-                         perron_upper)
+                         perron_upper, within_tolerance)
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent, round_outward,
                         sqrt_up, uses_prismatic)
 from .polyeval import BLANKET, ETA, gamma
@@ -45,7 +45,8 @@ from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_k",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
-           "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
+           "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "within_tolerance",
+           "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
 
@@ -537,15 +538,12 @@ def gravity_gradient_proof(robot):
     if b is None or coeff <= b["k_g"]:
         return coeff, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
     if b.get("k_g_split") is not None and b["k_g"] == b["k_g_split"]:
-        boxes = b["k_g_split_boxes"]
+        boxes, close = b["k_g_split_boxes"], _closeness(b["k_g_split_complete"])
         if b["k_g_split_cached"]:
             search = (f"the cached partition of a norm search of dg/dq with the prismatic joints at 0, its {boxes} "
-                      "leaves re-verified now (" + ("within" if b["k_g_split_complete"] else "not within")
-                      + " 2 % of the largest value at a leaf's centre)")
+                      f"leaves re-verified now ({close})")
         else:
-            search = (f"a norm search of dg/dq with the prismatic joints at 0 over {boxes} boxes ("
-                      + ("within 2 % of the largest value at a box centre" if b["k_g_split_complete"] else
-                         "at its budget of boxes") + ")")
+            search = f"a norm search of dg/dq with the prismatic joints at 0 over {boxes} boxes ({close})"
         return b["k_g"], where, (f"from {search}, plus {float(b['k_g_split_rest']):.3g} for the terms of the "
                                  "prismatic joints (row sums of their coefficient bounds for |x| up to the largest "
                                  "magnitude of the limits)")
@@ -555,15 +553,18 @@ def gravity_gradient_proof(robot):
                "entrywise bounds, Perron roots and Taylor forms" if v == 0 else
                f"the vertex matrices of dg/dq at three points per arc on {v} of them, entrywise bounds, Perron "
                "roots and Taylor forms on the others")
+        close = _closeness(b["k_g_norm_complete"])
         if b.get("k_g_norm_cached"):
-            end = ("within 2 % of the largest value at a leaf's centre" if b["k_g_norm_complete"] else
-                   "not within 2 % of the largest value at a leaf's centre")
             return b["k_g"], where, (f"from the cached partition of a norm search, its {total} leaves re-verified now "
-                                     f"({how}), {end}")
-        end = ("within 2 % of the largest value at a box centre" if b["k_g_norm_complete"] else
-               "at its budget of boxes")
-        return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {end}"
+                                     f"({how}), {close}")
+        return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {close}"
     return b["k_g"], where, f"from the spectrum search of dg/dq over {b['boxes']} boxes (-k_g I <= dg/dq <= k_g I)"
+
+
+def _closeness(complete):
+    """How far a norm search's bound is from what it saw, in words (the same for the search and a re-check of
+    its cached partition, :func:`~lyapkit.certify.normsearch.within_tolerance`)."""
+    return f"{'within' if complete else 'not within'} {NORM_TOL * 100:g} % of the largest value seen at a box centre"
 
 
 #: box budget of the k_g spectrum search (its matrix depends on fewer joints than D)

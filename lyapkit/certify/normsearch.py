@@ -19,12 +19,13 @@ import numpy as np
 
 from ..diskcache import cache_dir, entry_key, read_entry, write_entry
 from ..exact import to_fmpq
-from .bounds import METHOD, TARGET_DIGITS, decode_partition, encode_partition, split_box
+from .bounds import METHOD, TARGET_DIGITS, decode_partition, encode_partition, partition_node, split_box
 from .enclosure import round_outward
 from .polyeval import BLANKET, ETA, gamma
 
 __all__ = ["perron_upper", "norm_search", "check_norm_partition", "norm_cache_path", "cached_norm_search",
-           "NORM_TAG", "NORM_TOL", "RECHECK_BATCH", "PERRON_STEPS"]
+           "within_tolerance", "NORM_TAG", "NORM_TOL", "RECHECK_BATCH",
+           "PERRON_STEPS"]
 
 #: its tolerance: the search stops when the largest bound is within it of the largest value at a box centre
 NORM_TOL = 0.02
@@ -93,8 +94,9 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
     at the centre (a guide) and split scores per dim. The ``batch`` boxes of largest bound above
     (1 + tol) times the largest centre value are split (each in its dim of largest score) until none is
     left or the next round would pass ``budget`` boxes (``progress``, optional, is told each round's boxes). Returns (the largest bound over the leaves, the
-    largest centre value, boxes used, whether the tolerance was met, the leaves (centres, half-widths,
-    bounds), the partition: its preorder split string, leaves tagged :data:`NORM_TAG`).
+    largest centre value, boxes used, the leaves (centres, half-widths, bounds), the partition: its preorder
+    split string, leaves tagged :data:`NORM_TAG`; the preorder position in it of the box whose centre value is
+    the largest, a split or a leaf).
     """
     C, H = root
     C, H = C[None].copy(), H[None].copy()
@@ -104,23 +106,27 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
         ub, e, sc = box_bound(C, H)
         return np.where(np.isnan(ub), np.inf, ub), np.nan_to_num(e, nan=0.0), np.nan_to_num(sc, nan=0.0)
 
-    def result(done):
+    def result():
         for nid in ids:
             splits[int(nid)] = NORM_TAG
-        return float(UB.max()), best, used, done, (C, H, UB), encode_partition(splits, 1)
+        order, stack = [], [1]  # the node ids in the partition's preorder (as encode_partition writes them)
+        while stack:
+            nid = stack.pop()
+            order.append(nid)
+            if not isinstance(splits[nid], str):
+                stack += [splits[nid][2], splits[nid][1]]
+        return float(UB.max()), best, used, (C, H, UB), encode_partition(splits, 1), order.index(best_id)
 
     UB, est, SC = evaluate(C, H)
-    best, used = float(est.max()), 1
+    best, used, best_id = float(est.max()), 1, 1
     stuck = np.zeros(1, bool)  # boxes the floats cannot split exactly
     while True:
         thr = best * (1 + tol)
         order = np.argsort(-UB, kind="stable")
         top = order[:batch]
         top = top[(UB[top] > thr) & ~stuck[top]]
-        if not len(top):
-            return result(bool(UB.max() <= thr))
-        if used + 2 * len(top) > budget:
-            return result(False)
+        if not len(top) or used + 2 * len(top) > budget:
+            return result()
         kc, kh, kid, keep = [], [], [], np.ones(len(UB), bool)
         for t in top:
             pos = int(np.argmax(SC[t]))
@@ -142,7 +148,8 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
         used += len(kc)
         if progress is not None:
             progress(len(kc))
-        best = max(best, float(e.max()))
+        if float(e.max()) > best:  # the first box of the largest centre value (argmax: the first in the round)
+            best, best_id = float(e.max()), kid[int(np.argmax(e))]
         C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
         UB, SC = np.concatenate([UB[keep], ub]), np.concatenate([SC[keep], sc])
         ids = np.concatenate([ids[keep], np.array(kid)])
@@ -172,26 +179,34 @@ def norm_search(enc, box_bound, budget, tol, progress=None):
     -------
     dict
         ``bound`` (fmpq, >= the norm everywhere on the box, six significant digits rounded up; None when
-        some box got no finite bound), ``seen``
-        (the largest centre value, float), ``boxes``, ``leaves``, ``complete`` (the tolerance was met).
+        some box got no finite bound), ``seen`` (the largest centre value, float), ``seen_node`` (the preorder
+        position in the partition of the box it is the centre value of), ``boxes``, ``leaves``, ``complete``
+        (:func:`within_tolerance` of ``bound`` and ``seen``: what a re-check of the stored partition says too).
     """
-    ub, best, used, done, leaves, partition = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
+    ub, best, used, leaves, partition, node = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
+    out = {"seen": best, "seen_node": node, "boxes": used, "leaves": len(leaves[0]), "partition": partition}
     if not math.isfinite(ub) or ub > 1e300:
-        return {"bound": None, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": False,
-                "partition": partition}
+        return {**out, "bound": None, "complete": False}
     bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=TARGET_DIGITS)
     if float(bound) < best * (1 - 1e-9):
         raise ArithmeticError(f"{enc.robot.name}: certified norm bound {float(bound)} is below the value {best} "
                               "at a box centre: this is a bug in lyapkit, please report it")
-    return {"bound": bound, "seen": best, "boxes": used, "leaves": len(leaves[0]), "complete": done,
-            "partition": partition}
+    return {**out, "bound": bound, "complete": within_tolerance(bound, best, tol)}
+
+
+def within_tolerance(bound, seen, tol):
+    """Whether the exact ``bound`` is at most (1 + ``tol``) times the float ``seen`` (a search's "complete": its
+    bound is within the tolerance of a value at an evaluated point). A search and a re-check of its stored
+    partition say the same, since both judge the stored bound against the same box's centre value."""
+    return bool(bound <= to_fmpq(seen) * (1 + to_fmpq(tol)))
 
 
 #: boxes per call of a box function when a stored partition is re-verified
 RECHECK_BATCH = 128
 
 
-def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progress=None, max_leaves=None):
+def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progress=None, max_leaves=None,
+                         seen_node=None):
     """Re-verify a stored norm bound on every leaf of its partition (no search).
 
     Parameters
@@ -208,12 +223,18 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
     max_leaves : int, optional
         A partition of more leaves is refused before any is evaluated (the search's budget: it cannot leave
         more, so a re-check never costs more than the search it replaces).
+    seen_node : int, optional
+        The preorder position in ``partition`` of the box whose centre value the search saw largest
+        (:func:`norm_search`): that box is evaluated too, so the record's ``seen`` and ``complete`` are the
+        search's. Any node is a box of the configuration space, so a wrong position can change only how far the
+        bound is said to be from a value seen, never the bound; one that is not a position is refused.
 
     Returns
     -------
     (dict or None, str)
         The :func:`norm_search` record (``bound`` the stored one, ``seen`` the largest centre value of the leaves,
-        ``boxes`` = ``leaves`` their count, ``complete`` whether the stored bound is within ``tol`` of it)
+        and of the box at ``seen_node``, ``boxes`` = ``leaves`` their count, ``complete`` whether the stored bound is
+        within ``tol`` of it, :func:`within_tolerance`)
         when every leaf's certified bound is at most the stored bound; else None and why not.
 
     Notes
@@ -237,6 +258,11 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
         return None, why
     C, H, _ = got
     top, best = -math.inf, 0.0
+    if seen_node is not None:
+        node = partition_node(enc, partition, seen_node, tags=NORM_TAG)
+        if node is None:
+            return None, "the stored position of the largest value seen is not a box of the partition"
+        best = max(best, float(np.nan_to_num(box_bound(node[0][None], node[1][None])[1], nan=0.0).max()))
     enough = float(np.nextafter(float(bound), -np.inf))  # a leaf whose first bound is below it is proved
     for a in range(0, len(C), RECHECK_BATCH):
         ub, e, _ = box_bound(C[a:a + RECHECK_BATCH], H[a:a + RECHECK_BATCH], enough=enough)
@@ -247,8 +273,8 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
             progress(len(ub))
     if flint.fmpq(*top.as_integer_ratio()) > bound:
         return None, f"a leaf of the stored partition proves only {top:.9g}, above the stored bound {float(bound):.9g}"
-    return {"bound": bound, "seen": best, "boxes": len(C), "leaves": len(C), "complete": float(bound) <= best * (1 + tol),
-            "partition": partition}, "every leaf re-verified"
+    return {"bound": bound, "seen": best, "seen_node": seen_node, "boxes": len(C), "leaves": len(C),
+            "complete": within_tolerance(bound, best, tol), "partition": partition}, "every leaf re-verified"
 
 
 def norm_cache_path(enc, kind, budget, tol):
@@ -276,11 +302,11 @@ def cached_norm_search(enc, kind, box_bound, budget, tol, progress=None):
     data = read_entry(path)
     if data is not None:
         got, why = check_norm_partition(enc, box_bound, data.get("bound"), data.get("partition"), tol, progress,
-                                        max_leaves=budget)
+                                        max_leaves=budget, seen_node=data.get("seen_node"))
         if got is not None:
             return {**got, "cached": True}
         print(f"lyapkit: warning: cached {kind} bound {path} refused: {why}; recomputing", file=sys.stderr)
     out = norm_search(enc, box_bound, budget, tol, progress)
     if out["bound"] is not None:
-        write_entry(path, {"bound": str(out["bound"]), "partition": out["partition"]})
+        write_entry(path, {"bound": str(out["bound"]), "partition": out["partition"], "seen_node": out["seen_node"]})
     return {**out, "cached": False}
