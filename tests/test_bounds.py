@@ -121,3 +121,39 @@ def test_coriolis_seen_maximises_over_the_velocity():
     dirs = np.stack([np.cos(grid), np.sin(grid)], axis=1)
     C = planar.numeric().batch(np.repeat(q, len(grid), axis=0), dirs)["C"]
     assert abs(np.linalg.norm(C, ord=2, axis=(1, 2)).max() - s) < 1e-5
+
+
+def test_the_k_c_seen_search_is_attained_and_stays_in_the_domain(monkeypatch):
+    """coriolis_seen_search looks only at configurations of the certified domain (rp's prismatic joint within its
+    limits, though its steps would leave them), and what it returns is a value it computed at one of them."""
+    from lyapkit.certify import norms as N
+
+    robot = lk.load_robot("rp")
+    (lo, hi) = [float(x) for x in robot.chain.bodies[1].limits]
+    looked, real = [], N._coriolis_values
+
+    def spy(f, n, Q, QD, rng, starts, steps):
+        out = real(f, n, Q, QD, rng, starts, steps)
+        looked.append((Q.copy(), out))
+        return out
+
+    monkeypatch.setattr(N, "_coriolis_values", spy)
+    seen = N.coriolis_seen_search(robot, np.random.default_rng(0), 64)
+    Q = np.concatenate([q for q, _ in looked])
+    assert Q[:, 1].min() >= lo and Q[:, 1].max() <= hi and Q[:, 1].max() - Q[:, 1].min() > 0.5 * (hi - lo)
+    assert seen in {float(v) for _, out in looked for v in out}
+    assert seen <= float(N.coriolis_k(robot)[0])
+
+
+def test_the_k_c_seen_search_beats_random_sampling():
+    """The local search from the best of 500 configurations finds more than the full maximisation over qd at
+    4,000 random ones (on the PUMA: 1.851 against 1.832), never more than k_c, the same on every run."""
+    from lyapkit.certify.norms import coriolis_k, coriolis_seen, coriolis_seen_search
+
+    r = lk.load_robot("puma560")
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(-math.pi, math.pi, (4000, 6))
+    plain = coriolis_seen(r, Q, rng.normal(size=Q.shape), rng)
+    found = coriolis_seen_search(r, np.random.default_rng(0))
+    assert plain < found <= float(coriolis_k(r)[0])
+    assert found == coriolis_seen_search(r, np.random.default_rng(0))

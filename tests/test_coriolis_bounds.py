@@ -120,11 +120,12 @@ def test_ur5_k_c_k_g_are_sound_and_tight():
 
 
 @needs_erd
-@pytest.mark.xfail(strict=True, reason="issue 15's target for the UR5 k_c (25 % above seen) is not met: 31 %")
+@pytest.mark.xfail(strict=True, reason="issue 15's target for the UR5 k_c (25 % above seen) is not met: 30 % above "
+                   "the 2.555 of the seen search (3.32; 3.18 would meet it)")
 def test_ur5_k_c_meets_the_issue_target():
     r = lk.load_robot(str(UR5))
-    ratio, _ = _sampled_c(r, 1000, 3)
-    assert float(B.coriolis_k(r)[0]) <= 1.25 * ratio
+    seen = B.coriolis_seen_search(r, np.random.default_rng(0))
+    assert seen >= 2.55 and float(B.coriolis_k(r)[0]) <= 1.25 * seen
 
 
 @pytest.mark.slow  # about 40 s: the Panda's two norm searches (30 s) and its numeric model at 2,000 states

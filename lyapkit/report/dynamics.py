@@ -252,7 +252,8 @@ def bounds_section(bounds, robot=None) -> Section:
         rows.append((key, claim, bound_text(bounds[key], up), f"{bounds[key + '_seen']:.6g}",
                      "-" if gap is None else f"{gap:.1f} %"))
     where = ", at the parameter values of the Model section" if robot is not None and robot.params else ""
-    intro = Paragraph(f"Certified for {domain}{where}. Seen: the extremes at random configurations (not evidence); "
+    intro = Paragraph(f"Certified for {domain}{where}. Seen: the extremes at random configurations (k_c's with a "
+                      "local search from the best; not evidence); "
                       "gap: how far the certified value lies beyond the one seen. Certified values are rounded "
                       f"outward to {BOUND_DIGITS} significant digits (--format json has them exact).")
     used, budget = bounds.get("boxes", 0), bounds.get("max_boxes")
