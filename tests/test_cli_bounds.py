@@ -120,7 +120,10 @@ def test_json_bounds_are_the_exact_values_of_robot_bounds(runs, planar2_bounds):
     assert b["boxes"] == planar2_bounds["boxes"] and b["max_boxes"] == planar2_bounds["max_boxes"]
     for key in ROWS:
         row = b[key]
-        assert set(row) == {"claim", "exact", "seen", "gap_percent"}
+        assert set(row) == {"claim", "exact", "seen", "gap_percent"} | ({"proof"} if key in ("k_c", "k_g") else set())
+        if key in ("k_c", "k_g"):  # a first run or a re-check of its cached partition: the same words either way
+            assert row["proof"] == planar2_bounds[f"{key}_proof"]
+            assert row["proof"].startswith("from a norm search of ") and "(a partition of 2 boxes, within 2 %" in row["proof"]
         assert isinstance(row["exact"], str) and isinstance(row["seen"], float)
         exact = Fraction(row["exact"])
         assert exact == Fraction(str(planar2_bounds[key]))
@@ -227,3 +230,25 @@ def test_bound_text_rounds_outward():
     assert bound_text(fmpq(-1, 3), up=False) == "-0.333334"
     huge = fmpq(10**400 + 1, 3)
     assert Fraction(bound_text(huge, up=True)) >= Fraction(str(huge))
+
+
+def test_the_norm_proofs_say_the_same_on_a_cached_run(tmp_path, monkeypatch):
+    """The sentences naming the bound that decided k_c and k_g are the same on a first run (a search) and a later one
+    (a re-check of its cached partition: same leaves, same closeness), so the report is byte-identical; a search cut
+    short by its budget says so ('not within 2 %'), and so does its cached re-check."""
+    from lyapkit.certify import norms as N
+
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path))
+    args = ["dynamics", "puma560", "--bounds", "--no-checks", "--format", "json"]
+    first = run_inprocess(args)
+    again = run_inprocess(args)
+    assert_ok(first)
+    assert first.stdout == again.stdout
+    b = json.loads(first.stdout)["bounds"]
+    assert b["k_g"]["proof"].startswith("from a norm search of dg/dq (a partition of ")
+    monkeypatch.setattr(N, "NORM_BOXES", 64)  # a budget the planar3 k_c search cannot close in
+    monkeypatch.setattr(N, "CORIOLIS_TERMS", 0)  # and no polynomial-matrix search beside it
+    robot = lk.load_robot("planar3", symbolic=False)
+    k1, how1 = N.coriolis_proof(robot)
+    k2, how2 = N.coriolis_proof(lk.load_robot("planar3", symbolic=False))
+    assert k1 == k2 and how1 == how2 and "(a partition of " in how1 and "not within 2 %" in how1, how1

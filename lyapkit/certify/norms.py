@@ -44,8 +44,8 @@ from .polyeval import U as U_
 from .psd import cholesky_certifies
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_seen_search",
-           "sample_domain", "coriolis_k",
-           "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
+           "sample_domain", "coriolis_k", "coriolis_proof",
+           "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_summary", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
            "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "within_tolerance",
            "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
@@ -499,7 +499,8 @@ def _split_gravity(robot, K, progress):
     nb, B, xmax = got
     rest = _row_sum_bound(robot, B, xmax)
     return {"k_g_split": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "k_g_split_rest": rest,
-            "k_g_split_boxes": nb["boxes"], "k_g_split_complete": nb["complete"], "k_g_split_cached": nb["cached"],
+            "k_g_split_boxes": nb["boxes"], "k_g_split_leaves": nb["leaves"], "k_g_split_complete": nb["complete"],
+            "k_g_split_cached": nb["cached"],
             "k_g_split_small": _small_rest(rest, nb["bound"])}
 
 
@@ -562,10 +563,31 @@ def gravity_gradient_proof(robot):
     return b["k_g"], where, f"from the spectrum search of dg/dq over {b['boxes']} boxes (-k_g I <= dg/dq <= k_g I)"
 
 
-def _closeness(complete):
+def gravity_gradient_summary(robot):
+    """The sentence of :func:`gravity_gradient_proof` in the words of the dynamics report: the bound that decided k_g
+    and, for a norm search, its partition's leaves and whether it closed within its tolerance; the same on a first
+    run and on a re-check of its cached partition (same leaves, same closeness), so the report is too."""
+    k, _, detail = gravity_gradient_proof(robot)
+    b = gravity_gradient_bounds(robot)
+    if b is None or not detail.startswith(("from a norm search", "from the cached partition")):
+        return detail
+    if b.get("k_g_split") is not None and b["k_g"] == b["k_g_split"]:
+        return (f"from a norm search of dg/dq with the prismatic joints at 0 ({_partition_words(b['k_g_split_leaves'], b['k_g_split_complete'])}), "
+                f"plus {float(b['k_g_split_rest']):.3g} for the terms of the prismatic joints (row sums of their "
+                "coefficient bounds for |x| up to the largest magnitude of the limits)")
+    return f"from a norm search of dg/dq ({_partition_words(b['k_g_norm_leaves'], b['k_g_norm_complete'])})"
+
+
+def _partition_words(leaves, complete, of=""):
+    """A norm search's proof in words that a re-check of its cached partition repeats: its leaves and closeness."""
+    return f"a partition of {leaves} box{'' if leaves == 1 else 'es'}, {_closeness(complete, of)}"
+
+
+def _closeness(complete, of=""):
     """How far a norm search's bound is from what it saw, in words (the same for the search and a re-check of
-    its cached partition, :func:`~lyapkit.certify.normsearch.within_tolerance`)."""
-    return f"{'within' if complete else 'not within'} {NORM_TOL * 100:g} % of the largest value seen at a box centre"
+    its cached partition, :func:`~lyapkit.certify.normsearch.within_tolerance`); ``of``: what the value is of."""
+    return (f"{'within' if complete else 'not within'} {NORM_TOL * 100:g} % of the largest value {of + ' ' if of else ''}"
+            "seen at a box centre")
 
 
 #: box budget of the k_g spectrum search (its matrix depends on fewer joints than D)
@@ -614,7 +636,8 @@ def gravity_gradient_bounds(robot, progress=None):
             out.update(k_g=out["k_g"] if nb["bound"] is None else min(out["k_g"], nb["bound"]),
                        k_g_seen=max(seen, nb["seen"]),
                        k_g_norm=nb["bound"], k_g_vertex_boxes=fn.decided["vertex"],
-                       k_g_norm_boxes=nb["boxes"], k_g_norm_complete=nb["complete"], k_g_norm_cached=nb["cached"])
+                       k_g_norm_boxes=nb["boxes"], k_g_norm_leaves=nb["leaves"], k_g_norm_complete=nb["complete"],
+                       k_g_norm_cached=nb["cached"])
     _GRAVITY[robot] = out
     return out
 
@@ -642,21 +665,49 @@ def coriolis_k(robot, progress=None):
     coefficients per box, from D's Taylor enclosure and capped by D's Fourier series, and Perron roots or
     Weyl's inequality; :data:`NORM_BOXES`); and the coefficient sum. Returns (k_c, sqrt of the largest
     lambda_max(M) seen at evaluated points or None), computed once per model; ``progress`` (optional) is told
-    the boxes of the searches as they go.
+    the boxes of the searches as they go. :func:`coriolis_proof` says which bound decided it.
     """
+    got = _coriolis_record(robot, progress)
+    return got["k_c"], got["seen"]
+
+
+def coriolis_proof(robot):
+    """(k_c, how it was proved): :func:`coriolis_k` with a sentence naming the bound that decided it (for reports:
+    the search's boxes, whether it closed within its tolerance, a cached partition re-verified)."""
+    got = _coriolis_record(robot)
+    return got["k_c"], got["how"]
+
+
+_RELAXATION = "sqrt(lambda_max(sum_i C_i^T C_i))"
+
+
+def _coriolis_record(robot, progress=None):
+    """The record behind :func:`coriolis_k` and :func:`coriolis_proof` (``k_c``, ``seen``, ``how``), computed once
+    per model."""
     if robot in _CORIOLIS:
         return _CORIOLIS[robot]
     n, R = robot.n, robot.ring
     best = round_outward(sqrt_up(coriolis_bound(robot)), up=True)
+    how = "from the coefficient sum sqrt(sum_i ||dC/dqd_i||_F^2) of entrywise bounds over the domain"
     seen = None
+
+    def searched(nb, what):  # the same words on a first run and on a re-check of its cached partition
+        return f"from a norm search of {what} ({_partition_words(nb['leaves'], nb['complete'], 'of ' + _RELAXATION)})"
+
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
         split = _split_coriolis(robot, progress) if enc.dims else None
-        if split is not None:  # the prismatic terms split off: the revolute machinery on the rest
-            best = min(best, split[0])
-        if enc.dims and not (split is not None and split[1]):
+        if split is not None and split["bound"] < best:  # the prismatic terms split off: the revolute machinery on the rest
+            best = split["bound"]
+            how = (searched(split["search"], "the Christoffel coefficients of D(q) with the prismatic joints at 0")
+                   + f", plus {float(split['rest']):.3g} for the terms of the prismatic joints (the Frobenius norm of "
+                   "their Christoffel coefficients for |x| up to the largest magnitude of the limits)")
+        if enc.dims and not (split is not None and split["small"]):
             nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
-            best, seen = (best if nb["bound"] is None else min(best, nb["bound"])), nb["seen"]
+            seen = nb["seen"]
+            if nb["bound"] is not None and nb["bound"] < best:
+                best, how = nb["bound"], searched(nb, "the Christoffel coefficients by Perron roots, Weyl's "
+                                                      "inequality and vertex matrices, capped by D's Fourier series")
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
         Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
@@ -674,17 +725,22 @@ def coriolis_k(robot, progress=None):
             pass
         else:
             seen_lo, seen_hi = enc.seen(1000)
-            d_max, _, _, _ = one_bound(enc, seen_hi, True, 0.02, min(CORIOLIS_BOXES, default_max_boxes(enc)),
-                                        progress, [seen_lo, seen_hi])
-            best = min(best, round_outward(sqrt_up(d_max), up=True))
+            d_max, _, used, done = one_bound(enc, seen_hi, True, 0.02, min(CORIOLIS_BOXES, default_max_boxes(enc)),
+                                             progress, [seen_lo, seen_hi])
+            k = round_outward(sqrt_up(d_max), up=True)
+            if k < best:
+                best = k
+                over = f"{used} boxes" if used else "its structural bound"
+                how = (f"from the spectrum search of sum_i C_i^T C_i as a polynomial matrix ({over}, "
+                       + ("within" if done else "not within") + " 2 % of the largest lambda_max seen)")
             seen = max(seen or 0.0, math.sqrt(max(seen_hi, 0.0)))
-    _CORIOLIS[robot] = (best, seen)
+    _CORIOLIS[robot] = {"k_c": best, "seen": seen, "how": how}
     return _CORIOLIS[robot]
 
 
 def _split_coriolis(robot, progress):
-    """k_c by :func:`prismatic_parts` of D = A + B: (the bound, exact; whether its rest is small,
-    :func:`_small_rest`), or None. C is linear in D (the Christoffel form, which
+    """k_c by :func:`prismatic_parts` of D = A + B: a dict (``bound`` exact; ``small``, whether its rest is small,
+    :func:`_small_rest`; ``rest``; ``search`` the record of A's search), or None. C is linear in D (the Christoffel form, which
     the caller checked), so ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||; the first is the norm search of
     :func:`coriolis_boxes` on A's enclosure (revolute joints only), the second at most ||qd|| times the
     Frobenius norm of B's Christoffel coefficients, each bounded by its coefficient sum over the joint limits."""
@@ -695,7 +751,8 @@ def _split_coriolis(robot, progress):
     nb, B, xmax = got
     rest = sqrt_up(sum((abs_bound(robot, p, xmax) ** 2 for Gi in _christoffel_polys(robot.ring, B) for row in Gi
                         for p in row), _Q0))
-    return round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), _small_rest(rest, nb["bound"])
+    return {"bound": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "rest": rest, "search": nb,
+            "small": _small_rest(rest, nb["bound"])}
 
 
 def _coriolis_values(f, n, Q, QD, rng, starts, steps):
@@ -781,11 +838,16 @@ def coriolis_seen_search(robot, rng, samples=500) -> float:
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=500, seed=0, progress=None):
     """All certified robot bounds, with the extremes seen (the model's numeric function; k_c's by
-    :func:`coriolis_seen_search` from ``samples`` random configurations)."""
+    :func:`coriolis_seen_search` from ``samples`` random configurations) and, for k_c and k_g, a sentence naming
+    the bound that decided each (``k_c_proof``, ``k_g_proof``: :func:`coriolis_proof`,
+    :func:`gravity_gradient_summary`: the same words on a first run and a cached one)."""
     ib = inertia_bounds(robot, tol=tol, max_boxes=max_boxes, progress=progress)
-    kc, _ = coriolis_k(robot, progress)
+    coriolis_k(robot, progress)
     gb = gravity_gradient_bounds(robot, progress)  # computed here with the progress, then cached for k_g
+    kc, kc_how = coriolis_proof(robot)
     kg, _ = gravity_gradient_k(robot)
+    kg_how = gravity_gradient_summary(robot)
     kc_seen = coriolis_seen_search(robot, np.random.default_rng(seed), samples)
     kg_seen = gb["k_g_seen"] if gb is not None else 0.0
-    return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen)}
+    return {**ib, "k_c": kc, "k_g": kg, "k_c_seen": float(kc_seen), "k_g_seen": float(kg_seen),
+            "k_c_proof": kc_how, "k_g_proof": kg_how}

@@ -262,10 +262,11 @@ def bounds_section(bounds, robot=None) -> Section:
            if bounds.get("complete") else
            f"the search stopped at its budget ({used:,} boxes evaluated{of}) before proving its tightest targets: "
            "the bounds are sound, only looser.")
+    norms = " ".join(f"{key} {bounds[key + '_proof']}." for key in ("k_c", "k_g") if bounds.get(key + "_proof"))
     how = Paragraph(f"Proof of the D(q) bounds: {_proof_words(bounds.get('partition', ''))} "
-                    f"(method {_short_method(bounds.get('method') or '?')}); {end} Proof of k_c and k_g: certified "
-                    "norm searches over the same domain (lyapkit.certify.norms), k_c of the model's C (the "
-                    "Christoffel form of the Dynamics section, also where --coriolis audits another).")
+                    f"(method {_short_method(bounds.get('method') or '?')}); {end} Proof of k_c and k_g "
+                    "(lyapkit.certify.norms, over the same domain; k_c of the model's C, the Christoffel form of the "
+                    f"Dynamics section, also where --coriolis audits another): {norms or 'certified norm searches.'}")
     return Section("Certified bounds over q", (
         intro,
         Table(("bound", "claim", "certified", "seen", "gap"), tuple(rows)),
@@ -284,6 +285,8 @@ def bounds_dict(bounds) -> dict:
         seen = float(bounds[f"{key}_seen"])
         out[key] = {"claim": claim, "exact": str(bounds[key]), "seen": seen,
                     "gap_percent": _gap_percent(bounds[key], seen, up)}
+        if bounds.get(f"{key}_proof"):
+            out[key]["proof"] = bounds[f"{key}_proof"]
     return out
 
 
