@@ -163,6 +163,46 @@ class TrigRing:
             return self.reduce(c * p.derivative(si) - s * p.derivative(ci))
         return p.derivative(f"p{i + 1}")
 
+    def mean(self, p, joints):
+        """The mean of p over q_k uniform on the circle, for every revolute joint k (0-based) of ``joints``, exactly.
+
+        Term by term: the mean of cos^a q sin^b q over a period is (a - 1)!! (b - 1)!! / (a + b)!! for a and b even,
+        else 0 (so p - mean(p) has no term constant in those angles; for a reduced p, b is 0 or 1).
+
+        Examples
+        --------
+        >>> R = TrigRing(["revolute", "revolute"], [])
+        >>> c1, s1, c2 = R.cos(0), R.sin(0), R.cos(1)
+        >>> R.to_expr(R.mean(R.reduce(3 * c1**2 * c2 + s1 * c2 + 2), [0]))
+        3*cos(q2)/2 + 2
+        """
+        names = self.ctx.names()
+        idx = []
+        for k in joints:
+            if self.kinds[k] != "revolute":
+                raise ModelError(f"the mean over q{k + 1}: joint {k + 1} is not revolute")
+            idx.append((names.index(f"c{k + 1}"), names.index(f"s{k + 1}")))
+
+        def double_factorial(m):  # m!! (1 for m <= 0)
+            out = 1
+            for j in range(m, 0, -2):
+                out *= j
+            return out
+
+        out = {}
+        for exps, coef in self.reduce(p).to_dict().items():
+            e, w = list(exps), flint.fmpq(1)
+            for ci, si in idx:
+                a, b = e[ci], e[si]
+                if a % 2 or b % 2:
+                    w = None
+                    break
+                w *= flint.fmpq(double_factorial(a - 1) * double_factorial(b - 1), double_factorial(a + b))
+                e[ci] = e[si] = 0
+            if w is not None:
+                out[tuple(e)] = out.get(tuple(e), 0) + w * coef
+        return self.reduce(self.ctx.from_dict(out)) if out else self.zero
+
     def diff_var(self, p, symbol):
         """Partial derivative with respect to a non-angle variable (qd, param)."""
         return p.derivative(str(self._sym_to_gen[symbol]))

@@ -120,9 +120,9 @@ def test_ur5_k_c_k_g_are_sound_and_tight():
 
 
 @needs_erd
-@pytest.mark.xfail(strict=True, reason="issue 15's target for the UR5 k_c (25 % above seen) is not met: 30 % above "
-                   "the 2.555 of the seen search (3.32; 3.18 would meet it)")
 def test_ur5_k_c_meets_the_issue_target():
+    """Issue 15: k_c within 25 % of the sampled maximum. Was a strict xfail (3.32 against 2.555, 30 %); the mean split
+    over q5, q6 (tests/test_mean_split.py) gives 3.1898, 24.9 % above the 2.5547 of the seen search."""
     r = lk.load_robot(str(UR5))
     seen = B.coriolis_seen_search(r, np.random.default_rng(0))
     assert seen >= 2.55 and float(B.coriolis_k(r)[0]) <= 1.25 * seen

@@ -46,7 +46,7 @@ from .psd import cholesky_certifies
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_seen_search",
            "sample_domain", "coriolis_k", "coriolis_proof",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_summary", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
-           "perron_upper", "prismatic_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "within_tolerance",
+           "perron_upper", "prismatic_parts", "mean_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "within_tolerance",
            "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
@@ -222,16 +222,23 @@ def _coriolis_vertex(enc, C, H):
     return np.minimum(b1, b2), np.minimum(e1, e2), np.where((b1 <= b2)[:, None], s1, s2)
 
 
-def _christoffel_sup(enc):
+def _christoffel_sup(enc, moving=None):
     """Global bounds U[i, k, j] >= sup_q |C_i[k, j](q)| from the Fourier series of D (``enc`` its enclosure),
     or None without it. The coefficient of C_i[k, j] at frequency f is
     (i / 2) (f_i F_kj(f) + f_j F_ki(f) - f_k F_ij(f)) (f_x = 0 for a joint D does not depend on), so
     |C_i[k, j]| <= sum_f of its modulus: the float combination, plus the coefficients' errors eps times |f|,
-    plus the rounding of the combination and of the sum."""
+    plus the rounding of the combination and of the sum. ``moving`` (positions in ``enc.dims``, optional): the
+    bounds of the Christoffel coefficients of D minus its mean over those joints instead (:func:`mean_parts`),
+    whose Fourier series is D's at the frequencies with a nonzero component in one of them."""
     got = enc.fourier_series()
     if got is None:
         return None
     F, eps, freqs = got
+    if moving is not None:
+        keep = np.zeros(F.shape[1], bool)
+        for a in moving:
+            keep |= np.asarray(freqs[a]) != 0
+        F, eps, freqs = F[:, keep], eps[:, keep] if np.ndim(eps) == 2 else eps, [np.asarray(f)[keep] for f in freqs]
     n, K = enc.n, F.shape[1]
     index = {}
     for e, (a, b) in enumerate(enc.pairs):
@@ -578,15 +585,15 @@ def gravity_gradient_summary(robot):
     return f"from a norm search of dg/dq ({_partition_words(b['k_g_norm_leaves'], b['k_g_norm_complete'])})"
 
 
-def _partition_words(leaves, complete, of=""):
+def _partition_words(leaves, complete, of="", tol=NORM_TOL):
     """A norm search's proof in words that a re-check of its cached partition repeats: its leaves and closeness."""
-    return f"a partition of {leaves} box{'' if leaves == 1 else 'es'}, {_closeness(complete, of)}"
+    return f"a partition of {leaves} box{'' if leaves == 1 else 'es'}, {_closeness(complete, of, tol)}"
 
 
-def _closeness(complete, of=""):
+def _closeness(complete, of="", tol=NORM_TOL):
     """How far a norm search's bound is from what it saw, in words (the same for the search and a re-check of
     its cached partition, :func:`~lyapkit.certify.normsearch.within_tolerance`); ``of``: what the value is of."""
-    return (f"{'within' if complete else 'not within'} {NORM_TOL * 100:g} % of the largest value {of + ' ' if of else ''}"
+    return (f"{'within' if complete else 'not within'} {tol * 100:g} % of the largest value {of + ' ' if of else ''}"
             "seen at a box centre")
 
 
@@ -708,6 +715,15 @@ def _coriolis_record(robot, progress=None):
             if nb["bound"] is not None and nb["bound"] < best:
                 best, how = nb["bound"], searched(nb, "the Christoffel coefficients by Perron roots, Weyl's "
                                                       "inequality and vertex matrices, capped by D's Fourier series")
+            mean = _mean_split_coriolis(robot, enc, best, progress) if split is None else None
+            if mean is not None and mean["bound"] < best:
+                joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
+                best = mean["bound"]
+                how = (f"from a norm search of the Christoffel coefficients of D(q) averaged over {joints} ("
+                       + _partition_words(mean["search"]["leaves"], mean["search"]["complete"], "of " + _RELAXATION,
+                                          MEAN_SPLIT_TOL)
+                       + f"), plus {float(mean['rest']):.3g} for the rest, D(q) minus that mean (the Fourier caps of "
+                       "its Christoffel coefficients over the whole domain)")
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
         Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
@@ -736,6 +752,86 @@ def _coriolis_record(robot, progress=None):
             seen = max(seen or 0.0, math.sqrt(max(seen_hi, 0.0)))
     _CORIOLIS[robot] = {"k_c": best, "seen": seen, "how": how}
     return _CORIOLIS[robot]
+
+
+#: the mean split of k_c (:func:`_mean_split_coriolis`): at most this many of the last joints D depends on are
+#: averaged out
+MEAN_SPLIT_JOINTS = 3
+#: it is tried only where the rest's bound is at most this part of the k_c found before it
+MEAN_SPLIT_SHARE = 0.1
+#: and where the mean depends on at most this many joints (a search its budget closes; on the 7-joint Panda the mean
+#: over q7 alone passes the share, 0.386 against 15.9, but leaves five joints, and its search ends on the Fourier
+#: caps as the whole matrix's does: 15 s for nothing)
+MEAN_SPLIT_DIMS = 4
+#: the averaged matrix's search: its box budget and tolerance (it depends on fewer joints, so its boxes go further;
+#: on the UR5, 16,000 boxes in 3 joints close within 0.5 %: 3.0309 against 3.0158 seen)
+MEAN_SPLIT_BOXES = 16000
+MEAN_SPLIT_TOL = 0.005
+
+
+def mean_parts(robot, D, joints):
+    """(A, B) with D = A + B exactly: A the mean of the polynomial matrix D over q_k uniform on the circle for the
+    revolute joints k of ``joints`` (:meth:`~lyapkit.algebra.TrigRing.mean`; a function of the other joints), B the
+    rest (every term of B has a nonzero frequency in one of those joints)."""
+    R = robot.ring
+    A = [[R.mean(p, joints) for p in row] for row in D]
+    return A, [[R.reduce(p - a) for p, a in zip(row, arow)] for row, arow in zip(D, A)]
+
+
+def _mean_split_coriolis(robot, enc, best, progress):
+    """k_c by the mean split of D (``enc`` its enclosure), or None where it does not apply or would not be tighter.
+
+    With D = A + B (:func:`mean_parts`, A the mean of D over the last k revolute joints D depends on), the
+    Christoffel form is linear in D, so C = C_A + C_B and ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||. A depends
+    on k joints fewer, so its norm search (:func:`coriolis_boxes`, :data:`MEAN_SPLIT_BOXES`, :data:`MEAN_SPLIT_TOL`)
+    closes where the whole matrix's ends on its Fourier caps; B, the part that moves with those joints, is bounded on
+    the whole domain at once (:func:`_cap_norm` of its Christoffel coefficients' Fourier caps: no search). B's own
+    series bounds it, so the bound holds whatever A is; D's series at the frequencies that move with those joints
+    (what B's is, A being their mean) picks k first, so a k that does not apply costs almost nothing.
+    Used with the largest k <= :data:`MEAN_SPLIT_JOINTS` that leaves A at most :data:`MEAN_SPLIT_DIMS` joints and
+    whose B bound is at most :data:`MEAN_SPLIT_SHARE` of ``best``: a light tip, like the UR5's wrist_3, whose mean
+    leaves D a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.19; the PUMA's, over q4, q5,
+    2.14 -> 2.10). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
+    dims = enc.dims
+    if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
+        return None
+    for k in range(min(MEAN_SPLIT_JOINTS, len(dims) - 1), 0, -1):
+        if len(dims) - k > MEAN_SPLIT_DIMS:
+            break
+        joints = dims[-k:]
+        U = _christoffel_sup(enc, moving=range(len(dims) - k, len(dims)))  # a guess of B's bound: D's series
+        if U is None:
+            return None
+        if not _cap_norm(U) <= MEAN_SPLIT_SHARE * float(best):
+            continue
+        A, B = mean_parts(robot, enc.Dp, joints)
+        names = ", ".join(f"q{j + 1}" for j in joints)
+        try:  # the bound of B is its own series' (sound for any A, since B = D - A exactly)
+            encA = InertiaEnclosure(robot, A, name=f"D(q) averaged over {names}")
+            encB = InertiaEnclosure(robot, B, name=f"D(q) minus its mean over {names}")
+        except ModelError:
+            return None
+        UB = _christoffel_sup(encB) if encB.dims else np.zeros((enc.n,) * 3)
+        rest = np.inf if UB is None else _cap_norm(UB)
+        if not encA.dims or not math.isfinite(rest):
+            return None
+        nb = cached_norm_search(encA, "k_c", coriolis_boxes(encA), MEAN_SPLIT_BOXES, MEAN_SPLIT_TOL, progress)
+        if nb["bound"] is None:
+            return None
+        rest_q = flint.fmpq(*rest.as_integer_ratio())
+        return {"bound": round_outward(nb["bound"] + rest_q, up=True, digits=TARGET_DIGITS), "search": nb,
+                "rest": rest_q, "joints": joints}
+    return None
+
+
+def _cap_norm(U):
+    """A certified float bound of ||C(q, qd)|| / ||qd|| everywhere from entry bounds U[i, k, j] >= sup |C_i[k, j]|
+    valid everywhere: the Perron bound of :func:`_gram_upper` (Cauchy-Schwarz through sum_i C_i^T C_i, or through
+    sum_i C_i C_i^T, the smaller), its square root rounded up."""
+    zero = np.zeros((1,) + U.shape)
+    lam = min(float(_gram_upper(zero, U[None], U)[0][0]),
+              float(_gram_upper(zero, U.transpose(0, 2, 1)[None], U.transpose(0, 2, 1))[0][0]))
+    return float(np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf))
 
 
 def _split_coriolis(robot, progress):
