@@ -440,16 +440,21 @@ def decode_partition(enc, tree, tags=TAGS):
 def partition_node(enc, tree, index, tags=TAGS):
     """The box (centre, half-widths) of the node at preorder position ``index`` (a split or a leaf) of a split
     string that :func:`decode_partition` accepted with the same ``tags``, or None when ``index`` is not a
-    position of it."""
-    if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(tree):
+    position of it. Any box it returns is one of the root box's halvings (within it); a string that is not a
+    partition up to ``index`` (not a string, a letter that is no split over the dims, entries after its last
+    leaf, a box the floats cannot split) gives None, never an exception."""
+    if not isinstance(tree, str) or not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(tree):
         return None
+    splits = {chr(97 + a): a for a in range(len(enc.dims))}
     stack = [enc.root()]
     for pos, ch in enumerate(tree):
+        if not stack or (ch not in tags and ch not in splits):
+            return None
         c, h = stack.pop()
         if pos == index:
             return c, h
         if ch not in tags:
-            kids = split_box(c, h, ord(ch) - 97)
+            kids = split_box(c, h, splits[ch])
             if kids is None:
                 return None
             stack += [kids[1], kids[0]]

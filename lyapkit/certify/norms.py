@@ -35,10 +35,10 @@ import numpy as np
 from ..errors import ModelError
 from ..exact import to_fmpq
 from .bounds import TARGET_DIGITS, default_max_boxes, inertia_bounds, one_bound, spectrum_bounds
-from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, check_norm_partition, norm_cache_path, norm_search,
-                         perron_upper, within_tolerance)
-from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent, round_outward,
-                        sqrt_up, uses_prismatic)
+from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, centre_limits, check_norm_partition, inner_floats,
+                         norm_cache_path, norm_search, perron_upper, within_tolerance)
+from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, exact_bound, numeric_polys, prismatic_extent,
+                        round_outward, sqrt_up, uses_prismatic)
 from .polyeval import BLANKET, ETA, gamma
 from .polyeval import U as U_
 from .psd import cholesky_certifies
@@ -47,6 +47,7 @@ __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "
            "sample_domain", "coriolis_k", "coriolis_proof",
            "gravity_gradient_k", "gravity_gradient_proof", "gravity_gradient_summary", "gravity_gradient_bounds", "norm_search", "coriolis_boxes", "gravity_boxes",
            "perron_upper", "prismatic_parts", "mean_parts", "check_norm_partition", "cached_norm_search", "norm_cache_path", "within_tolerance",
+           "centre_limits",
            "NORM_BOXES", "NORM_TOL", "NORM_TAG"]
 
 _Q0 = flint.fmpq(0)
@@ -884,14 +885,15 @@ def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
 def sample_domain(robot, rng, samples):
     """``samples`` random configurations of the domain the bounds are certified on, and its per-coordinate limits
     (lo, hi; +-inf for a revolute joint of a serial chain, whose angle is sampled in [-pi, pi] and is periodic):
-    a prismatic joint's coordinate (and every coordinate of a platform) uniformly within its limits."""
+    a prismatic joint's coordinate (and every coordinate of a platform) uniformly within its limits (the floats
+    within the exact limits, :func:`~lyapkit.certify.normsearch.inner_floats`)."""
     n = robot.n
     Q = rng.uniform(-math.pi, math.pi, (samples, n))
     lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
     box = robot.chain.platform is not None  # a platform's angles are sampled in its workspace box
     for i, b in enumerate(robot.chain.bodies):
         if (b.kind == "prismatic" or box) and b.limits:
-            lo[i], hi[i] = float(b.limits[0]), float(b.limits[1])
+            lo[i], hi[i] = inner_floats(exact_bound(b.limits[0], above=True), exact_bound(b.limits[1]))
             Q[:, i] = rng.uniform(lo[i], hi[i], samples)
     return Q, (lo, hi)
 
@@ -913,6 +915,8 @@ def coriolis_seen_search(robot, rng, samples=500) -> float:
     in 0.4 s, where the full maximisation at 100 random configurations found 2.37 and at 4,000 2.527 (5 s); on the
     7-joint Panda 3.278 in 3.4 s against 3.242 at 4,000 (13 s).
     """
+    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) or samples < 1:
+        raise ModelError(f"samples = {samples!r}: expected a whole number of at least 1")
     f, n = robot.numeric(), robot.n
     Q, (lo, hi) = sample_domain(robot, rng, samples)
     vals = _coriolis_values(f, n, Q, rng.normal(size=Q.shape), rng, 2, 8)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import sys
+from fractions import Fraction
 
 import flint
 import numpy as np
@@ -20,11 +21,11 @@ import numpy as np
 from ..diskcache import cache_dir, entry_key, read_entry, write_entry
 from ..exact import to_fmpq
 from .bounds import METHOD, TARGET_DIGITS, decode_partition, encode_partition, partition_node, split_box
-from .enclosure import round_outward
+from .enclosure import exact_bound, round_outward
 from .polyeval import BLANKET, ETA, gamma
 
 __all__ = ["perron_upper", "norm_search", "check_norm_partition", "norm_cache_path", "cached_norm_search",
-           "within_tolerance", "NORM_TAG", "NORM_TOL", "RECHECK_BATCH",
+           "within_tolerance", "centre_limits", "inner_floats", "NORM_TAG", "NORM_TOL", "RECHECK_BATCH",
            "PERRON_STEPS"]
 
 #: its tolerance: the search stops when the largest bound is within it of the largest value at a box centre
@@ -87,7 +88,50 @@ def perron_upper(N):
     return ratio.max(axis=1)
 
 
-def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
+def centre_limits(enc):
+    """The float limits (lo, hi per dim of ``enc``, arrays) a box centre must lie within to be a configuration of
+    the domain the bounds are claimed on, or None when no dim is limited: a prismatic joint's limits (rounded
+    inwards), a dim the enclosure was given a box in (a platform's angles: its workspace box); a revolute joint
+    of a serial chain is free (every angle is a configuration). The root box only contains the domain (its
+    half-widths are dyadic, :meth:`~lyapkit.certify.enclosure.InertiaEnclosure.root`), so a small box at its
+    edge can have its centre beyond a limit: its centre value is then no value of the domain."""
+    robot = getattr(enc, "robot", None)
+    kinds, chain = getattr(robot, "kinds", None), getattr(robot, "chain", None)
+    if kinds is None or chain is None:
+        return None
+    box = getattr(enc, "box", None) or {}
+    lo, hi = np.full(len(enc.dims), -np.inf), np.full(len(enc.dims), np.inf)
+    for a, k in enumerate(enc.dims):
+        if k in box:
+            a_lo, a_hi = box[k]
+        elif kinds[k] == "prismatic" and chain.bodies[k].limits is not None:
+            lims = chain.bodies[k].limits
+            a_lo, a_hi = exact_bound(lims[0], above=True), exact_bound(lims[1])
+        else:
+            continue
+        lo[a], hi[a] = inner_floats(a_lo, a_hi)
+    return None if np.all(np.isinf(lo) & np.isinf(hi)) else (lo, hi)
+
+
+def inner_floats(lo, hi):
+    """The floats nearest to the exact rationals ``lo`` <= ``hi`` within [lo, hi] (a float limit rounded to nearest
+    can lie just outside: float(-1/20) < -1/20)."""
+    a, b = float(lo), float(hi)
+    if Fraction(a) < lo:
+        a = float(np.nextafter(a, np.inf))
+    if Fraction(b) > hi:
+        b = float(np.nextafter(b, -np.inf))
+    return a, b
+
+
+def _inside(C, limits):
+    """Which centres (rows of C) lie within ``limits`` (:func:`centre_limits`; all where None)."""
+    if limits is None:
+        return np.ones(len(C), bool)
+    return np.all((C >= limits[0]) & (C <= limits[1]), axis=1)
+
+
+def _maximise(root, box_bound, budget, tol, batch=64, progress=None, limits=None):
     """Best-first branch and bound of a certified upper bound over boxes.
 
     ``box_bound(C, H)`` gives per box a certified upper bound of the quantity over the box, its float value
@@ -95,8 +139,9 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
     (1 + tol) times the largest centre value are split (each in its dim of largest score) until none is
     left or the next round would pass ``budget`` boxes (``progress``, optional, is told each round's boxes). Returns (the largest bound over the leaves, the
     largest centre value, boxes used, the leaves (centres, half-widths, bounds), the partition: its preorder
-    split string, leaves tagged :data:`NORM_TAG`; the preorder position in it of the box whose centre value is
-    the largest, a split or a leaf).
+    split string, leaves tagged :data:`NORM_TAG`; the largest centre value among the boxes whose centre lies
+    within ``limits`` (:func:`centre_limits`; 0.0 where none does) and the preorder position in the partition of
+    the first box of that value, a split or a leaf, or None).
     """
     C, H = root
     C, H = C[None].copy(), H[None].copy()
@@ -115,10 +160,13 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
             order.append(nid)
             if not isinstance(splits[nid], str):
                 stack += [splits[nid][2], splits[nid][1]]
-        return float(UB.max()), best, used, (C, H, UB), encode_partition(splits, 1), order.index(best_id)
+        node = None if seen_id is None else order.index(seen_id)
+        return float(UB.max()), best, used, (C, H, UB), encode_partition(splits, 1), seen, node
 
     UB, est, SC = evaluate(C, H)
-    best, used, best_id = float(est.max()), 1, 1
+    best, used = float(est.max()), 1
+    # the largest centre value of the domain (what is reported seen), beside the largest of all (the target)
+    seen, seen_id = (best, 1) if _inside(C, limits)[0] else (0.0, None)
     stuck = np.zeros(1, bool)  # boxes the floats cannot split exactly
     while True:
         thr = best * (1 + tol)
@@ -148,8 +196,11 @@ def _maximise(root, box_bound, budget, tol, batch=64, progress=None):
         used += len(kc)
         if progress is not None:
             progress(len(kc))
-        if float(e.max()) > best:  # the first box of the largest centre value (argmax: the first in the round)
-            best, best_id = float(e.max()), kid[int(np.argmax(e))]
+        best = max(best, float(e.max()))
+        ein = np.where(_inside(kc, limits), e, -np.inf)
+        j = int(np.argmax(ein))  # the first box of the largest centre value in the domain (the first in the round)
+        if np.isfinite(ein[j]) and (seen_id is None or float(ein[j]) > seen):
+            seen, seen_id = float(ein[j]), kid[j]
         C, H = np.concatenate([C[keep], kc]), np.concatenate([H[keep], kh])
         UB, SC = np.concatenate([UB[keep], ub]), np.concatenate([SC[keep], sc])
         ids = np.concatenate([ids[keep], np.array(kid)])
@@ -179,19 +230,21 @@ def norm_search(enc, box_bound, budget, tol, progress=None):
     -------
     dict
         ``bound`` (fmpq, >= the norm everywhere on the box, six significant digits rounded up; None when
-        some box got no finite bound), ``seen`` (the largest centre value, float), ``seen_node`` (the preorder
-        position in the partition of the box it is the centre value of), ``boxes``, ``leaves``, ``complete``
+        some box got no finite bound), ``seen`` (the largest value at a box centre within the domain,
+        :func:`centre_limits`, float), ``seen_node`` (the preorder position in the partition of the box it is the
+        centre value of, None where no centre was in the domain), ``boxes``, ``leaves``, ``complete``
         (:func:`within_tolerance` of ``bound`` and ``seen``: what a re-check of the stored partition says too).
     """
-    ub, best, used, leaves, partition, node = _maximise(enc.root(), box_bound, budget, tol, progress=progress)
-    out = {"seen": best, "seen_node": node, "boxes": used, "leaves": len(leaves[0]), "partition": partition}
+    ub, best, used, leaves, partition, seen, node = _maximise(enc.root(), box_bound, budget, tol, progress=progress,
+                                                              limits=centre_limits(enc))
+    out = {"seen": seen, "seen_node": node, "boxes": used, "leaves": len(leaves[0]), "partition": partition}
     if not math.isfinite(ub) or ub > 1e300:
         return {**out, "bound": None, "complete": False}
     bound = round_outward(flint.fmpq(*float(ub).as_integer_ratio()), up=True, digits=TARGET_DIGITS)
     if float(bound) < best * (1 - 1e-9):
         raise ArithmeticError(f"{enc.robot.name}: certified norm bound {float(bound)} is below the value {best} "
                               "at a box centre: this is a bug in lyapkit, please report it")
-    return {**out, "bound": bound, "complete": within_tolerance(bound, best, tol)}
+    return {**out, "bound": bound, "complete": within_tolerance(bound, seen, tol)}
 
 
 def within_tolerance(bound, seen, tol):
@@ -226,8 +279,10 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
     seen_node : int, optional
         The preorder position in ``partition`` of the box whose centre value the search saw largest
         (:func:`norm_search`): that box is evaluated too, so the record's ``seen`` and ``complete`` are the
-        search's. Any node is a box of the configuration space, so a wrong position can change only how far the
-        bound is said to be from a value seen, never the bound; one that is not a position is refused.
+        search's. Any node is a box of the root box, so a wrong position can change only how far the bound is
+        said to be from a value seen, never the bound; one that is not a position, or a box whose centre lies
+        outside the domain (:func:`centre_limits`: beyond a prismatic joint's limit, in the root box's margin), is
+        refused. Only centres within the domain count as seen, the leaves' too.
 
     Returns
     -------
@@ -258,17 +313,21 @@ def check_norm_partition(enc, box_bound, bound, partition, tol=NORM_TOL, progres
         return None, why
     C, H, _ = got
     top, best = -math.inf, 0.0
+    limits = centre_limits(enc)
     if seen_node is not None:
         node = partition_node(enc, partition, seen_node, tags=NORM_TAG)
         if node is None:
             return None, "the stored position of the largest value seen is not a box of the partition"
+        if not _inside(node[0][None], limits)[0]:
+            return None, "the stored box of the largest value seen has its centre outside the joint limits"
         best = max(best, float(np.nan_to_num(box_bound(node[0][None], node[1][None])[1], nan=0.0).max()))
     enough = float(np.nextafter(float(bound), -np.inf))  # a leaf whose first bound is below it is proved
     for a in range(0, len(C), RECHECK_BATCH):
         ub, e, _ = box_bound(C[a:a + RECHECK_BATCH], H[a:a + RECHECK_BATCH], enough=enough)
         if not np.all(np.isfinite(ub)):
             return None, f"a leaf of the stored partition (box {a + int(np.argmin(np.isfinite(ub))) + 1}) has no bound"
-        top, best = max(top, float(ub.max())), max(best, float(np.nan_to_num(e, nan=0.0).max()))
+        e = np.where(_inside(C[a:a + RECHECK_BATCH], limits), np.nan_to_num(e, nan=0.0), 0.0)
+        top, best = max(top, float(ub.max())), max(best, float(e.max()))
         if progress is not None:
             progress(len(ub))
     if flint.fmpq(*top.as_integer_ratio()) > bound:
