@@ -515,16 +515,15 @@ def test_the_cli_refuses_bad_input_without_a_traceback():
         assert run.code == 2 and "Traceback" not in run.stderr and "error" in (run.stderr + run.stdout).lower()
 
 
-# -- left open ----------------------------------------------------------------------------------------------------
+# -- was left open (fixed in the same stop) --------------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="a platform's dg/dq enclosure has no workspace box (its norm search and "
-                   "spectrum samples cover every angle), so the k_g seen of dynamics --bounds, printed under 'Certified "
-                   "for the workspace box of poses', is attained only outside it: 12.11 with a gap of 1.0 % where "
-                   "||dg/dq|| is at most 4.8 in the box; older than this change")
 def test_a_platforms_k_g_seen_is_attained_in_its_workspace_box(tmp_path):
     """The stewart built-in with its centre of mass off the axis (g depends on the pose angles): the k_g seen must be
     at most a certified bound of ||dg/dq|| over the workspace box (the norm search of the enclosure given that box,
-    whose root box only adds dyadic margins)."""
+    whose root box only adds dyadic margins). Was a strict xfail: the dg/dq enclosure of a platform had no workspace
+    box, so its seen values (12.11, a 1.0 % gap, printed under 'Certified for the workspace box of poses') came from
+    angles outside it, where ||dg/dq|| is at most 4.8 inside; the enclosure now gets the box, as D's does, and k_g is
+    worded on it."""
     robot = _variant(tmp_path, "stewart", "com = [0, 0, 0]", "com = [0.1, 0.05, 0.02]", "stewart_offset")
     b = N.gravity_gradient_bounds(robot)
     enc = _gravity_enc(robot, box=workspace_box(robot))

@@ -38,7 +38,7 @@ from .bounds import TARGET_DIGITS, default_max_boxes, inertia_bounds, one_bound,
 from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, centre_limits, check_norm_partition, inner_floats,
                          norm_cache_path, norm_search, perron_upper, within_tolerance)
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, exact_bound, numeric_polys, prismatic_extent,
-                        round_outward, sqrt_up, uses_prismatic)
+                        round_outward, sqrt_up, uses_prismatic, workspace_box)
 from .polyeval import BLANKET, ETA, gamma
 from .polyeval import U as U_
 from .psd import cholesky_certifies
@@ -542,7 +542,7 @@ def gravity_gradient_k(robot):
 def gravity_gradient_proof(robot):
     """(k_g, the domain, how it was proved): :func:`gravity_gradient_k` with a sentence naming the bound that
     decided it (for reports)."""
-    where = box_text(robot) if uses_prismatic(robot, robot.g_poly) else "all q"
+    where = box_text(robot) if robot.chain.platform is not None or uses_prismatic(robot, robot.g_poly) else "all q"
     coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
     b = gravity_gradient_bounds(robot)
     if b is None or coeff <= b["k_g"]:
@@ -621,7 +621,8 @@ def gravity_gradient_bounds(robot, progress=None):
     g = numeric_polys(robot, robot.g_poly)
     K = [[R.diff(g[a], k) for k in range(robot.n)] for a in range(robot.n)]
     try:
-        enc = InertiaEnclosure(robot, K, name="dg/dq")
+        # a platform's on its workspace box, like D's (its pose angles chart only that box; the seen values too)
+        enc = InertiaEnclosure(robot, K, name="dg/dq", box=workspace_box(robot))
     except ModelError:
         out = None
     else:
