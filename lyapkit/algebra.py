@@ -179,6 +179,9 @@ class TrigRing:
         names = self.ctx.names()
         idx = []
         for k in joints:
+            if isinstance(k, bool) or not hasattr(k, "__index__") or not 0 <= k.__index__() < self.n:
+                raise ModelError(f"the mean over joint {k!r}: expected a joint index 0 to {self.n - 1}")
+            k = k.__index__()
             if self.kinds[k] != "revolute":
                 raise ModelError(f"the mean over q{k + 1}: joint {k + 1} is not revolute")
             idx.append((names.index(f"c{k + 1}"), names.index(f"s{k + 1}")))

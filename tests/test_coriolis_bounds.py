@@ -4,6 +4,9 @@ coefficient sums, and caught when an enclosure is sabotaged.
 k_c >= ||C(q, qd)||_2 / ||qd|| is proved through sqrt(lambda_max) of sum_i C_i^T C_i or of sum_i C_i C_i^T
 (C_i = dC/dqd_i, the smaller per box), so at every configuration it is also >= the smaller of those two
 square roots: the tests check that stronger consequence too (it is what a sabotaged enclosure breaks first).
+The mean split (tests/test_mean_split.py) bounds ||C|| <= ||C_A|| + ||C_B|| with the smaller root of each part,
+whose sum need not be above the smaller root of C: there the consequence is not guaranteed, and it holds on the
+robots here with margin (the PUMA's 1.4 %, the UR5's 5 %).
 """
 
 from __future__ import annotations

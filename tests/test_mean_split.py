@@ -163,3 +163,11 @@ def test_the_split_is_not_tried_where_the_mean_keeps_too_many_joints(monkeypatch
     monkeypatch.setattr(N, "cached_norm_search", lambda *a, **k: searched.append(a) or None)
     r = lk.load_robot(str(UR5))
     assert N._mean_split_coriolis(r, enclosure(r), 3.32, None) is None and not searched
+
+
+@pytest.mark.parametrize("joint", [-1, 2, 1.0, True, "0"])
+def test_the_mean_over_a_joint_that_is_not_one_is_refused(joint):
+    R = TrigRing(["revolute"] * 2, [])
+    with pytest.raises(lk.errors.ModelError, match="joint index"):
+        R.mean(R.cos(0), [joint])
+    assert R.mean(R.cos(1), [np.int64(1)]).is_zero()

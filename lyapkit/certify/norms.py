@@ -111,18 +111,32 @@ def _gram_upper(cen, rad, glob=None):
     return np.minimum(perron, np.nextafter(weyl, np.inf)), ev
 
 
+def _top_eigenvalues(A):
+    """The float largest eigenvalues of float symmetric matrices A (B x n x n); NaN for a matrix with an entry that
+    is not finite (an overflowed product: LAPACK does not converge on it, and no bound is wanted there)."""
+    finite = np.isfinite(A).all(axis=(1, 2))
+    ev = np.full(A.shape[0], np.nan)
+    if finite.any():
+        ev[finite] = np.linalg.eigvalsh(A[finite])[:, -1]
+    return ev
+
+
 def _lambda_max_upper(A):
     """Certified upper bounds t of lambda_max of float symmetric matrices A (... x n x n, taken as exact):
     just above the float eigenvalue, on a grid of 24-bit mantissas (the same t wherever the float eigenvalue
-    differs in its last bits), proved by the certified Cholesky test of t I - A; inf where that fails."""
+    differs in its last bits), proved by the certified Cholesky test of t I - A; inf where that fails (and where A
+    has an entry that is not finite)."""
     shape = A.shape[:-2]
     n = A.shape[-1]
     A = A.reshape(-1, n, n)
-    ev = np.linalg.eigvalsh(A)[:, -1]
-    t = ev + 1e-9 * np.abs(A).sum(axis=(1, 2)) + 1e-300
+    ev = _top_eigenvalues(A)
+    finite = np.isfinite(ev)
+    t = np.where(finite, ev, 0.0) + 1e-9 * np.where(finite, np.abs(np.where(np.isfinite(A), A, 0.0)).sum(axis=(1, 2)),
+                                                    0.0) + 1e-300
     mant, ex = np.frexp(t)
     t = np.ldexp(np.ceil(mant * 2.0 ** 24), ex - 24)
-    proved = cholesky_certifies(-A, -t)
+    with np.errstate(invalid="ignore", over="ignore"):
+        proved = cholesky_certifies(np.where(finite[:, None, None], -A, 0.0), -t) & finite
     return np.where(proved, t, np.inf).reshape(shape), ev.reshape(shape)
 
 
@@ -184,7 +198,7 @@ def _gram_vertex(cen, E, srad, H, frac):
     rho = perron_upper(rest)
     bound = np.nextafter((top + rho) * (1 + 2 * U_), np.inf)
     score = H * np.abs(F).sum(axis=3).max(axis=2) + rho[:, None] * frac
-    return bound, np.linalg.eigvalsh(Mc)[:, -1], score
+    return bound, _top_eigenvalues(Mc), score
 
 
 def _christoffel(X):
