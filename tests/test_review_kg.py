@@ -95,7 +95,7 @@ def _attained(robot, samples=2000, refine=4, seed=0):
     n = robot.n
     lo, hi = np.full(n, -math.pi), np.full(n, math.pi)
     for i, b in enumerate(robot.chain.bodies):
-        if b.kind != "revolute":
+        if b.kind != "revolute" or robot.chain.platform is not None:  # a platform's k_g holds on its workspace box
             lo[i], hi[i] = float(b.limits[0]), float(b.limits[1])
     axes = [sorted({l, h, 0.0 if l <= 0 <= h else l, math.pi / 2 if h >= math.pi / 2 else h}) for l, h in zip(lo, hi)]
     grid = np.array(np.meshgrid(*axes)).reshape(n, -1).T
@@ -386,7 +386,8 @@ TILTED_URDF = """<?xml version="1.0"?>
 def test_revolute_robots_k_g_is_not_below_what_is_attained(name, tmp_path):
     """The vertex path on: a URDF with tilted, unnormalised axes (0.6 0 0.8; 0 1 1; 1 2 3), rpy offsets, rotated
     inertias and a fixed joint with mass between two revolute ones; the Stewart platform with its com moved off
-    the centre (dg/dq then depends on two of its rotations, degree one each, claimed for all q); random arms
+    the centre (dg/dq then depends on two of its rotations, degree one each; claimed for all q until stop 30, on its
+    workspace box since); random arms
     with non-right twists and offsets; the PUMA. k_g >= the attained maximum (exact polynomials). Held; the
     review also ran 15 random revolute arms (k_g/attained 1.0000001 .. 1.019), the UR5 against Pinocchio
     (64.5148 against 64.51470, 20,000 samples and Nelder-Mead) and the 7-joint Panda against Pinocchio (73.5
@@ -408,7 +409,8 @@ def test_revolute_robots_k_g_is_not_below_what_is_attained(name, tmp_path):
     enc = _gravity_enclosure(r)
     assert enc.arcs() is not None
     kg, where = B.gravity_gradient_k(r)
-    assert where == "all q"
+    # a platform's k_g is claimed on its workspace box since stop 30 (its dg/dq enclosure gets the box, as D's)
+    assert where == ("all q" if r.chain.platform is None else E.box_text(r))
     assert _attained(r, 2000, 3) <= float(kg) * (1 + 1e-12)
 
 
