@@ -122,15 +122,6 @@ def test_ur5_k_c_k_g_are_sound_and_tight():
     assert seen_g <= float(kg) * (1 + 1e-6) and float(kg) <= 1.05 * seen_g
 
 
-@needs_erd
-def test_ur5_k_c_meets_the_issue_target():
-    """Issue 15: k_c within 25 % of the sampled maximum. Was a strict xfail (3.32 against 2.555, 30 %); the mean split
-    over q5, q6 (tests/test_mean_split.py) gives 3.1898, 24.9 % above the 2.5547 of the seen search."""
-    r = lk.load_robot(str(UR5))
-    seen = B.coriolis_seen_search(r, np.random.default_rng(0))
-    assert seen >= 2.55 and float(B.coriolis_k(r)[0]) <= 1.25 * seen
-
-
 @pytest.mark.slow  # about 40 s: the Panda's two norm searches (30 s) and its numeric model at 2,000 states
 @needs_erd
 def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):

@@ -124,6 +124,10 @@ def test_the_ur5_split_holds_at_random_states():
     assert got["joints"] == [4, 5]
     assert b <= float(got["rest"]) <= 0.16 and a <= float(got["search"]["bound"]) and whole <= float(got["bound"])
     assert float(got["bound"]) <= 3.19
+    # issue 15's target, k_c within 25 % of the sampled maximum (was a strict xfail in test_coriolis_bounds.py:
+    # 3.32 against 2.555, 30 %)
+    seen = N.coriolis_seen_search(r, np.random.default_rng(0))
+    assert seen >= 2.55 and float(got["bound"]) <= 1.25 * seen
 
 
 def test_a_dropped_rest_is_caught_by_the_samples(monkeypatch):
