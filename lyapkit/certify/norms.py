@@ -253,7 +253,7 @@ def _christoffel_sup(enc, moving=None):
         keep = np.zeros(F.shape[1], bool)
         for a in moving:
             keep |= np.asarray(freqs[a]) != 0
-        F, eps, freqs = F[:, keep], eps[:, keep] if np.ndim(eps) == 2 else eps, [np.asarray(f)[keep] for f in freqs]
+        F, freqs = F[:, keep], [np.asarray(f)[keep] for f in freqs]  # eps is per entry: it holds at every frequency
     n, K = enc.n, F.shape[1]
     index = {}
     for e, (a, b) in enumerate(enc.pairs):
@@ -553,25 +553,42 @@ def gravity_gradient_k(robot):
     return k, where
 
 
-def gravity_gradient_proof(robot):
-    """(k_g, the domain, how it was proved): :func:`gravity_gradient_k` with a sentence naming the bound that
-    decided it (for reports)."""
+def _gravity_decided(robot):
+    """(k_g, the domain, which bound decided it: "coefficients", "split", "norm" or "spectrum", the record of
+    :func:`gravity_gradient_bounds`): what :func:`gravity_gradient_proof` and :func:`gravity_gradient_summary` word."""
     where = box_text(robot) if robot.chain.platform is not None or uses_prismatic(robot, robot.g_poly) else "all q"
     coeff = round_outward(sqrt_up(gravity_gradient_bound(robot)), up=True)
     b = gravity_gradient_bounds(robot)
     if b is None or coeff <= b["k_g"]:
-        return coeff, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
+        return coeff, where, "coefficients", b
     if b.get("k_g_split") is not None and b["k_g"] == b["k_g_split"]:
+        return b["k_g"], where, "split", b
+    if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
+        return b["k_g"], where, "norm", b
+    return b["k_g"], where, "spectrum", b
+
+
+def _split_rest_words(b):
+    """The prismatic terms' part of a split k_g, in words."""
+    return (f"plus {float(b['k_g_split_rest']):.3g} for the terms of the prismatic joints (row sums of their "
+            "coefficient bounds for |x| up to the largest magnitude of the limits)")
+
+
+def gravity_gradient_proof(robot):
+    """(k_g, the domain, how it was proved): :func:`gravity_gradient_k` with a sentence naming the bound that
+    decided it (for reports; a re-check of a cached partition is said to be one)."""
+    k, where, which, b = _gravity_decided(robot)
+    if which == "coefficients":
+        return k, where, "from the coefficient sum sqrt(sum_ak sup |d g_a / d q_k|^2)"
+    if which == "split":
         boxes, close = b["k_g_split_boxes"], _closeness(b["k_g_split_complete"])
         if b["k_g_split_cached"]:
             search = (f"the cached partition of a norm search of dg/dq with the prismatic joints at 0, its {boxes} "
                       f"leaves re-verified now ({close})")
         else:
             search = f"a norm search of dg/dq with the prismatic joints at 0 over {boxes} boxes ({close})"
-        return b["k_g"], where, (f"from {search}, plus {float(b['k_g_split_rest']):.3g} for the terms of the "
-                                 "prismatic joints (row sums of their coefficient bounds for |x| up to the largest "
-                                 "magnitude of the limits)")
-    if b.get("k_g_norm") is not None and b["k_g"] == b["k_g_norm"]:
+        return k, where, f"from {search}, {_split_rest_words(b)}"
+    if which == "norm":
         v, total = b.get("k_g_vertex_boxes", 0), b["k_g_norm_boxes"]
         how = ("the vertex matrices of dg/dq at three points per arc" if v == total else
                "entrywise bounds, Perron roots and Taylor forms" if v == 0 else
@@ -579,25 +596,23 @@ def gravity_gradient_proof(robot):
                "roots and Taylor forms on the others")
         close = _closeness(b["k_g_norm_complete"])
         if b.get("k_g_norm_cached"):
-            return b["k_g"], where, (f"from the cached partition of a norm search, its {total} leaves re-verified now "
-                                     f"({how}), {close}")
-        return b["k_g"], where, f"from a norm search over {b['k_g_norm_boxes']} boxes ({how}), {close}"
-    return b["k_g"], where, f"from the spectrum search of dg/dq over {b['boxes']} boxes (-k_g I <= dg/dq <= k_g I)"
+            return k, where, (f"from the cached partition of a norm search, its {total} leaves re-verified now "
+                              f"({how}), {close}")
+        return k, where, f"from a norm search over {total} boxes ({how}), {close}"
+    return k, where, f"from the spectrum search of dg/dq over {b['boxes']} boxes (-k_g I <= dg/dq <= k_g I)"
 
 
 def gravity_gradient_summary(robot):
     """The sentence of :func:`gravity_gradient_proof` in the words of the dynamics report: the bound that decided k_g
     and, for a norm search, its partition's leaves and whether it closed within its tolerance; the same on a first
     run and on a re-check of its cached partition (same leaves, same closeness), so the report is too."""
-    k, _, detail = gravity_gradient_proof(robot)
-    b = gravity_gradient_bounds(robot)
-    if b is None or not detail.startswith(("from a norm search", "from the cached partition")):
-        return detail
-    if b.get("k_g_split") is not None and b["k_g"] == b["k_g_split"]:
-        return (f"from a norm search of dg/dq with the prismatic joints at 0 ({_partition_words(b['k_g_split_leaves'], b['k_g_split_complete'])}), "
-                f"plus {float(b['k_g_split_rest']):.3g} for the terms of the prismatic joints (row sums of their "
-                "coefficient bounds for |x| up to the largest magnitude of the limits)")
-    return f"from a norm search of dg/dq ({_partition_words(b['k_g_norm_leaves'], b['k_g_norm_complete'])})"
+    _, _, which, b = _gravity_decided(robot)
+    if which == "split":
+        return (f"from a norm search of dg/dq with the prismatic joints at 0 "
+                f"({_partition_words(b['k_g_split_leaves'], b['k_g_split_complete'])}), {_split_rest_words(b)}")
+    if which == "norm":
+        return f"from a norm search of dg/dq ({_partition_words(b['k_g_norm_leaves'], b['k_g_norm_complete'])})"
+    return gravity_gradient_proof(robot)[2]
 
 
 def _partition_words(leaves, complete, of="", tol=NORM_TOL):
@@ -714,8 +729,9 @@ def _coriolis_record(robot, progress=None):
     how = "from the coefficient sum sqrt(sum_i ||dC/dqd_i||_F^2) of entrywise bounds over the domain"
     seen = None
 
-    def searched(nb, what):  # the same words on a first run and on a re-check of its cached partition
-        return f"from a norm search of {what} ({_partition_words(nb['leaves'], nb['complete'], 'of ' + _RELAXATION)})"
+    def searched(nb, what, tol=NORM_TOL):  # the same words on a first run and on a re-check of its cached partition
+        return (f"from a norm search of {what} "
+                f"({_partition_words(nb['leaves'], nb['complete'], 'of ' + _RELAXATION, tol)})")
 
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
@@ -735,10 +751,9 @@ def _coriolis_record(robot, progress=None):
             if mean is not None and mean["bound"] < best:
                 joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
                 best = mean["bound"]
-                how = (f"from a norm search of the Christoffel coefficients of D(q) averaged over {joints} ("
-                       + _partition_words(mean["search"]["leaves"], mean["search"]["complete"], "of " + _RELAXATION,
-                                          MEAN_SPLIT_TOL)
-                       + f"), plus {float(mean['rest']):.3g} for the rest, D(q) minus that mean (the Fourier caps of "
+                how = (searched(mean["search"], f"the Christoffel coefficients of D(q) averaged over {joints}",
+                                MEAN_SPLIT_TOL)
+                       + f", plus {float(mean['rest']):.3g} for the rest, D(q) minus that mean (the Fourier caps of "
                        "its Christoffel coefficients over the whole domain)")
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
