@@ -127,17 +127,18 @@ def test_the_k_c_seen_search_is_attained_and_stays_in_the_domain(monkeypatch):
     """coriolis_seen_search looks only at configurations of the certified domain (rp's prismatic joint within its
     limits, though its steps would leave them), and what it returns is a value it computed at one of them."""
     from lyapkit.certify import norms as N
+    from lyapkit.certify import seen as S
 
     robot = lk.load_robot("rp")
     (lo, hi) = [float(x) for x in robot.chain.bodies[1].limits]
-    looked, real = [], N._coriolis_values
+    looked, real = [], S._coriolis_values
 
     def spy(f, n, Q, QD, rng, starts, steps):
         out = real(f, n, Q, QD, rng, starts, steps)
         looked.append((Q.copy(), out))
         return out
 
-    monkeypatch.setattr(N, "_coriolis_values", spy)
+    monkeypatch.setattr(S, "_coriolis_values", spy)
     seen = N.coriolis_seen_search(robot, np.random.default_rng(0), 64)
     Q = np.concatenate([q for q, _ in looked])
     assert Q[:, 1].min() >= lo and Q[:, 1].max() <= hi and Q[:, 1].max() - Q[:, 1].min() > 0.5 * (hi - lo)

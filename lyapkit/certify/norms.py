@@ -20,8 +20,9 @@ The **Coriolis and gravity-gradient bounds** ||C(q, qd)||_2 <= k_c ||qd||_2 and
   coefficient sums (sum_i ||dC/dqd_i||_F^2 bounded entrywise, and likewise for
   dg/dq) remain as caps. The search's budget is a count of boxes
   (:data:`NORM_BOXES`), so the result is the same on every machine. The search
-  itself, its partitions and their disk cache are :mod:`lyapkit.certify.normsearch`
-  (re-exported here).
+  itself, its partitions and their disk cache are :mod:`lyapkit.certify.normsearch`,
+  and the k_c "seen" beside the bound (numbers only) is :mod:`lyapkit.certify.seen`
+  (both re-exported here).
 """
 
 from __future__ import annotations
@@ -35,13 +36,14 @@ import numpy as np
 from ..errors import ModelError
 from ..exact import to_fmpq
 from .bounds import TARGET_DIGITS, default_max_boxes, inertia_bounds, one_bound, spectrum_bounds
-from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, centre_limits, check_norm_partition, inner_floats,
+from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, centre_limits, check_norm_partition,
                          norm_cache_path, norm_search, perron_upper, within_tolerance)
-from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, exact_bound, numeric_polys, prismatic_extent,
+from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent,
                         round_outward, sqrt_up, uses_prismatic, workspace_box)
 from .polyeval import BLANKET, ETA, gamma
 from .polyeval import U as U_
 from .psd import cholesky_certifies
+from .seen import coriolis_seen, coriolis_seen_search, sample_domain
 
 __all__ = ["require_linear_in_qd", "coriolis_bound", "gravity_gradient_bound", "robot_bounds", "coriolis_seen", "coriolis_seen_search",
            "sample_domain", "coriolis_k", "coriolis_proof",
@@ -880,90 +882,6 @@ def _split_coriolis(robot, progress):
                         for p in row), _Q0))
     return {"bound": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "rest": rest, "search": nb,
             "small": _small_rest(rest, nb["bound"])}
-
-
-def _coriolis_values(f, n, Q, QD, rng, starts, steps):
-    """Per configuration of Q, the largest ||C(q, qd)||_2 / ||qd|| found by :func:`coriolis_seen`'s alternating
-    maximisation from the rows of QD and ``starts`` - 1 random directions (``f`` the numeric model)."""
-    S = len(Q)
-    Ci = np.stack([f.batch(Q, np.tile(np.eye(n)[i], (S, 1)))["C"] for i in range(n)], axis=1)  # S, i, k, j
-    best = np.zeros(S)
-    for t in range(starts):
-        x = QD if t == 0 else rng.normal(size=(S, n))
-        x = x / np.linalg.norm(x, axis=1, keepdims=True)
-        for _ in range(steps):
-            v = np.linalg.svd(np.einsum("sikj,si->skj", Ci, x))[2][:, 0, :]
-            _, sv, vt = np.linalg.svd(np.einsum("sikj,sj->ski", Ci, v))
-            best = np.maximum(best, sv[:, 0])
-            x = vt[:, 0, :]
-        best = np.maximum(best, np.linalg.svd(np.einsum("sikj,si->skj", Ci, x), compute_uv=False)[:, 0])
-    return best
-
-
-def coriolis_seen(robot, Q, QD, rng, starts=4, steps=30) -> float:
-    """The largest ||C(q, qd)||_2 / ||qd|| found at the configurations Q, maximised over qd (seen, not proved).
-
-    C(q, qd) v = sum_i qd_i C_i(q) v is bilinear in (qd, v), so its largest value over unit qd and v is
-    approached by alternating maximisation: for a fixed qd the best v is the top right singular vector of
-    C(q, qd), for a fixed v the best qd that of the matrix qd -> C(q, qd) v. Each step can only increase
-    the value. It starts from the rows of QD (so it is never below ||C(q, QD)||_2 / ||QD||) and from
-    ``starts`` - 1 further random directions; the C_i(q) = C(q, e_i) come from the compiled numeric model.
-    """
-    return float(_coriolis_values(robot.numeric(), robot.n, Q, QD, rng, starts, steps).max())
-
-
-def sample_domain(robot, rng, samples):
-    """``samples`` random configurations of the domain the bounds are certified on, and its per-coordinate limits
-    (lo, hi; +-inf for a revolute joint of a serial chain, whose angle is sampled in [-pi, pi] and is periodic):
-    a prismatic joint's coordinate (and every coordinate of a platform) uniformly within its limits (the floats
-    within the exact limits, :func:`~lyapkit.certify.normsearch.inner_floats`)."""
-    n = robot.n
-    Q = rng.uniform(-math.pi, math.pi, (samples, n))
-    lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
-    box = robot.chain.platform is not None  # a platform's angles are sampled in its workspace box
-    for i, b in enumerate(robot.chain.bodies):
-        if (b.kind == "prismatic" or box) and b.limits:
-            lo[i], hi[i] = inner_floats(exact_bound(b.limits[0], above=True), exact_bound(b.limits[1]))
-            Q[:, i] = rng.uniform(lo[i], hi[i], samples)
-    return Q, (lo, hi)
-
-
-#: the local search of :func:`coriolis_seen_search`: configurations kept, random steps per kept one and round,
-#: rounds, the first step (radians, or a part of a limited coordinate's range) and its shrink per round
-SEEN_KEEP, SEEN_TRIES, SEEN_ROUNDS, SEEN_STEP, SEEN_SHRINK = 8, 16, 10, 0.4, 0.65
-
-
-def coriolis_seen_search(robot, rng, samples=500) -> float:
-    """The largest ||C(q, qd)||_2 / ||qd|| found on the certified domain (seen, not proved; the "seen" of k_c).
-
-    :func:`coriolis_seen`'s maximisation over qd (short: two starts of eight steps) at ``samples`` random
-    configurations (:func:`sample_domain`), then a local search in q around the :data:`SEEN_KEEP` best: each round
-    tries :data:`SEEN_TRIES` random steps from each (normal, of scale :data:`SEEN_STEP` shrunk by
-    :data:`SEEN_SHRINK` a round; scaled by the range where a coordinate is limited, and clipped into it) and keeps a
-    step where it increases the value; the kept configurations get the full maximisation (four starts of 30 steps)
-    at the end. Numbers only, from the numeric model, and the same for the same ``rng``. On the UR5 it finds 2.555
-    in 0.4 s, where the full maximisation at 100 random configurations found 2.37 and at 4,000 2.527 (5 s); on the
-    7-joint Panda 3.278 in 3.4 s against 3.242 at 4,000 (13 s).
-    """
-    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) or samples < 1:
-        raise ModelError(f"samples = {samples!r}: expected a whole number of at least 1")
-    f, n = robot.numeric(), robot.n
-    Q, (lo, hi) = sample_domain(robot, rng, samples)
-    vals = _coriolis_values(f, n, Q, rng.normal(size=Q.shape), rng, 2, 8)
-    top = np.argsort(-vals, kind="stable")[:SEEN_KEEP]
-    cand, cval = Q[top], vals[top]
-    scale = np.where(np.isfinite(lo), hi - lo, 2 * math.pi) / (2 * math.pi)
-    k = len(cand)
-    for r in range(SEEN_ROUNDS):
-        steps = rng.normal(scale=SEEN_STEP * SEEN_SHRINK ** r, size=(k, SEEN_TRIES, n)) * scale
-        P = np.clip(cand[:, None, :] + steps, lo, hi).reshape(k * SEEN_TRIES, n)
-        pv = _coriolis_values(f, n, P, rng.normal(size=P.shape), rng, 2, 8).reshape(k, SEEN_TRIES)
-        best = pv.argmax(axis=1)
-        up = pv[np.arange(k), best] > cval
-        cand[up] = P.reshape(k, SEEN_TRIES, n)[np.arange(k), best][up]
-        cval = np.maximum(cval, pv.max(axis=1))
-    final = _coriolis_values(f, n, cand, rng.normal(size=cand.shape), rng, 4, 30)
-    return float(max(final.max(), vals.max()))
 
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=500, seed=0, progress=None):
