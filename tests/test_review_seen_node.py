@@ -30,6 +30,8 @@ import sympy as sp
 import lyapkit as lk
 from conftest import run_inprocess
 from lyapkit.certify import norms as N
+from lyapkit.certify import normsearch
+from lyapkit.certify import seen as S
 from lyapkit.certify.bounds import decode_partition, encode_partition, partition_node, split_box
 from lyapkit.certify.enclosure import InertiaEnclosure, enclosure, numeric_polys, workspace_box
 from lyapkit.diskcache import cache_dir
@@ -378,7 +380,7 @@ def test_centre_limits_are_the_limits_rounded_inwards():
     lo, hi = N.centre_limits(_gravity_enc(rp))  # dg/dq depends on q1 and q2 (D on q2 alone)
     assert np.isinf(lo[0]) and np.isinf(hi[0]) and lo[1] == 0.2 and hi[1] == 1.0
     assert Fraction(lo[1]) >= Fraction(1, 5)
-    assert N.inner_floats(Fraction(-1, 20), Fraction(1, 20)) == (np.nextafter(-0.05, 0), np.nextafter(0.05, 0))
+    assert normsearch.inner_floats(Fraction(-1, 20), Fraction(1, 20)) == (np.nextafter(-0.05, 0), np.nextafter(0.05, 0))
     st = lk.load_robot("stewart", symbolic=False)
     enc = enclosure(st)
     lo, hi = N.centre_limits(enc)
@@ -433,16 +435,16 @@ def test_the_seen_search_stays_in_the_domain_and_below_k_c(which, monkeypatch):
     every coordinate of a platform), it samples a good part of each range, what it returns is one of the values it
     computed, at most the certified k_c, and the same for the same seed."""
     robot = SEEN_ROBOTS[which]()
-    looked, real = [], N._coriolis_values
+    looked, real = [], S._coriolis_values
 
     def spy(f, n, Q, QD, rng, starts, steps):
         out = real(f, n, Q, QD, rng, starts, steps)
         looked.append((Q.copy(), out.copy()))
         return out
 
-    monkeypatch.setattr(N, "_coriolis_values", spy)
+    monkeypatch.setattr(S, "_coriolis_values", spy)
     seen = N.coriolis_seen_search(robot, np.random.default_rng(3), 200)
-    monkeypatch.setattr(N, "_coriolis_values", real)
+    monkeypatch.setattr(S, "_coriolis_values", real)
     Q = np.concatenate([q for q, _ in looked])
     platform = robot.chain.platform is not None
     limited = 0
