@@ -161,12 +161,43 @@ def test_a_wrong_mean_cannot_make_the_bound_false(monkeypatch):
 
 @needs_erd
 def test_the_split_is_not_tried_where_the_mean_keeps_too_many_joints(monkeypatch):
-    """Where the mean leaves more than MEAN_SPLIT_DIMS joints no search runs (the Panda's q7: its mean leaves five)."""
-    monkeypatch.setattr(N, "MEAN_SPLIT_DIMS", 2)
+    """Where every mean leaves more than MEAN_SPLIT_DIMS joints no search runs (the Panda's q7 alone: its mean leaves
+    five)."""
+    monkeypatch.setattr(N, "MEAN_SPLIT_DIMS", 1)
     searched = []
     monkeypatch.setattr(N, "cached_norm_search", lambda *a, **k: searched.append(a) or None)
     r = lk.load_robot(str(UR5))
     assert N._mean_split_coriolis(r, enclosure(r), 3.32, None) is None and not searched
+
+
+def test_without_a_light_tip_the_most_joints_are_averaged(monkeypatch):
+    """Where no rest is within MEAN_SPLIT_SHARE of the k_c before (the 7-joint Panda's, whose lightest useful one is
+    7.27 against 15.9), the most joints whose rest's guess is below it are averaged, and the bound must still hold;
+    where no guess is below it, nothing is searched. Forced on the PUMA by a share of 0: its q3, q4, q5 (B's caps
+    1.17), then with a k_c before of 1.0 only q4, q5 (0.0201), and with 0.01 none."""
+    monkeypatch.setattr(N, "MEAN_SPLIT_SHARE", 0.0)
+    r = lk.load_robot("puma560", symbolic=False)
+    enc = enclosure(r)
+    got = N._mean_split_coriolis(r, enc, flint.fmpq(22, 10), None)
+    assert got["joints"] == [2, 3, 4] and 1.1 < float(got["rest"]) < 1.2
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(-math.pi, math.pi, (300, 6))
+    C, CA = _coefficients(r, Q), _coefficients(r, Q, [2, 3, 4])
+    assert _relax(C - CA).max() <= float(got["rest"]) and _relax(CA).max() <= float(got["search"]["bound"])
+    assert _relax(C).max() <= float(got["bound"])
+    assert N._mean_split_coriolis(r, enc, flint.fmpq(1), None)["joints"] == [3, 4]
+    searched = []
+    monkeypatch.setattr(N, "cached_norm_search", lambda *a, **k: searched.append(a) or None)
+    assert N._mean_split_coriolis(r, enc, flint.fmpq(1, 100), None) is None and not searched
+
+
+def test_a_split_that_is_not_tighter_is_not_kept(monkeypatch):
+    """The PUMA with a share of 0: its split over q3, q4, q5 (2.42: 1.25 for the mean, 1.17 for the rest) is looser than the whole search's 2.14, so
+    k_c and its proof are the whole search's."""
+    monkeypatch.setattr(N, "MEAN_SPLIT_SHARE", 0.0)
+    r = lk.load_robot("puma560", symbolic=False)
+    kc, how = N.coriolis_proof(r)
+    assert float(kc) == pytest.approx(2.14296, abs=1e-5) and "averaged" not in how
 
 
 @pytest.mark.parametrize("joint", [-1, 2, 1.0, True, "0"])

@@ -790,7 +790,8 @@ def _coriolis_record(robot, progress=None):
 #: the mean split of k_c (:func:`_mean_split_coriolis`): at most this many of the last joints D depends on are
 #: averaged out
 MEAN_SPLIT_JOINTS = 3
-#: it is tried only where the rest's bound is at most this part of the k_c found before it
+#: it is preferred where the rest's bound is at most this part of the k_c found before it (otherwise the most joints
+#: whose rest's bound is below that k_c are averaged, and the split kept only where it is tighter)
 MEAN_SPLIT_SHARE = 0.1
 #: and where the mean depends on at most this many joints (a search its budget closes; on the 7-joint Panda the mean
 #: over q7 alone passes the share, 0.386 against 15.9, but leaves five joints, and its search ends on the Fourier
@@ -812,49 +813,60 @@ def mean_parts(robot, D, joints):
 
 
 def _mean_split_coriolis(robot, enc, best, progress):
-    """k_c by the mean split of D (``enc`` its enclosure), or None where it does not apply or would not be tighter.
+    """k_c by the mean split of D (``enc`` its enclosure), or None where it does not apply.
 
     With D = A + B (:func:`mean_parts`, A the mean of D over the last k revolute joints D depends on), the
     Christoffel form is linear in D, so C = C_A + C_B and ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||. A depends
     on k joints fewer, so its norm search (:func:`coriolis_boxes`, :data:`MEAN_SPLIT_BOXES`, :data:`MEAN_SPLIT_TOL`)
-    closes where the whole matrix's ends on its Fourier caps; B, the part that moves with those joints, is bounded on
-    the whole domain at once (:func:`_cap_norm` of its Christoffel coefficients' Fourier caps: no search). B's own
-    series bounds it, so the bound holds whatever A is; D's series at the frequencies that move with those joints
-    (what B's is, A being their mean) picks k first, so a k that does not apply costs almost nothing.
-    Used with the largest k <= :data:`MEAN_SPLIT_JOINTS` that leaves A at most :data:`MEAN_SPLIT_DIMS` joints and
-    whose B bound is at most :data:`MEAN_SPLIT_SHARE` of ``best``: a light tip, like the UR5's wrist_3, whose mean
-    leaves D a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.19; the PUMA's, over q4, q5,
-    2.14 -> 2.10). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
+    goes further than the whole matrix's, which ends on its Fourier caps; B, the part that moves with those joints, is
+    bounded on the whole domain at once (:func:`_cap_norm` of its Christoffel coefficients' Fourier caps: no search).
+    B's own series bounds it, so the bound holds whatever A is; D's series at the frequencies that move with those
+    joints (what B's is, A being their mean) picks k first, so a k that does not apply costs almost nothing.
+
+    k is the largest k <= :data:`MEAN_SPLIT_JOINTS` that leaves A at most :data:`MEAN_SPLIT_DIMS` joints and whose
+    B bound is at most :data:`MEAN_SPLIT_SHARE` of ``best``: a light tip, like the UR5's wrist_3, whose mean leaves D
+    a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.19; the PUMA's, over q4, q5,
+    2.14 -> 2.10). Where no k is that light, the largest such k whose B bound is below ``best`` (the split could
+    then still be tighter; the caller keeps the smaller): the 7-joint Panda's wrist q5, q6, q7, whose mean leaves
+    q2, q3, q4 (A's search 4.34, B's caps 7.27: k_c 15.9 -> 11.6; with q6, q7 only, A keeps four joints and its search
+    ends at 9.8). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
     dims = enc.dims
     if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
         return None
+    fallback = None
     for k in range(min(MEAN_SPLIT_JOINTS, len(dims) - 1), 0, -1):
         if len(dims) - k > MEAN_SPLIT_DIMS:
             break
-        joints = dims[-k:]
         U = _christoffel_sup(enc, moving=range(len(dims) - k, len(dims)))  # a guess of B's bound: D's series
         if U is None:
             return None
-        if not _cap_norm(U) <= MEAN_SPLIT_SHARE * float(best):
-            continue
-        A, B = mean_parts(robot, enc.Dp, joints)
-        names = ", ".join(f"q{j + 1}" for j in joints)
-        try:  # the bound of B is its own series' (sound for any A, since B = D - A exactly)
-            encA = InertiaEnclosure(robot, A, name=f"D(q) averaged over {names}")
-            encB = InertiaEnclosure(robot, B, name=f"D(q) minus its mean over {names}")
-        except ModelError:
-            return None
-        UB = _christoffel_sup(encB) if encB.dims else np.zeros((enc.n,) * 3)
-        rest = np.inf if UB is None else _cap_norm(UB)
-        if not encA.dims or not math.isfinite(rest):
-            return None
-        nb = cached_norm_search(encA, "k_c", coriolis_boxes(encA), MEAN_SPLIT_BOXES, MEAN_SPLIT_TOL, progress)
-        if nb["bound"] is None:
-            return None
-        rest_q = flint.fmpq(*rest.as_integer_ratio())
-        return {"bound": round_outward(nb["bound"] + rest_q, up=True, digits=TARGET_DIGITS), "search": nb,
-                "rest": rest_q, "joints": joints}
-    return None
+        guess = _cap_norm(U)
+        if guess <= MEAN_SPLIT_SHARE * float(best):
+            return _mean_split_at(robot, enc, dims[-k:], progress)
+        if fallback is None and guess < float(best):
+            fallback = dims[-k:]
+    return None if fallback is None else _mean_split_at(robot, enc, fallback, progress)
+
+
+def _mean_split_at(robot, enc, joints, progress):
+    """:func:`_mean_split_coriolis` over the given joints: A's norm search plus B's Fourier caps (a dict), or None."""
+    A, B = mean_parts(robot, enc.Dp, joints)
+    names = ", ".join(f"q{j + 1}" for j in joints)
+    try:  # the bound of B is its own series' (sound for any A, since B = D - A exactly)
+        encA = InertiaEnclosure(robot, A, name=f"D(q) averaged over {names}")
+        encB = InertiaEnclosure(robot, B, name=f"D(q) minus its mean over {names}")
+    except ModelError:
+        return None
+    UB = _christoffel_sup(encB) if encB.dims else np.zeros((enc.n,) * 3)
+    rest = np.inf if UB is None else _cap_norm(UB)
+    if not encA.dims or not math.isfinite(rest):
+        return None
+    nb = cached_norm_search(encA, "k_c", coriolis_boxes(encA), MEAN_SPLIT_BOXES, MEAN_SPLIT_TOL, progress)
+    if nb["bound"] is None:
+        return None
+    rest_q = flint.fmpq(*rest.as_integer_ratio())
+    return {"bound": round_outward(nb["bound"] + rest_q, up=True, digits=TARGET_DIGITS), "search": nb,
+            "rest": rest_q, "joints": joints}
 
 
 def _cap_norm(U):
