@@ -217,8 +217,12 @@ class SymbolicBackend:
         self.ring = R = TrigRing((), sorted(symbols, key=str))
         self._sym_base = base
         self._base = {}
-        self._rates = {R.ctx.variable_to_index(str(R.gen(s))): (str(R.gen(s)), R.from_expr(rate))
-                       for s, rate in self.rates.items()}
+        index = {nm: i for i, nm in enumerate(R.ctx.names())}  # (variable_to_index scans every name per call)
+        self._rates = {}
+        for s, rate in self.rates.items():
+            nm = str(R.gen(s))
+            self._rates[index[nm]] = (nm, R.from_expr(rate))
+        self._rated = sorted(self._rates)
         self.qddot_names = [str(R.gen(s)) for s in qddot_syms]
 
     def base(self, name):
@@ -239,8 +243,9 @@ class SymbolicBackend:
         out = self.ring.zero
         if x.is_constant():
             return out
-        for idx, deg in enumerate(x.degrees()):
-            if deg and idx in self._rates:
+        degs = x.degrees()
+        for idx in self._rated:  # the variables with a rate, in index order (as the loop over every degree was)
+            if degs[idx]:
                 nm, rate = self._rates[idx]
                 out += x.derivative(nm) * rate
         return out
