@@ -3,11 +3,13 @@ matrix at the prismatic joints' zero (revolute joints only, so the Fourier and v
 apply) and B the prismatic terms, bounded by coefficient sums over the limits; ||M|| <= sup ||A|| + sup ||B||.
 
 The stock 9-joint panda.urdf (fingers of 15 g) went from k_c 72.2 and k_g 198 to 19.0 and 74.1 (seen 2.80 and
-69.3). Checked here on a 3-joint arm with a prismatic tip: the parts add up exactly, the bounds hold at random
+69.3), and k_c to 14.7 with the mean split of the revolute part. Checked here on a 3-joint arm with a prismatic tip: the parts add up exactly, the bounds hold at random
 states within the limits, a light tip skips the whole matrix's search and a heavy one keeps the smaller bound,
 and a sabotaged rest (taken as 0) is caught by the samples."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,3 +106,33 @@ def test_a_rest_taken_as_zero_is_caught_by_the_samples(monkeypatch, tmp_path):
     kc, _ = N.coriolis_k(robot)
     assert float(kc) < float(N.round_outward(N.sqrt_up(N.coriolis_bound(robot)), up=True))  # the split decided
     assert float(kc) < N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng)
+
+
+_FINGER = """
+[[joint]]
+type = "prismatic"
+mass = 0.02
+com = [0, 0, 0.01]
+inertia = [2e-6, 2e-6, 1e-6, 0, 0, 0]
+limits = [0, 0.04]
+"""
+
+
+def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
+    """The PUMA with a 20 g finger (a prismatic joint after q6, like the stock Panda's): the revolute part of the
+    prismatic split (D at the finger's zero) gets the mean split of a light tip too, its wrist q4, q5 averaged:
+    k_c 2.534 (the prismatic split alone) -> 2.485, the three parts adding up, and it holds at random states within
+    the limits (about 1.86 seen)."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+    src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
+    path = tmp_path / "puma560-finger.toml"
+    path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
+    robot = lk.load_robot(str(path))
+    split = N._split_coriolis(robot, None)
+    mean = N._mean_split_coriolis(robot, split["enc"], split["search"]["bound"], None)
+    kc, how = N.coriolis_proof(robot)
+    assert mean["joints"] == [3, 4] and kc < split["bound"] and float(kc) < 2.49
+    assert kc == N.round_outward(mean["bound"] + split["rest"], up=True, digits=N.TARGET_DIGITS)
+    assert "with the prismatic joints at 0, averaged over q4, q5" in how and "terms of the prismatic joints" in how
+    Q, rng = states_within_limits(robot, 4000, 2)
+    assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)

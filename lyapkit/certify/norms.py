@@ -497,8 +497,8 @@ def _row_sum_bound(robot, B, xmax):
 
 def _split_search(robot, matrix, name, kind, boxes, progress):
     """The revolute part of a split (:func:`prismatic_parts`): (the :func:`cached_norm_search` record of
-    ``boxes(enc)`` on the enclosure of A, named ``name``; B; xmax), or None where the split does not apply, A is
-    constant or the search gives no bound."""
+    ``boxes(enc)`` on the enclosure of A, named ``name``; B; xmax; that enclosure), or None where the split does not
+    apply, A is constant or the search gives no bound."""
     parts = prismatic_parts(robot, matrix)
     if parts is None:
         return None
@@ -510,7 +510,7 @@ def _split_search(robot, matrix, name, kind, boxes, progress):
     if not enc.dims:
         return None
     nb = cached_norm_search(enc, kind, boxes(enc), NORM_BOXES, NORM_TOL, progress)
-    return None if nb["bound"] is None else (nb, B, xmax)
+    return None if nb["bound"] is None else (nb, B, xmax, enc)
 
 
 def _split_gravity(robot, K, progress):
@@ -520,7 +520,7 @@ def _split_gravity(robot, K, progress):
     got = _split_search(robot, K, "dg/dq with the prismatic joints at 0", "k_g", gravity_boxes, progress)
     if got is None:
         return None
-    nb, B, xmax = got
+    nb, B, xmax, _ = got
     rest = _row_sum_bound(robot, B, xmax)
     return {"k_g_split": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "k_g_split_rest": rest,
             "k_g_split_boxes": nb["boxes"], "k_g_split_leaves": nb["leaves"], "k_g_split_complete": nb["complete"],
@@ -738,11 +738,24 @@ def _coriolis_record(robot, progress=None):
     if robot.chain.platform is None and _christoffel_of_d(robot):
         enc = enclosure(robot)
         split = _split_coriolis(robot, progress) if enc.dims else None
+        prismatic_words = ("the terms of the prismatic joints (the Frobenius norm of their Christoffel coefficients "
+                           "for |x| up to the largest magnitude of the limits)")
         if split is not None and split["bound"] < best:  # the prismatic terms split off: the revolute machinery on the rest
             best = split["bound"]
             how = (searched(split["search"], "the Christoffel coefficients of D(q) with the prismatic joints at 0")
-                   + f", plus {float(split['rest']):.3g} for the terms of the prismatic joints (the Frobenius norm of "
-                   "their Christoffel coefficients for |x| up to the largest magnitude of the limits)")
+                   + f", plus {float(split['rest']):.3g} for {prismatic_words}")
+        if split is not None:  # and the mean split on that revolute part (the stock Panda's wrist)
+            mean = _mean_split_coriolis(robot, split["enc"], split["search"]["bound"], progress)
+            if mean is not None:
+                total = round_outward(mean["bound"] + split["rest"], up=True, digits=TARGET_DIGITS)
+                if total < best:
+                    joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
+                    best = total
+                    how = (searched(mean["search"], "the Christoffel coefficients of D(q) with the prismatic joints at "
+                                    f"0, averaged over {joints}", MEAN_SPLIT_TOL)
+                           + f", plus {float(mean['rest']):.3g} for that part minus its mean (the Fourier caps of its "
+                           f"Christoffel coefficients over the whole domain), plus {float(split['rest']):.3g} for "
+                           f"{prismatic_words}")
         if enc.dims and not (split is not None and split["small"]):
             nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
             seen = nb["seen"]
@@ -852,9 +865,9 @@ def _mean_split_at(robot, enc, joints, progress):
     """:func:`_mean_split_coriolis` over the given joints: A's norm search plus B's Fourier caps (a dict), or None."""
     A, B = mean_parts(robot, enc.Dp, joints)
     names = ", ".join(f"q{j + 1}" for j in joints)
-    try:  # the bound of B is its own series' (sound for any A, since B = D - A exactly)
-        encA = InertiaEnclosure(robot, A, name=f"D(q) averaged over {names}")
-        encB = InertiaEnclosure(robot, B, name=f"D(q) minus its mean over {names}")
+    try:  # the bound of B is its own series' (sound for any A, since B = D - A exactly); named after enc's matrix
+        encA = InertiaEnclosure(robot, A, name=f"{enc.name} averaged over {names}")
+        encB = InertiaEnclosure(robot, B, name=f"{enc.name} minus its mean over {names}")
     except ModelError:
         return None
     UB = _christoffel_sup(encB) if encB.dims else np.zeros((enc.n,) * 3)
@@ -883,17 +896,18 @@ def _split_coriolis(robot, progress):
     """k_c by :func:`prismatic_parts` of D = A + B: a dict (``bound`` exact; ``small``, whether its rest is small,
     :func:`_small_rest`; ``rest``; ``search`` the record of A's search), or None. C is linear in D (the Christoffel form, which
     the caller checked), so ||C(q, qd)|| <= ||C_A(q, qd)|| + ||C_B(q, qd)||; the first is the norm search of
-    :func:`coriolis_boxes` on A's enclosure (revolute joints only), the second at most ||qd|| times the
-    Frobenius norm of B's Christoffel coefficients, each bounded by its coefficient sum over the joint limits."""
+    :func:`coriolis_boxes` on A's enclosure (revolute joints only; ``enc`` in the dict, where the mean split of
+    :func:`_mean_split_coriolis` may go further), the second at most ||qd|| times the Frobenius norm of B's
+    Christoffel coefficients, each bounded by its coefficient sum over the joint limits."""
     got = _split_search(robot, [numeric_polys(robot, row) for row in robot.D_poly],
                         "D(q) with the prismatic joints at 0", "k_c", coriolis_boxes, progress)
     if got is None:
         return None
-    nb, B, xmax = got
+    nb, B, xmax, enc = got
     rest = sqrt_up(sum((abs_bound(robot, p, xmax) ** 2 for Gi in _christoffel_polys(robot.ring, B) for row in Gi
                         for p in row), _Q0))
     return {"bound": round_outward(nb["bound"] + rest, up=True, digits=TARGET_DIGITS), "rest": rest, "search": nb,
-            "small": _small_rest(rest, nb["bound"])}
+            "small": _small_rest(rest, nb["bound"]), "enc": enc}
 
 
 def robot_bounds(robot, *, tol=0.02, max_boxes=None, samples=500, seed=0, progress=None):
