@@ -744,18 +744,6 @@ def _coriolis_record(robot, progress=None):
             best = split["bound"]
             how = (searched(split["search"], "the Christoffel coefficients of D(q) with the prismatic joints at 0")
                    + f", plus {float(split['rest']):.3g} for {prismatic_words}")
-        if split is not None:  # and the mean split on that revolute part (the stock Panda's wrist)
-            mean = _mean_split_coriolis(robot, split["enc"], split["search"]["bound"], progress)
-            if mean is not None:
-                total = round_outward(mean["bound"] + split["rest"], up=True, digits=TARGET_DIGITS)
-                if total < best:
-                    joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
-                    best = total
-                    how = (searched(mean["search"], "the Christoffel coefficients of D(q) with the prismatic joints at "
-                                    f"0, averaged over {joints}", MEAN_SPLIT_TOL)
-                           + f", plus {float(mean['rest']):.3g} for that part minus its mean (the Fourier caps of its "
-                           f"Christoffel coefficients over the whole domain), plus {float(split['rest']):.3g} for "
-                           f"{prismatic_words}")
         if enc.dims and not (split is not None and split["small"]):
             nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
             seen = nb["seen"]
@@ -770,6 +758,19 @@ def _coriolis_record(robot, progress=None):
                                 MEAN_SPLIT_TOL)
                        + f", plus {float(mean['rest']):.3g} for the rest, D(q) minus that mean (the Fourier caps of "
                        "its Christoffel coefficients over the whole domain)")
+        if split is not None and split["rest"] < best:  # the mean split on the revolute part (the stock Panda's
+            # wrist), after the whole matrix's search: not where the prismatic rest alone is above the k_c found
+            mean = _mean_split_coriolis(robot, split["enc"], split["search"]["bound"], progress)
+            if mean is not None:
+                total = round_outward(mean["bound"] + split["rest"], up=True, digits=TARGET_DIGITS)
+                if total < best:
+                    joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
+                    best = total
+                    how = (searched(mean["search"], "the Christoffel coefficients of D(q) with the prismatic joints at "
+                                    f"0, averaged over {joints}", MEAN_SPLIT_TOL)
+                           + f", plus {float(mean['rest']):.3g} for that part minus its mean (the Fourier caps of its "
+                           f"Christoffel coefficients over the whole domain), plus {float(split['rest']):.3g} for "
+                           f"{prismatic_words}")
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
         Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
