@@ -122,11 +122,11 @@ def test_ur5_k_c_k_g_are_sound_and_tight():
     assert seen_g <= float(kg) * (1 + 1e-6) and float(kg) <= 1.05 * seen_g
 
 
-@pytest.mark.slow  # about 50 s: the Panda's norm searches (40 s) and its numeric model at 2,000 states
+@pytest.mark.slow  # about 60 s: the Panda's norm searches (50 s) and its numeric model at 2,000 states
 @needs_erd
 def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
     """The Panda: k_c was the coefficient sum 71.7 and k_g 197 (against about 3.1 and 69.3 seen); the norm
-    search gives about 16, the mean split over the wrist q5, q6, q7 11.6 (still far from the 25 % of issue 15) and,
+    search gives about 16, the mean split over the wrist q5, q6, q7 10.44 (still far from the 25 % of issue 15) and,
     with the vertex bounds, k_g 73.5: within
     the 25 % of the largest ||dg/dq|| seen at 1,000 random states (about 66), and 6 % above the 69.28 found by
     local search. The sampled values come from 1,000 random states each (the Panda's compiled model costs
@@ -135,7 +135,7 @@ def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
     kc, _ = B.coriolis_k(r)
     kg, _ = B.gravity_gradient_k(r)
     ratio, gram = _sampled_c(r, 1000, 5)
-    assert ratio <= gram <= float(kc) <= 11.7
+    assert ratio <= gram <= float(kc) <= 10.45
     assert "averaged over q5, q6, q7" in B.coriolis_proof(r)[1]
     seen_g = _sampled_dgdq(r, 1000, 6)
     assert seen_g <= float(kg) * (1 + 1e-6) and float(kg) <= 1.25 * seen_g and float(kg) <= 74

@@ -3,7 +3,7 @@ matrix at the prismatic joints' zero (revolute joints only, so the Fourier and v
 apply) and B the prismatic terms, bounded by coefficient sums over the limits; ||M|| <= sup ||A|| + sup ||B||.
 
 The stock 9-joint panda.urdf (fingers of 15 g) went from k_c 72.2 and k_g 198 to 19.0 and 74.1 (seen 2.80 and
-69.3), and k_c to 14.7 with the mean split of the revolute part. Checked here on a 3-joint arm with a prismatic tip: the parts add up exactly, the bounds hold at random
+69.3), and k_c to 13.54 with the mean split of the revolute part. Checked here on a 3-joint arm with a prismatic tip: the parts add up exactly, the bounds hold at random
 states within the limits, a light tip skips the whole matrix's search and a heavy one keeps the smaller bound,
 and a sabotaged rest (taken as 0) is caught by the samples."""
 

@@ -812,8 +812,10 @@ MEAN_SPLIT_SHARE = 0.1
 #: caps as the whole matrix's does: 15 s for nothing)
 MEAN_SPLIT_DIMS = 4
 #: the averaged matrix's search: its box budget and tolerance (it depends on fewer joints, so its boxes go further;
-#: on the UR5, 16,000 boxes in 3 joints close within 0.5 %: 3.0309 against 3.0158 seen)
-MEAN_SPLIT_BOXES = 16000
+#: the UR5's in q2, q3, q4 closes within 0.5 % after 6,224 boxes, 3.0309 against 3.0158 seen, and the PUMA's after
+#: 402; the 7-joint Panda's in q2, q3, q4 uses them all: 4.336 at 16,000 boxes, 3.435 at 32,000, 3.178 at 48,000,
+#: against 3.03 seen, about 0.5 ms a box)
+MEAN_SPLIT_BOXES = 48000
 MEAN_SPLIT_TOL = 0.005
 
 
@@ -842,8 +844,8 @@ def _mean_split_coriolis(robot, enc, best, progress):
     a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.19; the PUMA's, over q4, q5,
     2.14 -> 2.10). Where no k is that light, the largest such k whose B bound is below ``best`` (the split could
     then still be tighter; the caller keeps the smaller): the 7-joint Panda's wrist q5, q6, q7, whose mean leaves
-    q2, q3, q4 (A's search 4.34, B's caps 7.27: k_c 15.9 -> 11.6; with q6, q7 only, A keeps four joints and its search
-    ends at 9.8). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
+    q2, q3, q4 (A's search 3.18, B's caps 7.27: k_c 15.9 -> 10.45; with q6, q7 only, A keeps four joints and its
+    search ends at 9.8 after 16,000 boxes). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
     dims = enc.dims
     if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
         return None
