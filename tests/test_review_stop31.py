@@ -261,3 +261,44 @@ def test_no_mean_split_of_the_prismatic_part_where_its_rest_alone_is_above_k_c(t
     assert not any("prismatic joints at 0" in name for name in calls)
     Q, rng = states_within_limits(robot, 600, 33)
     assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng)
+
+
+def test_the_probe_values_few_term_polynomials_as_compose_does(monkeypatch):
+    """The probe backend values polynomials of at most _FEW_TERMS terms term by term (compose takes every one of the
+    ring's hundreds of variables per call): on every polynomial an impedance derivation values, and on the squares of
+    its one-term ones (powers), the same exact value in qddot as compose gives; a term loop that forgot the values of
+    the variables (each taken as 1) would differ."""
+    from lyapkit.control import close_loop
+    from lyapkit.derivation.backends import probe as P
+    from lyapkit.lyapunov import analyze
+
+    seen, real = [], P.ProbeBackend._val
+
+    def spy(self, p):
+        out = real(self, p)
+        seen.append((self, p, out))
+        return out
+
+    monkeypatch.setattr(P.ProbeBackend, "_val", spy)
+    analyze(close_loop(lk.load_robot("planar2"), "impedance"))
+    monkeypatch.setattr(P.ProbeBackend, "_val", real)
+    few = [(be, p, out) for be, p, out in seen if not p.is_constant() and len(p) <= P._FEW_TERMS]
+    assert len(few) > 1000
+    for be, p, out in few:
+        assert out == p.compose(*be._small_of, ctx=be.small)
+    squares = [(be, p * p) for be, p, _ in few[:200] if len(p) == 1]
+    assert squares and all(max(q.monoms()[0]) == 2 for _, q in squares)
+    for be, q in squares:
+        assert be._val(q) == q.compose(*be._small_of, ctx=be.small)
+
+    def values_forgotten(be, p):  # the sabotage: only the qddot variables kept
+        out = be.ring_small_zero
+        for monom, coeff in zip(p.monoms(), p.coeffs()):
+            term = be.small.constant(coeff)
+            for idx, ex in enumerate(monom):
+                if ex and not be._small_of[idx].is_constant():
+                    term = term * be._small_of[idx] ** ex
+            out += term
+        return out
+
+    assert sum(values_forgotten(be, p) != out for be, p, out in few) > len(few) // 2

@@ -8,6 +8,9 @@ from .symbolic import SymbolicBackend
 
 __all__ = ["ProbeBackend", "Jet"]
 
+#: polynomials of at most this many terms are valued term by term (:meth:`ProbeBackend._val`), longer ones by compose
+_FEW_TERMS = 4
+
 class Jet:
     """A value and its time derivative (first order)."""
 
@@ -65,12 +68,15 @@ class ProbeBackend(SymbolicBackend):
         """p at the random point, as a polynomial in qddot (p is affine in qddot)."""
         if p.is_constant():
             return self.small.constant(p.leading_coefficient()) if not p.is_zero() else self.ring_small_zero
-        try:  # every variable at once, in compiled code
-            return p.compose(*self._small_of, ctx=self.small)
-        except (TypeError, ValueError, AttributeError):
-            pass
-        out = self.small.constant(0)
-        for monom, coeff in p.terms():
+        if len(p) > _FEW_TERMS:
+            try:  # every variable at once, in compiled code
+                return p.compose(*self._small_of, ctx=self.small)
+            except (TypeError, ValueError, AttributeError):
+                pass
+        # term by term: for the few terms most entries have, about 4 times faster than compose, which takes every
+        # one of the ring's hundreds of variables on each call
+        out = self.ring_small_zero
+        for monom, coeff in zip(p.monoms(), p.coeffs()):
             term = self.small.constant(coeff)
             for idx, ex in enumerate(monom):
                 if ex:
