@@ -750,27 +750,25 @@ def _coriolis_record(robot, progress=None):
             if nb["bound"] is not None and nb["bound"] < best:
                 best, how = nb["bound"], searched(nb, "the Christoffel coefficients by Perron roots, Weyl's "
                                                       "inequality and vertex matrices, capped by D's Fourier series")
-            mean = _mean_split_coriolis(robot, enc, best, progress) if split is None else None
-            if mean is not None and mean["bound"] < best:
-                joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
-                best = mean["bound"]
-                how = (searched(mean["search"], f"the Christoffel coefficients of D(q) averaged over {joints}",
-                                MEAN_SPLIT_TOL)
-                       + f", plus {float(mean['rest']):.3g} for the rest, D(q) minus that mean (the Fourier caps of "
-                       "its Christoffel coefficients over the whole domain)")
-        if split is not None and split["rest"] < best:  # the mean split on the revolute part (the stock Panda's
-            # wrist), after the whole matrix's search: not where the prismatic rest alone is above the k_c found
-            mean = _mean_split_coriolis(robot, split["enc"], split["search"]["bound"], progress)
+        # the mean split of the revolute part: D itself, or D with the prismatic joints at 0 (the stock Panda's wrist)
+        # plus the prismatic rest, not tried where that rest alone is above the k_c found
+        part = enc if split is None else split["enc"]
+        if part.dims and (split is None or split["rest"] < best):
+            mean = _mean_split_coriolis(robot, part, best if split is None else split["search"]["bound"], progress)
+            total = None
             if mean is not None:
-                total = round_outward(mean["bound"] + split["rest"], up=True, digits=TARGET_DIGITS)
-                if total < best:
-                    joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
-                    best = total
-                    how = (searched(mean["search"], "the Christoffel coefficients of D(q) with the prismatic joints at "
-                                    f"0, averaged over {joints}", MEAN_SPLIT_TOL)
-                           + f", plus {float(mean['rest']):.3g} for that part minus its mean (the Fourier caps of its "
-                           f"Christoffel coefficients over the whole domain), plus {float(split['rest']):.3g} for "
-                           f"{prismatic_words}")
+                total = mean["bound"] if split is None else round_outward(mean["bound"] + split["rest"], up=True,
+                                                                           digits=TARGET_DIGITS)
+            if total is not None and total < best:
+                joints = ", ".join(f"q{k + 1}" for k in mean["joints"])
+                of, minus, tail = (("D(q)", "the rest, D(q) minus that mean", "") if split is None else
+                                   ("D(q) with the prismatic joints at 0,", "that part minus its mean",
+                                    f", plus {float(split['rest']):.3g} for {prismatic_words}"))
+                best = total
+                how = (searched(mean["search"], f"the Christoffel coefficients of {of} averaged over {joints}",
+                                MEAN_SPLIT_TOL)
+                       + f", plus {float(mean['rest']):.3g} for {minus} (the Fourier caps of its Christoffel "
+                       f"coefficients over the whole domain){tail}")
     if sum(len(p) for row in robot.C_poly for p in row) <= CORIOLIS_TERMS:  # small: M as polynomials too
         Cp = [numeric_polys(robot, row) for row in robot.C_poly]
         Ci = [[[Cp[a][b].derivative(f"qd{i + 1}") for b in range(n)] for a in range(n)] for i in range(n)]
@@ -845,7 +843,8 @@ def _mean_split_coriolis(robot, enc, best, progress):
     2.14 -> 2.10). Where no k is that light, the largest such k whose B bound is below ``best`` (the split could
     then still be tighter; the caller keeps the smaller): the 7-joint Panda's wrist q5, q6, q7, whose mean leaves
     q2, q3, q4 (A's search 3.18, B's caps 7.27: k_c 15.9 -> 10.45; with q6, q7 only, A keeps four joints and its
-    search ends at 9.8 after 16,000 boxes). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
+    search ends at 9.8 after 16,000 boxes). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``,
+    ``joints``) or None."""
     dims = enc.dims
     if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
         return None
