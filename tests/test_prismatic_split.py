@@ -122,8 +122,11 @@ def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
     """The PUMA with a 20 g finger (a prismatic joint after q6, like the stock Panda's): the revolute part of the
     prismatic split (D at the finger's zero) gets the mean split of a light tip too, its wrist q4, q5 averaged:
     k_c 2.534 (the prismatic split alone) -> 2.485, the three parts adding up, and it holds at random states within
-    the limits (about 1.86 seen)."""
+    the limits (about 1.86 seen). This is with the Taylor forms only (no control-point bound, ARC_VERTICES = 0): with
+    it the prismatic split alone is 2.466, tighter than the mean split's 2.481, and is kept
+    (test_the_control_point_bound_tightens_the_prismatic_split)."""
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(N, "ARC_VERTICES", 0)
     src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
     path = tmp_path / "puma560-finger.toml"
     path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
@@ -134,5 +137,21 @@ def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
     assert mean["joints"] == [3, 4] and kc < split["bound"] and float(kc) < 2.49
     assert kc == N.round_outward(mean["bound"] + split["rest"], up=True, digits=N.TARGET_DIGITS)
     assert "with the prismatic joints at 0, averaged over q4, q5" in how and "terms of the prismatic joints" in how
+    Q, rng = states_within_limits(robot, 4000, 2)
+    assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
+
+
+def test_the_control_point_bound_tightens_the_prismatic_split(tmp_path, monkeypatch):
+    """The same PUMA with a finger and the control-point bound of k_c (its four revolute joints: 5^4 vertex matrices
+    a box): the search of the revolute part ends at 2.124 (2.19 with the Taylor forms alone), so the prismatic split
+    alone, 2.466, is tighter than its mean split (2.139 + 0.342) and is what k_c says; it holds at random states."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+    src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
+    path = tmp_path / "puma560-finger.toml"
+    path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
+    robot = lk.load_robot(str(path))
+    split = N._split_coriolis(robot, None)
+    kc, how = N.coriolis_proof(robot)
+    assert kc == split["bound"] and float(kc) < 2.47 and "averaged" not in how
     Q, rng = states_within_limits(robot, 4000, 2)
     assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)

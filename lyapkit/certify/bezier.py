@@ -134,11 +134,16 @@ class ArcVertices:
     ----------
     enc : InertiaEnclosure
         Its ``flat_d`` (the upper-triangle entries compiled), ``dims``, ``var`` and ``pairs`` are used.
+    polys : PolyArray, optional
+        Other polynomials of the enclosure's ring in its joints, compiled (the Christoffel coefficients of k_c's
+        bound): then only their vertex values (:meth:`vertex_values`) are offered, not the tests of a symmetric
+        matrix.
     """
 
-    def __init__(self, enc):
+    def __init__(self, enc, polys=None):
         self.enc = enc
-        pa = enc.flat_d
+        self.matrix = polys is None  # the enclosure's symmetric matrix (the tests and vertex_norms apply)
+        pa = enc.flat_d if polys is None else polys
         ex = pa.exponents
         self.K, self.lists = [], []
         for k in enc.dims:
@@ -178,12 +183,13 @@ class ArcVertices:
                     x = x[(slice(None),) * (p + 1) + (slice(0, 1),)]
             self._groups.append((ents, np.ascontiguousarray(x)))
         n = enc.n
-        self._pidx = np.empty((n, n), int)  # entry (i, j) -> its index among the upper-triangle values
-        for e, (i, j) in enumerate(enc.pairs):
-            self._pidx[i, j] = self._pidx[j, i] = e
         zero = ~np.abs(T.reshape(E, -1)).any(axis=1)  # entries with no coefficient: exactly 0 everywhere
         self._nonzero = ~zero
-        self._live = np.array([i for i in range(n) if not all(zero[self._pidx[i, j]] for j in range(n))], int)
+        if self.matrix:
+            self._pidx = np.empty((n, n), int)  # entry (i, j) -> its index among the upper-triangle values
+            for e, (i, j) in enumerate(enc.pairs):
+                self._pidx[i, j] = self._pidx[j, i] = e
+            self._live = np.array([i for i in range(n) if not all(zero[self._pidx[i, j]] for j in range(n))], int)
         self.absrow = np.abs(dense).sum(axis=1) * (1 + gamma(dense.shape[1] + 1)) * BLANKET  # sum |coeff| per entry
         self.vertices = int(np.prod([2 * kk + 1 for kk in self.K]))
         self._cache, self._mags, self._fewcache = {}, {}, {}
@@ -287,6 +293,8 @@ class ArcVertices:
         err : ndarray
             B x n x n non-negative floats (zero where t is inf).
         """
+        if not self.matrix:
+            raise TypeError("these ArcVertices hold other polynomials: only their vertex_values apply")
         B, d = C.shape
         n = self.enc.n
         t = np.full(B, np.inf)
@@ -321,6 +329,44 @@ class ArcVertices:
                 if proved[g]:
                     err[idx[g]] = self.enc._sym(self._error(ctrls[sl][b]))
         return t, err
+
+    def vertex_values(self, C, H):
+        """The vertex values of the polynomials over boxes, with no remainder.
+
+        Each polynomial is multi-affine in the per-joint vectors l_k, and on an arc l_k lies in the convex hull
+        of the arc's rational Bezier control points (:meth:`control`), so on box b every value vector
+        (p_1(q), ..., p_E(q)) is a convex combination of the exact vertex vectors F(P_1j1, ..., P_djd).
+
+        Parameters
+        ----------
+        C, H : ndarray
+            Centres and half-widths of B boxes (B x d over the dims).
+
+        Returns
+        -------
+        list
+            Per box None (a dim too wide for its control points) or (vals, err): vals (E x J_1 x ... x J_d, the
+            vertex axes in the order of the dims, J_k = 2 K_k + 1) the float vertex values, within the entrywise
+            bound err (E,) of the exact ones (:meth:`_error`).
+        """
+        out = [None] * len(C)
+        ctrls, keys, boxes = [], [], []
+        for b in range(len(C)):
+            ctrl = self._controls(C[b], H[b])
+            if ctrl is not None:
+                boxes.append(b)
+                ctrls.append(ctrl)
+                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        E = len(self._nonzero)
+        shape = (E,) + tuple(2 * self.K[a] + 1 for a in self._perm)
+        back = [0] + [1 + self._perm.index(a) for a in range(len(self.K))]  # perm order -> the dims' order
+
+        def emit(members, vals):
+            for g, m in enumerate(members):
+                out[boxes[m]] = (np.transpose(vals[:, :, g].reshape(shape), back), self._error(ctrls[m]))
+
+        self._values(ctrls, keys, emit)
+        return out
 
     def _vertex_tops(self, ctrls, keys, V):
         """For boxes given by their points: (their order, per box a t just above the largest |eigenvalue| of its
@@ -448,6 +494,8 @@ class ArcVertices:
     def matrices(self, c, h):
         """The vertex matrices (V x n x n) of one box (centre c, half-widths h over the dims) and an
         entrywise bound (n x n) of their errors, or None when the test does not apply to the box."""
+        if not self.matrix:
+            raise TypeError("these ArcVertices hold other polynomials: only their vertex_values apply")
         ctrl = self._controls(c, h)
         if ctrl is None:
             return None
@@ -493,6 +541,8 @@ class ArcVertices:
         box that fails usually fails there, at a small part of the cost); only the boxes that pass them are
         decided at every vertex. It changes no verdict (a box passes only if every vertex does) and only the
         split scores of the boxes it rejects (from the vertices tested)."""
+        if not self.matrix:
+            raise TypeError("these ArcVertices hold other polynomials: only their vertex_values apply")
         B, dd = C.shape[0], len(self.K)
         ok = np.zeros(B, bool)
         culprit = np.full((B, dd), np.nan)

@@ -40,7 +40,8 @@ from .normsearch import (NORM_TAG, NORM_TOL, cached_norm_search, centre_limits, 
                          norm_cache_path, norm_search, perron_upper, within_tolerance)
 from .enclosure import (InertiaEnclosure, abs_bound, box_text, enclosure, numeric_polys, prismatic_extent,
                         round_outward, sqrt_up, uses_prismatic, workspace_box)
-from .polyeval import BLANKET, ETA, gamma
+from .bezier import ArcVertices
+from .polyeval import BLANKET, ETA, PolyArray, gamma
 from .polyeval import U as U_
 from .psd import cholesky_certifies
 from .seen import coriolis_seen, coriolis_seen_search, sample_domain
@@ -276,6 +277,86 @@ def _christoffel_sup(enc, moving=None):
     return out
 
 
+#: the largest number of vertex matrices per box (prod_k (2 K_k + 1), K_k the degree of D in joint k) for which
+#: :func:`coriolis_boxes` adds the control-point bound of :func:`_coriolis_arcs` (5^4: the UR5's and the PUMA's
+#: four joints of degree two; the 7-joint Panda's six joints have 5^6 = 15,625, about 0.3 s a box)
+ARC_VERTICES = 625
+
+
+def _gram_norms(X):
+    """Certified upper bounds of ||X||_2 for float matrices X (B x N x m, taken as exact), and their float
+    values: sqrt(t + e) with t >= lambda_max(fl(X^T X)) proved by :func:`_lambda_max_upper`, and e >= the
+    2-norm of the rounding of fl(X^T X) (a sum of N products per entry, in a fixed order: at most
+    gamma_N |X|^T |X| + N eta entrywise, whose 2-norm is at most gamma_N ||X||_F^2 + m N eta)."""
+    B, N, m = X.shape
+    ia, ib = np.triu_indices(m)
+    acc = np.zeros((B, len(ia)))
+    for r in range(N):
+        x = X[:, r]
+        acc = acc + x[:, ia] * x[:, ib]
+    G = np.empty((B, m, m))
+    G[:, ia, ib] = acc
+    G[:, ib, ia] = acc
+    frob = acc[:, ia == ib].sum(axis=1) * (1 + gamma(N * m + 1)) * BLANKET
+    t, ev = _lambda_max_upper(G)
+    lam = (t + gamma(N + 1) * frob + m * N * ETA) * (1 + 2 * U_)
+    return np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf), np.sqrt(np.maximum(ev, 0.0))
+
+
+def _coriolis_arcs(enc):
+    """The control-point bound of k_c over boxes, with no remainder, or None (a prismatic joint, or more than
+    :data:`ARC_VERTICES` vertex matrices a box).
+
+    The Christoffel coefficients C_i[k, j] of D are, like D, multi-affine in the per-joint vectors of
+    (cos q_k, sin q_k) powers, so on a box the tensor (C_i[k, j](q)) is a convex combination of its exact values
+    at the tuples of the arcs' control points (:meth:`~lyapkit.certify.bezier.ArcVertices.vertex_values`). The
+    bound of :func:`coriolis_boxes`, ||X(q)||_2 for X the n^2 x n stack of the C_i (rows (i, k), columns j:
+    X^T X = sum_i C_i^T C_i) or of the C_i^T, is a norm of the tensor, hence convex: over the box it is at most
+    its largest value at a vertex, each bounded by :func:`_gram_norms`, plus ||Err||_2 <= ||err||_F for the
+    vertex values' errors err. Returns (C, H, flip) -> (per box the bound of the first stack, or of the second
+    where ``flip`` (the caller picks the one smaller at the centre), inf where a dim is too wide for its
+    control points; split scores per dim: how much the largest vertex value exceeds the
+    largest at the vertices whose point in that dim is an end of the arc, on the curve, plus 1e-9 h).
+
+    On the 7-joint Panda (six joints, 5^6 vertex matrices, too many for a search) it is 4.13 on a box of
+    half-width 0.4 about the maximiser of the relaxation (3.68 sampled), where the Taylor forms give 15.9.
+    """
+    base = enc.arcs()  # D's own (its degrees bound the Christoffel coefficients')
+    if base is None or base.vertices > ARC_VERTICES:
+        return None
+    n = enc.n
+    X = _christoffel_polys(enc.ring, enc.Dp)
+    arcs = ArcVertices(enc, polys=PolyArray([X[i][k][j] for i in range(n) for k in range(n) for j in range(n)],
+                                            enc.nvars))
+    if arcs.vertices > ARC_VERTICES:
+        return None
+    d = len(enc.dims)
+
+    def bound(C, H, flip):
+        B = len(C)
+        ub, score = np.full(B, np.inf), np.zeros((B, d))
+        got = arcs.vertex_values(C, H)
+        live = [b for b in range(B) if got[b] is not None]
+        if not live:
+            return ub, score
+        vals = np.stack([got[b][0] for b in live])  # (G, E, J_1, ..., J_d)
+        grid = vals.shape[2:]
+        V = int(np.prod(grid))
+        T = np.moveaxis(vals.reshape(len(live), n, n, n, V), 4, 1)  # (G, V, i, k, j)
+        T = np.where(flip[live][:, None, None, None, None], np.swapaxes(T, 3, 4), T)
+        errF = np.sqrt(np.stack([(got[b][1] ** 2).sum() for b in live]) * (1 + gamma(n ** 3 + 1))) * (1 + 2 * U_)
+        s, est = _gram_norms(T.reshape(len(live) * V, n * n, n))
+        ub[live] = np.nextafter((s.reshape(-1, V).max(axis=1) + errF) * (1 + 2 * U_), np.inf)
+        est = est.reshape((-1,) + grid)
+        best = est.reshape(len(live), -1).max(axis=1)
+        for a in range(d):
+            ends = np.take(est, [0, grid[a] - 1], axis=a + 1).reshape(len(live), -1).max(axis=1)
+            score[live, a] = best - ends
+        return ub, score + 1e-9 * H
+
+    return bound
+
+
 def _needs_more(ub, enough):
     """Which boxes a box function's second, costlier bound is computed on: all without ``enough``; with it
     (a re-verification against a stored bound), only those whose first bound ``ub`` is above it. Any sound
@@ -309,6 +390,7 @@ def coriolis_boxes(enc):
     """
     n, dims = enc.n, enc.dims
     glob = _christoffel_sup(enc)
+    arcs = _coriolis_arcs(enc)
 
     def bound(C, H, enough=None):
         G, R, score = enc.gradient_enclosure(C, H)
@@ -331,7 +413,15 @@ def coriolis_boxes(enc):
             score[need] = np.where((vert[0] < lam[need])[:, None], vert[2], score[need])
             lam[need] = np.minimum(lam[need], vert[0])
         ub = np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf)
-        return ub, np.sqrt(np.maximum(np.minimum(e1, e2), 0.0)), score
+        # the control-point bound where the Taylor forms leave the box more than MEAN_SPLIT_TOL above its centre
+        # value (a box within it is split by no search), of the stack smaller at the centre
+        cv = np.sqrt(np.maximum(np.minimum(e1, e2), 0.0))
+        need = _needs_more(ub, enough) & ~(ub <= cv * (1 + MEAN_SPLIT_TOL))
+        if arcs is not None and need.any():
+            a_ub, a_score = arcs(C[need], H[need], (e2 < e1)[need])
+            score[need] = np.where((a_ub < ub[need])[:, None], a_score, score[need])
+            ub[need] = np.minimum(ub[need], a_ub)
+        return ub, cv, score
 
     return bound
 
