@@ -135,7 +135,7 @@ def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
     kc, _ = B.coriolis_k(r)
     kg, _ = B.gravity_gradient_k(r)
     ratio, gram = _sampled_c(r, 1000, 5)
-    assert ratio <= gram <= float(kc) <= 10.45
+    assert ratio <= gram <= float(kc) <= 10.31
     assert "averaged over q5, q6, q7" in B.coriolis_proof(r)[1]
     seen_g = _sampled_dgdq(r, 1000, 6)
     assert seen_g <= float(kg) * (1 + 1e-6) and float(kg) <= 1.25 * seen_g and float(kg) <= 74

@@ -192,12 +192,12 @@ def test_without_a_light_tip_the_most_joints_are_averaged(monkeypatch):
 
 
 def test_a_split_that_is_not_tighter_is_not_kept(monkeypatch):
-    """The PUMA with a share of 0: its split over q3, q4, q5 (2.42: 1.25 for the mean, 1.17 for the rest) is looser than the whole search's 2.112, so
+    """The PUMA with a share of 0: its split over q3, q4, q5 (2.42: 1.25 for the mean, 1.17 for the rest) is looser than the whole search's 2.14, so
     k_c and its proof are the whole search's."""
     monkeypatch.setattr(N, "MEAN_SPLIT_SHARE", 0.0)
     r = lk.load_robot("puma560", symbolic=False)
     kc, how = N.coriolis_proof(r)
-    assert float(kc) == pytest.approx(2.11199, abs=1e-5) and "averaged" not in how
+    assert float(kc) == pytest.approx(2.14296, abs=1e-5) and "averaged" not in how
 
 
 @pytest.mark.parametrize("joint", [-1, 2, 1.0, True, "0"])

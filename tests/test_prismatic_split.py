@@ -122,9 +122,9 @@ def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
     """The PUMA with a 20 g finger (a prismatic joint after q6, like the stock Panda's): the revolute part of the
     prismatic split (D at the finger's zero) gets the mean split of a light tip too, its wrist q4, q5 averaged:
     k_c 2.534 (the prismatic split alone) -> 2.485, the three parts adding up, and it holds at random states within
-    the limits (about 1.86 seen). This is with the Taylor forms only (no control-point bound, ARC_VERTICES = 0): with
-    it the prismatic split alone is 2.466, tighter than the mean split's 2.481, and is kept
-    (test_the_control_point_bound_tightens_the_prismatic_split)."""
+    the limits (about 1.86 seen). The revolute part's whole search has four joints, more vertex matrices than
+    ARC_VERTICES allows, so it has the Taylor forms only (set here too); with the control-point bound it is 2.466,
+    tighter than the mean split's 2.481 (test_the_control_point_bound_tightens_the_prismatic_split)."""
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(N, "ARC_VERTICES", 0)
     src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
@@ -144,8 +144,10 @@ def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
 def test_the_control_point_bound_tightens_the_prismatic_split(tmp_path, monkeypatch):
     """The same PUMA with a finger and the control-point bound of k_c (its four revolute joints: 5^4 vertex matrices
     a box): the search of the revolute part ends at 2.124 (2.19 with the Taylor forms alone), so the prismatic split
-    alone, 2.466, is tighter than its mean split (2.139 + 0.342) and is what k_c says; it holds at random states."""
+    alone, 2.466, is tighter than its mean split (2.139 + 0.342) and is what k_c says; it holds at random states. (Not
+    the default: the four joints' 5^4 vertex matrices a box are above ARC_VERTICES.)"""
     monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(N, "ARC_VERTICES", 625)
     src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
     path = tmp_path / "puma560-finger.toml"
     path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)

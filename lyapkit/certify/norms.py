@@ -278,16 +278,17 @@ def _christoffel_sup(enc, moving=None):
 
 
 #: the largest number of vertex matrices per box (prod_k (2 K_k + 1), K_k the degree of D in joint k) for which
-#: :func:`coriolis_boxes` adds the control-point bound of :func:`_coriolis_arcs` (5^4: the UR5's and the PUMA's
-#: four joints of degree two; the 7-joint Panda's six joints have 5^6 = 15,625, about 0.3 s a box)
-ARC_VERTICES = 625
+#: :func:`coriolis_boxes` adds the control-point bound of :func:`_coriolis_arcs`: 5^3, three joints of degree two
+#: (the averaged matrices of the mean split: the UR5's and the Panda's in q2, q3, q4, the PUMA's in q2, q3). At 5^4
+#: the PUMA's whole search (four joints) ends at 2.112 instead of 2.143, but that is not its k_c (the mean split's
+#: 2.0967 is), and its first and cached runs of `dynamics --bounds` took 1.4 and 1.6 times as long (the vertex
+#: matrices cost about 2 ms a box there); the 7-joint Panda's six joints have 5^6 = 15,625 (about 0.3 s a box)
+ARC_VERTICES = 125
 
 
-def _gram_norms(X):
-    """Certified upper bounds of ||X||_2 for float matrices X (B x N x m, taken as exact), and their float
-    values: sqrt(t + e) with t >= lambda_max(fl(X^T X)) proved by :func:`_lambda_max_upper`, and e >= the
-    2-norm of the rounding of fl(X^T X) (a sum of N products per entry, in a fixed order: at most
-    gamma_N |X|^T |X| + N eta entrywise, whose 2-norm is at most gamma_N ||X||_F^2 + m N eta)."""
+def _gram(X):
+    """(fl(X^T X), an upper bound of ||X||_F^2) for float matrices X (B x N x m), the N products of each entry
+    summed in a fixed order (elementwise: the same on every IEEE machine)."""
     B, N, m = X.shape
     ia, ib = np.triu_indices(m)
     acc = np.zeros((B, len(ia)))
@@ -297,10 +298,30 @@ def _gram_norms(X):
     G = np.empty((B, m, m))
     G[:, ia, ib] = acc
     G[:, ib, ia] = acc
-    frob = acc[:, ia == ib].sum(axis=1) * (1 + gamma(N * m + 1)) * BLANKET
+    return G, acc[:, ia == ib].sum(axis=1) * (1 + gamma(N * m + 1)) * BLANKET
+
+
+def _gram_norms(X):
+    """Certified upper bounds of ||X||_2 for float matrices X (B x N x m, taken as exact), and their float
+    values: sqrt(t + e) with t >= lambda_max(fl(X^T X)) proved by :func:`_lambda_max_upper`, and e >= the
+    2-norm of the rounding of fl(X^T X) (:func:`_gram`; a sum of N products per entry: at most
+    gamma_N |X|^T |X| + N eta entrywise, whose 2-norm is at most gamma_N ||X||_F^2 + m N eta)."""
+    B, N, m = X.shape
+    G, frob = _gram(X)
     t, ev = _lambda_max_upper(G)
     lam = (t + gamma(N + 1) * frob + m * N * ETA) * (1 + 2 * U_)
     return np.nextafter(np.nextafter(np.sqrt(lam), np.inf), np.inf), np.sqrt(np.maximum(ev, 0.0))
+
+
+def _gram_below(X, top):
+    """Which float matrices X (B x N x m, taken as exact) have ||X||_2 <= top (B floats >= 0), proved without
+    their eigenvalues: lambda_max(fl(X^T X)) < top^2 less the rounding of :func:`_gram_norms`, by the certified
+    Cholesky test of that shift minus fl(X^T X) (what a re-check against a stored bound needs)."""
+    B, N, m = X.shape
+    G, frob = _gram(X)
+    T = np.nextafter(top * top * (1 - 4 * U_) - (gamma(N + 1) * frob + m * N * ETA) * (1 + 2 * U_), -np.inf)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (T > 0) & cholesky_certifies(-G, -T)
 
 
 def _coriolis_arcs(enc):
@@ -315,7 +336,8 @@ def _coriolis_arcs(enc):
     its largest value at a vertex, each bounded by :func:`_gram_norms`, plus ||Err||_2 <= ||err||_F for the
     vertex values' errors err. Returns (C, H, flip) -> (per box the bound of the first stack, or of the second
     where ``flip`` (the caller picks the one smaller at the centre), inf where a dim is too wide for its
-    control points; split scores per dim: how much the largest vertex value exceeds the
+    control points; with ``enough`` (a re-check), enough itself where every vertex is proved below it by
+    :func:`_gram_below`, with no eigenvalues; split scores per dim: how much the largest vertex value exceeds the
     largest at the vertices whose point in that dim is an end of the arc, on the curve, plus 1e-9 h).
 
     On the 7-joint Panda (six joints, 5^6 vertex matrices, too many for a search) it is 4.13 on a box of
@@ -332,7 +354,7 @@ def _coriolis_arcs(enc):
         return None
     d = len(enc.dims)
 
-    def bound(C, H, flip):
+    def bound(C, H, flip, enough=None):
         B = len(C)
         ub, score = np.full(B, np.inf), np.zeros((B, d))
         got = arcs.vertex_values(C, H)
@@ -345,7 +367,19 @@ def _coriolis_arcs(enc):
         T = np.moveaxis(vals.reshape(len(live), n, n, n, V), 4, 1)  # (G, V, i, k, j)
         T = np.where(flip[live][:, None, None, None, None], np.swapaxes(T, 3, 4), T)
         errF = np.sqrt(np.stack([(got[b][1] ** 2).sum() for b in live]) * (1 + gamma(n ** 3 + 1))) * (1 + 2 * U_)
-        s, est = _gram_norms(T.reshape(len(live) * V, n * n, n))
+        X = T.reshape(len(live) * V, n * n, n)
+        if enough is not None:  # a re-check: every vertex at most enough - errF (rounded down) proves the box
+            top = np.nextafter((enough * (1 - 4 * U_) - errF) * (1 - 2 * U_), -np.inf)
+            ok = _gram_below(X, np.repeat(np.maximum(top, 0.0), V)).reshape(-1, V).all(axis=1) & (top > 0)
+            live = np.asarray(live)
+            ub[live[ok]] = enough
+            if ok.all():
+                return ub, score
+            rest = ~ok  # the leaves not proved so: their bound in full (a partition that does not re-verify)
+            sub, subub = bound(C[live[rest]], H[live[rest]], flip[live[rest]])
+            ub[live[rest]], score[live[rest]] = sub, subub
+            return ub, score
+        s, est = _gram_norms(X)
         ub[live] = np.nextafter((s.reshape(-1, V).max(axis=1) + errF) * (1 + 2 * U_), np.inf)
         est = est.reshape((-1,) + grid)
         best = est.reshape(len(live), -1).max(axis=1)
@@ -418,7 +452,7 @@ def coriolis_boxes(enc):
         cv = np.sqrt(np.maximum(np.minimum(e1, e2), 0.0))
         need = _needs_more(ub, enough) & ~(ub <= cv * (1 + MEAN_SPLIT_TOL))
         if arcs is not None and need.any():
-            a_ub, a_score = arcs(C[need], H[need], (e2 < e1)[need])
+            a_ub, a_score = arcs(C[need], H[need], (e2 < e1)[need], enough)
             score[need] = np.where((a_ub < ub[need])[:, None], a_score, score[need])
             ub[need] = np.minimum(ub[need], a_ub)
         return ub, cv, score
@@ -900,9 +934,10 @@ MEAN_SPLIT_SHARE = 0.1
 #: caps as the whole matrix's does: 15 s for nothing)
 MEAN_SPLIT_DIMS = 4
 #: the averaged matrix's search: its box budget and tolerance (it depends on fewer joints, so its boxes go further;
-#: the UR5's in q2, q3, q4 closes within 0.5 % after 6,224 boxes, 3.0309 against 3.0158 seen, and the PUMA's after
-#: 402; the 7-joint Panda's in q2, q3, q4 uses them all: 4.336 at 16,000 boxes, 3.435 at 32,000, 3.178 at 48,000,
-#: against 3.03 seen, about 0.5 ms a box)
+#: with the control-point bound of :func:`_coriolis_arcs` the UR5's in q2, q3, q4 closes within 0.5 % after 1,423
+#: boxes, 3.02217 against 3.0089 seen, the PUMA's after 147 and the 7-joint Panda's in q2, q3, q4 after 1,443,
+#: 3.04211 against 3.0273; with the Taylor forms alone they took 6,224 and 402 boxes, and the Panda's used all
+#: 48,000 for 3.178)
 MEAN_SPLIT_BOXES = 48000
 MEAN_SPLIT_TOL = 0.005
 
@@ -929,11 +964,12 @@ def _mean_split_coriolis(robot, enc, best, progress):
 
     k is the largest k <= :data:`MEAN_SPLIT_JOINTS` that leaves A at most :data:`MEAN_SPLIT_DIMS` joints and whose
     B bound is at most :data:`MEAN_SPLIT_SHARE` of ``best``: a light tip, like the UR5's wrist_3, whose mean leaves D
-    a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.19; the PUMA's, over q4, q5,
-    2.14 -> 2.10). Where no k is that light, the largest such k whose B bound is below ``best`` (the split could
+    a function of q2, q3, q4 and whose rest is bounded by 0.159 (k_c 3.32 -> 3.18; the PUMA's, over q4, q5,
+    2.11 -> 2.10). Where no k is that light, the largest such k whose B bound is below ``best`` (the split could
     then still be tighter; the caller keeps the smaller): the 7-joint Panda's wrist q5, q6, q7, whose mean leaves
-    q2, q3, q4 (A's search 3.18, B's caps 7.27: k_c 15.9 -> 10.45; with q6, q7 only, A keeps four joints and its
-    search ends at 9.8 after 16,000 boxes). A dict (``bound`` exact, ``search`` the record of A's search, ``rest``,
+    q2, q3, q4 (A's search 3.04, B's caps 7.27: k_c 15.9 -> 10.31). The set with the smallest caps that leaves A
+    four joints, q5, q7 (5.02), is not a tail: its A search (in q2, q3, q4, q6) closes at 3.604 with the
+    control-point bound, k_c 8.63, but after 7,437 boxes and 97 s, against 7 s for the tail's. A dict (``bound`` exact, ``search`` the record of A's search, ``rest``,
     ``joints``) or None."""
     dims = enc.dims
     if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
