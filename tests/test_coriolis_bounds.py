@@ -126,7 +126,7 @@ def test_ur5_k_c_k_g_are_sound_and_tight():
 @needs_erd
 def test_panda_k_c_k_g_are_sound_and_tighter(tmp_path):
     """The Panda: k_c was the coefficient sum 71.7 and k_g 197 (against about 3.1 and 69.3 seen); the norm
-    search gives about 16, the mean split over the wrist q5, q6, q7 10.44 (still far from the 25 % of issue 15) and,
+    search gives about 16, the mean split over the wrist q5, q6, q7 10.31 (still far from the 25 % of issue 15) and,
     with the vertex bounds, k_g 73.5: within
     the 25 % of the largest ||dg/dq|| seen at 1,000 random states (about 66), and 6 % above the 69.28 found by
     local search. The sampled values come from 1,000 random states each (the Panda's compiled model costs
