@@ -214,3 +214,13 @@ def test_a_lowered_stored_bound_is_refused_by_the_arcs_too(puma, puma_search):
     low = N.round_outward(first["bound"] * N.flint.fmpq(99, 100), up=False)
     got, why = check_norm_partition(enc, N.coriolis_boxes(enc), low, first["partition"])
     assert got is None and "proves only" in why
+
+
+def test_the_proof_names_the_control_points_where_they_are_a_bound(monkeypatch):
+    """planar2's whole search (D depends on q2 alone: five vertex matrices a box) has the control-point bound, and its
+    proof says so; a box function without it (ARC_VERTICES 0) does not claim it."""
+    r = lk.load_robot("planar2", symbolic=False)
+    enc = enclosure(r)
+    assert N.coriolis_boxes(enc).arcs and "the arcs' control points" in N.coriolis_proof(r)[1]
+    monkeypatch.setattr(N, "ARC_VERTICES", 0)
+    assert not N.coriolis_boxes(enc).arcs

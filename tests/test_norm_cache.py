@@ -180,13 +180,20 @@ def test_the_recheck_skips_the_vertex_bounds_only_where_the_first_bound_proves_t
     enough = float(np.median(full))
     assert np.any((full <= enough) & (cheap > enough)), "the test needs a box only the vertex bound proves"
     lazy = fn(C, H, enough=enough)[0]
-    assert np.array_equal(lazy[cheap > enough], full[cheap > enough])
+    more = cheap > enough
+    # where the second bound is asked for, it proves every box the full bound proves; k_c's control-point bound
+    # (planar3's two joints) then reports ``enough`` itself, proved by a Cholesky test at it, which is tighter than the
+    # search's lambda_max rounded up to 24-bit mantissas: it may also prove a box whose full bound is a few floats
+    # above; every box it does not prove gets the full bound
+    proved = lazy <= enough
+    assert np.all(proved[more & (full <= enough)]) and np.all(full[more & proved] <= enough * (1 + 1e-6))
+    assert np.array_equal(lazy[more & ~proved], full[more & ~proved])
     assert np.array_equal(lazy[cheap <= enough], cheap[cheap <= enough])
 
 
 def test_a_stored_bound_only_the_vertex_bounds_prove_is_re_verified(capsys):
     """planar3's k_c: the first bounds of its leaves reach 2.04, the vertex bounds bring them to 2.004; the
-    re-check (which skips the vertex bounds where the first bound suffices) still proves the stored 2.00437 from
+    re-check (which skips the vertex bounds where the first bound suffices) still proves the stored bound from
     the cache, and refuses a bound just below the leaves' maximum."""
     enc = enclosure(lk.load_robot("planar3"))
     fn = N.coriolis_boxes(enc)
@@ -197,7 +204,9 @@ def test_a_stored_bound_only_the_vertex_bounds_prove_is_re_verified(capsys):
     again = N.cached_norm_search(enc, "k_c", N.coriolis_boxes(enc), 600, 0.02)
     assert again["cached"] and again["bound"] == first["bound"] and not capsys.readouterr().err
     assert again["complete"] == (float(again["bound"]) <= again["seen"] * 1.02)  # the leaves' centres: 1.9566
-    below = flint.fmpq(*np.nextafter(float(full.max()), 0).as_integer_ratio())
+    # 1e-5 below the leaves' maximum (not one float below: the re-check's Cholesky test of the control-point bound at
+    # the stored bound itself is tighter than the search's, whose lambda_max is rounded up to 24-bit mantissas)
+    below = flint.fmpq(*(float(full.max()) * (1 - 1e-5)).as_integer_ratio())
     assert N.check_norm_partition(enc, fn, below, first["partition"])[0] is None
 
 

@@ -457,6 +457,7 @@ def coriolis_boxes(enc):
             ub[need] = np.minimum(ub[need], a_ub)
         return ub, cv, score
 
+    bound.arcs = arcs is not None  # whether the control-point bound is one of its bounds (for the proof's words)
     return bound
 
 
@@ -869,11 +870,14 @@ def _coriolis_record(robot, progress=None):
             how = (searched(split["search"], "the Christoffel coefficients of D(q) with the prismatic joints at 0")
                    + f", plus {float(split['rest']):.3g} for {prismatic_words}")
         if enc.dims and not (split is not None and split["small"]):
-            nb = cached_norm_search(enc, "k_c", coriolis_boxes(enc), NORM_BOXES, NORM_TOL, progress)
+            fn = coriolis_boxes(enc)
+            nb = cached_norm_search(enc, "k_c", fn, NORM_BOXES, NORM_TOL, progress)
             seen = nb["seen"]
             if nb["bound"] is not None and nb["bound"] < best:
-                best, how = nb["bound"], searched(nb, "the Christoffel coefficients by Perron roots, Weyl's "
-                                                      "inequality and vertex matrices, capped by D's Fourier series")
+                methods = ("Perron roots, Weyl's inequality, vertex matrices and the arcs' control points" if fn.arcs
+                           else "Perron roots, Weyl's inequality and vertex matrices")
+                best, how = nb["bound"], searched(nb, f"the Christoffel coefficients by {methods}, capped by D's "
+                                                      "Fourier series")
         # the mean split of the revolute part: D itself, or D with the prismatic joints at 0 (the stock Panda's wrist)
         # plus the prismatic rest, not tried where that rest alone is above the k_c found
         part = enc if split is None else split["enc"]
