@@ -224,3 +224,15 @@ def test_the_proof_names_the_control_points_where_they_are_a_bound(monkeypatch):
     assert N.coriolis_boxes(enc).arcs and "the arcs' control points" in N.coriolis_proof(r)[1]
     monkeypatch.setattr(N, "ARC_VERTICES", 0)
     assert not N.coriolis_boxes(enc).arcs
+
+
+def test_a_joint_of_degree_one_is_held_by_its_triangle_on_any_arc():
+    """planar2's D depends on q2 in degree one: its points are the triangle's (any width, the root's whole circle
+    too), so the root box gets a finite bound, above the relaxation sampled on the circle."""
+    r = lk.load_robot("planar2", symbolic=False)
+    enc = enclosure(r)
+    C0, H0 = enc.root()
+    ub, _ = N._coriolis_arcs(enc)(C0[None], H0[None], np.zeros(1, bool))
+    Q = np.zeros((2000, r.n))
+    Q[:, enc.dims] = np.linspace(-np.pi, np.pi, 2000)[:, None]
+    assert np.isfinite(ub[0]) and _relax(_coefficients(r, Q)).max() <= ub[0]

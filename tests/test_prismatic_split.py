@@ -118,6 +118,22 @@ limits = [0, 0.04]
 """
 
 
+def _finger_puma(tmp_path, monkeypatch, arc_vertices):
+    """The PUMA with the 20 g finger, in a fresh cache, with ARC_VERTICES set for the test."""
+    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(N, "ARC_VERTICES", arc_vertices)
+    src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
+    path = tmp_path / "puma560-finger.toml"
+    path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
+    robot = lk.load_robot(str(path))
+    return robot
+
+
+def _holds_at_random_states(robot, kc):
+    Q, rng = states_within_limits(robot, 4000, 2)
+    assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
+
+
 def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
     """The PUMA with a 20 g finger (a prismatic joint after q6, like the stock Panda's): the revolute part of the
     prismatic split (D at the finger's zero) gets the mean split of a light tip too, its wrist q4, q5 averaged:
@@ -125,20 +141,14 @@ def test_the_mean_split_goes_on_with_the_revolute_part(tmp_path, monkeypatch):
     the limits (about 1.86 seen). The revolute part's whole search has four joints, more vertex matrices than
     ARC_VERTICES allows, so it has the Taylor forms only (set here too); with the control-point bound it is 2.466,
     tighter than the mean split's 2.481 (test_the_control_point_bound_tightens_the_prismatic_split)."""
-    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(N, "ARC_VERTICES", 0)
-    src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
-    path = tmp_path / "puma560-finger.toml"
-    path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
-    robot = lk.load_robot(str(path))
+    robot = _finger_puma(tmp_path, monkeypatch, arc_vertices=0)
     split = N._split_coriolis(robot, None)
     mean = N._mean_split_coriolis(robot, split["enc"], split["search"]["bound"], None)
     kc, how = N.coriolis_proof(robot)
     assert mean["joints"] == [3, 4] and kc < split["bound"] and float(kc) < 2.49
     assert kc == N.round_outward(mean["bound"] + split["rest"], up=True, digits=N.TARGET_DIGITS)
     assert "with the prismatic joints at 0, averaged over q4, q5" in how and "terms of the prismatic joints" in how
-    Q, rng = states_within_limits(robot, 4000, 2)
-    assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
+    _holds_at_random_states(robot, kc)
 
 
 def test_the_control_point_bound_tightens_the_prismatic_split(tmp_path, monkeypatch):
@@ -146,14 +156,8 @@ def test_the_control_point_bound_tightens_the_prismatic_split(tmp_path, monkeypa
     a box): the search of the revolute part ends at 2.124 (2.19 with the Taylor forms alone), so the prismatic split
     alone, 2.466, is tighter than its mean split (2.139 + 0.342) and is what k_c says; it holds at random states. (Not
     the default: the four joints' 5^4 vertex matrices a box are above ARC_VERTICES.)"""
-    monkeypatch.setenv("LYAPKIT_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(N, "ARC_VERTICES", 625)
-    src = (Path(lk.__file__).parent / "models/robots/puma560.toml").read_text()
-    path = tmp_path / "puma560-finger.toml"
-    path.write_text(src.replace('name = "puma560"', 'name = "puma560-finger"') + _FINGER)
-    robot = lk.load_robot(str(path))
+    robot = _finger_puma(tmp_path, monkeypatch, arc_vertices=625)
     split = N._split_coriolis(robot, None)
     kc, how = N.coriolis_proof(robot)
     assert kc == split["bound"] and float(kc) < 2.47 and "averaged" not in how
-    Q, rng = states_within_limits(robot, 4000, 2)
-    assert float(kc) >= N.coriolis_seen(robot, Q, rng.normal(size=Q.shape), rng) * (1 - 1e-9)
+    _holds_at_random_states(robot, kc)

@@ -302,19 +302,7 @@ class ArcVertices:
         V = math.prod(3 if k == 1 else 2 * k + 1 for k in self.K)
         if V > MAX_VERTICES:  # 3^d grows past what a box can afford (a 10-joint arm: 59,049 matrices a box)
             return t, err
-        boxes, ctrls, keys = [], [], []
-        for b in range(B):
-            row = []
-            for a in range(d):
-                c, h = float(C[b, a]), float(H[b, a])
-                got = self.triangle(c, h) if self.K[a] == 1 else self.control(self.K[a], c, h)
-                if got is None:
-                    break
-                row.append(got)
-            else:
-                boxes.append(b)
-                ctrls.append(row)
-                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        boxes, ctrls, keys = self._hull_points(C, H)
         live = self._live  # rows of M that are not identically zero (the others add eigenvalues 0)
         if boxes and not len(live):
             t[boxes] = 0.0
@@ -334,7 +322,7 @@ class ArcVertices:
         """The vertex values of the polynomials over boxes, with no remainder.
 
         Each polynomial is multi-affine in the per-joint vectors l_k, and on an arc l_k lies in the convex hull
-        of the arc's rational Bezier control points (:meth:`control`), so on box b every value vector
+        of a few points (:meth:`_hull_points`: the arc's rational Bezier control points), so on box b every value vector
         (p_1(q), ..., p_E(q)) is a convex combination of the exact vertex vectors F(P_1j1, ..., P_djd).
 
         Parameters
@@ -345,18 +333,13 @@ class ArcVertices:
         Returns
         -------
         list
-            Per box None (a dim too wide for its control points) or (vals, err): vals (E x J_1 x ... x J_d, the
-            vertex axes in the order of the dims, J_k = 2 K_k + 1) the float vertex values, within the entrywise
+            Per box None (a dim of degree two or more too wide for its control points) or (vals, err): vals
+            (E x J_1 x ... x J_d, the vertex axes in the order of the dims, J_k = 2 K_k + 1, 3 for a joint of degree
+            one, whose points are those of :meth:`triangle`) the float vertex values, within the entrywise
             bound err (E,) of the exact ones (:meth:`_error`).
         """
         out = [None] * len(C)
-        ctrls, keys, boxes = [], [], []
-        for b in range(len(C)):
-            ctrl = self._controls(C[b], H[b])
-            if ctrl is not None:
-                boxes.append(b)
-                ctrls.append(ctrl)
-                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        boxes, ctrls, keys = self._hull_points(C, H)
         E = len(self._nonzero)
         shape = (E,) + tuple(2 * self.K[a] + 1 for a in self._perm)
         back = [0] + [1 + self._perm.index(a) for a in range(len(self.K))]  # perm order -> the dims' order
@@ -397,6 +380,26 @@ class ArcVertices:
             top[redo] = np.maximum(top[redo], np.maximum(ev[:, -1], -ev[:, 0]).reshape(-1, V).max(axis=1) * (1 + 1e-9)
                                    + 1e-300)
         return order, top, proved
+
+    def _hull_points(self, C, H):
+        """(the boxes that have them, per such box and dim the points whose convex hull holds the arc, per such box
+        its key of (centre, half-width) per dim) for boxes C, H: for a joint of degree one the three points of
+        :meth:`triangle` (any width), else the control points of :meth:`control` (a box too wide for them is left
+        out)."""
+        boxes, ctrls, keys = [], [], []
+        for b in range(len(C)):
+            row = []
+            for a in range(len(self.K)):
+                c, h = float(C[b, a]), float(H[b, a])
+                got = self.triangle(c, h) if self.K[a] == 1 else self.control(self.K[a], c, h)
+                if got is None:
+                    break
+                row.append(got)
+            else:
+                boxes.append(b)
+                ctrls.append(row)
+                keys.append(tuple(zip(C[b].tolist(), H[b].tolist())))
+        return boxes, ctrls, keys
 
     def _controls(self, c, h):
         """The control points of every dim of one box (centre c, half-widths h), or None."""

@@ -376,8 +376,7 @@ def _coriolis_arcs(enc):
             if ok.all():
                 return ub, score
             rest = ~ok  # the leaves not proved so: their bound in full (a partition that does not re-verify)
-            sub, subub = bound(C[live[rest]], H[live[rest]], flip[live[rest]])
-            ub[live[rest]], score[live[rest]] = sub, subub
+            ub[live[rest]], score[live[rest]] = bound(C[live[rest]], H[live[rest]], flip[live[rest]])
             return ub, score
         s, est = _gram_norms(X)
         ub[live] = np.nextafter((s.reshape(-1, V).max(axis=1) + errF) * (1 + 2 * U_), np.inf)
@@ -973,8 +972,8 @@ def _mean_split_coriolis(robot, enc, best, progress):
     then still be tighter; the caller keeps the smaller): the 7-joint Panda's wrist q5, q6, q7, whose mean leaves
     q2, q3, q4 (A's search 3.04, B's caps 7.27: k_c 15.9 -> 10.31). The set with the smallest caps that leaves A
     four joints, q5, q7 (5.02), is not a tail: its A search (in q2, q3, q4, q6) closes at 3.604 with the
-    control-point bound, k_c 8.63, but after 7,437 boxes and 97 s, against 7 s for the tail's. A dict (``bound`` exact, ``search`` the record of A's search, ``rest``,
-    ``joints``) or None."""
+    control-point bound, k_c 8.63, but after 7,437 boxes and 97 s, against 7 s for the tail's. A dict (``bound``
+    exact, ``search`` the record of A's search, ``rest``, ``joints``) or None."""
     dims = enc.dims
     if any(robot.kinds[k] != "revolute" for k in dims) or len(dims) < 2:
         return None
